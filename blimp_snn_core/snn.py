@@ -61,6 +61,9 @@ class SNN:
         self.th_hid = self.hid_theta.copy()
         self._th_new = self.hid_theta.copy()
         self._tmp_e, self._tmp_h = np.zeros(ne), np.zeros(nh)
+        # Comparisons write booleans here, then copy into the float spike vectors: a
+        # comparison straight into a float array would allocate a casting buffer.
+        self._b_e, self._b_h = np.zeros(ne, bool), np.zeros(nh, bool)
         self.output = 0.0
 
     def reset(self) -> None:
@@ -80,7 +83,8 @@ class SNN:
         np.multiply(self.enc_w, error, out=te)
         te += self.enc_b
         self.v_enc += te
-        np.greater(self.v_enc, self.enc_theta, out=self.s_enc, casting="unsafe")
+        np.greater(self.v_enc, self.enc_theta, out=self._b_e)
+        np.copyto(self.s_enc, self._b_e)
         # Hidden layer synaptic current: feed-forward plus (previous-tick) recurrent spikes.
         self.i_hid *= self.hid_tau_syn
         if self.w_rec is not None:
@@ -102,7 +106,8 @@ class SNN:
             np.dot(self.w_th, self.s_enc, out=th)
             nt += th
             self.th_hid, self._th_new = nt, self.th_hid
-        np.greater(self.v_hid, self.th_hid, out=self.s_hid, casting="unsafe")
+        np.greater(self.v_hid, self.th_hid, out=self._b_h)
+        np.copyto(self.s_hid, self._b_h)
         # Decoder: leaky integrator of the weighted hidden spikes.
         self.output = self.dec_tau * self.output + float(np.dot(self.dec_w, self.s_hid))
         return self.output

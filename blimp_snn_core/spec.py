@@ -128,14 +128,17 @@ class NetSpec:
                 "n_hid",
                 f"pair connectivity needs n_hid == n_enc, got {self.n_hid} and {self.n_enc}",
             )
-        if not isinstance(self.bounds, MappingProxyType):
-            object.__setattr__(self, "bounds", MappingProxyType(dict(self.bounds)))
-        for name, lh in self.bounds.items():
+        overrides = {}
+        for name, lh in dict(self.bounds).items():
             if name not in PARAM_TABLE:
                 raise ConfigError(src, f"bounds.{name}", "unknown parameter name")
-            lo, hi = lh
+            lo, hi = (float(v) for v in lh)
             if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
                 raise ConfigError(src, f"bounds.{name}", f"need finite low < high, got {lh}")
+            if (lo, hi) != PARAM_TABLE[name][:2]:
+                overrides[name] = (lo, hi)
+        # Only bounds that differ from the table are kept, so equal specs compare equal.
+        object.__setattr__(self, "bounds", MappingProxyType(overrides))
         object.__setattr__(self, "_blocks", self._build_blocks())
 
     @classmethod

@@ -1,0 +1,130 @@
+"""The onboard controller path: build the controller a mode names (numpy only).
+
+Modes, as the ROS controller node's ``mode`` parameter takes them:
+
+============ ===================================================================
+``pid``      reference PID, paper eq. (4)
+``pd``       reference PD (no integral)
+``snn_pd``   spiking PD net alone
+``pd_snn_i`` classic PD + spiking integral net (the paper's integral experiments)
+``snn_full`` spiking PD net + spiking integral net: the paper's final controller
+============ ===================================================================
+
+Combined controllers sum their parts and saturate the sum at +-u_max (3.3 V), like
+the PID does; the parts themselves are not saturated, so a sum behaves as one
+controller. Importing this module loads neither rclpy, torch nor numba (a test checks).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from blimp_snn_core.control import Controller
+from blimp_snn_core.errors import ConfigError, ControllerFileError
+from blimp_snn_core.netfile import ControllerFile
+from blimp_snn_core.pid import PID, REFERENCE_GAINS, PIDGains
+from blimp_snn_core.resources import params_dir
+from blimp_snn_core.snn import SNN
+
+MODES: tuple[str, ...] = ("pid", "pd", "snn_pd", "pd_snn_i", "snn_full")
+DEFAULT_PD_FILE = "snn_pd_lif.json"
+"""Shipped PD net (LIF hidden layer, as in the paper)."""
+DEFAULT_I_FILE = "snn_i_iwta.json"
+"""Shipped integral net (IWTA-LIF hidden layer, as in the paper)."""
+
+
+class SpikingController:
+    """An SNN as a :class:`~blimp_snn_core.control.Controller`; its output is one term."""
+
+    def __init__(self, net: SNN, term: str, dt: float = 0.1) -> None:
+        self.net, self.term, self.dt = net, term, dt
+        self._terms = {term: 0.0}
+
+    def reset(self) -> None:
+        self.net.reset()
+        self._terms[self.term] = 0.0
+
+    def step(self, error: float) -> float:
+        u = self.net.step(error)
+        self._terms[self.term] = u
+        return u
+
+    @property
+    def terms(self) -> dict[str, float]:
+        return dict(self._terms)
+
+
+class SumController:
+    """Parts summed, then saturated at +-u_max; ``terms`` merges the parts' terms."""
+
+    def __init__(self, parts: list[Controller], u_max: float, dt: float = 0.1) -> None:
+        self.parts, self.u_max, self.dt = parts, u_max, dt
+
+    def reset(self) -> None:
+        for p in self.parts:
+            p.reset()
+
+    def step(self, error: float) -> float:
+        total = 0.0
+        for p in self.parts:
+            total += p.step(error)
+        return min(max(total, -self.u_max), self.u_max)
+
+    @property
+    def terms(self) -> dict[str, float]:
+        out: dict[str, float] = {}
+        for p in self.parts:
+            out.update(p.terms)
+        return out
+
+
+def default_file(kind: str) -> Path:
+    """Path of the shipped controller file for a PD (``"pd"``) or integral (``"i"``) net."""
+    return params_dir() / (DEFAULT_PD_FILE if kind == "pd" else DEFAULT_I_FILE)
+
+
+def load_net(path: str | Path | None, kind: str, dt: float) -> SNN:
+    """Load a controller file and check it is the right kind of net for its slot."""
+    shipped = not path
+    path = default_file(kind) if shipped else Path(path)
+    if shipped and not path.exists():
+        raise ControllerFileError(
+            str(path), None, f"no trained {kind!r} net is shipped yet; pass a controller file"
+        )
+    cf = ControllerFile.load(path)
+    if cf.net != kind:
+        raise ControllerFileError(
+            str(path), "net", f"is a {cf.net!r} net, but this slot needs a {kind!r} net"
+        )
+    if abs(cf.dt - dt) > 1e-9:
+        raise ControllerFileError(
+            str(path), "dt", f"trained for dt = {cf.dt} s, but the loop runs at dt = {dt} s"
+        )
+    return cf.build()
+
+
+def build_controller(
+    mode: str,
+    *,
+    gains: PIDGains = REFERENCE_GAINS,
+    pd_file: str | Path | None = None,
+    i_file: str | Path | None = None,
+) -> Controller:
+    """The controller for ``mode``; SNN files default to the shipped ones in params/."""
+    if mode not in MODES:
+        raise ConfigError("mode", None, f"{mode!r} is not one of {', '.join(MODES)}")
+    dt = gains.dt
+    if mode == "pid":
+        return PID(gains)
+    if mode == "pd":
+        return PID(gains, use_i=False)
+    unsaturated = dataclasses.replace(gains, u_max=1e12)  # the sum saturates, not the parts
+    parts: list[Controller] = []
+    if mode in ("snn_pd", "snn_full"):
+        parts.append(SpikingController(load_net(pd_file, "pd", dt), "snn_pd", dt))
+    if mode == "pd_snn_i":
+        parts.append(PID(unsaturated, use_i=False))
+    if mode in ("pd_snn_i", "snn_full"):
+        parts.append(SpikingController(load_net(i_file, "i", dt), "snn_i", dt))
+    return SumController(parts, gains.u_max, dt)

@@ -1,0 +1,64 @@
+"""Both population backends reproduce the numpy reference: identical spike trains in float64."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from blimp_snn_core.population import simulate
+from blimp_snn_core.snn import SNN
+from blimp_snn_core.spec import CONNECTIVITIES, HIDDEN_TYPES, NetSpec
+
+P, B, T = 3, 2, 250
+
+
+def reference(spec: NetSpec, values: np.ndarray, errors: np.ndarray):
+    out = np.zeros((len(values), len(errors), errors.shape[1]))
+    enc = np.zeros(out.shape + (spec.n_enc,), bool)
+    hid = np.zeros(out.shape + (spec.n_hid,), bool)
+    for p, x in enumerate(values):
+        net = SNN(spec, spec.unflatten(x))
+        for b, seq in enumerate(errors):
+            net.reset()
+            for t, e in enumerate(seq):
+                out[p, b, t] = net.step(e)
+                enc[p, b, t], hid[p, b, t] = net.s_enc > 0, net.s_hid > 0
+    return out, enc, hid
+
+
+@pytest.mark.parametrize("backend", ["numba", "torch"])
+@pytest.mark.parametrize("connectivity", CONNECTIVITIES)
+@pytest.mark.parametrize("hidden", HIDDEN_TYPES)
+def test_backend_matches_numpy_reference(backend, hidden, connectivity):
+    rng = np.random.default_rng(hash((hidden, connectivity)) % 2**32)
+    spec = NetSpec.for_net("pd", hidden, connectivity)
+    values = spec.random(rng, P)
+    # errors like a flight: steps plus noise, in metres
+    errors = np.repeat(rng.uniform(-1, 1, (B, 5)), T // 5, axis=1) + rng.normal(0, 0.05, (B, T))
+    ref_out, ref_enc, ref_hid = reference(spec, values, errors)
+    assert ref_hid.any() and not ref_hid.all(), "test needs non-trivial spiking"
+    res = simulate(spec, values, errors, backend=backend, record=True)
+    np.testing.assert_array_equal(res.enc_spikes, ref_enc)
+    np.testing.assert_array_equal(res.hid_spikes, ref_hid)
+    np.testing.assert_allclose(res.output, ref_out, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("backend", ["numba", "torch"])
+def test_float32_population_tracks_float64(backend):
+    rng = np.random.default_rng(7)
+    spec = NetSpec.for_net("pd", "lif")
+    values = spec.random(rng, 4)
+    errors = rng.normal(0, 0.3, (1, 200))
+    r64 = simulate(spec, values, errors, backend=backend).output
+    r32 = simulate(spec, values, errors, backend=backend, dtype=np.float32).output
+    assert r32.dtype == np.float32 and r32.shape == (4, 1, 200)
+    # float32 may flip a near-threshold spike; the bulk of the trace must agree
+    assert np.median(np.abs(r32 - r64)) < 1e-3
+
+
+def test_wrong_parameter_width_is_refused():
+    spec = NetSpec("lif")
+    with pytest.raises(ValueError, match="expected"):
+        simulate(spec, np.zeros((2, spec.size + 1)), np.zeros((1, 10)))
+    with pytest.raises(ValueError, match="backend"):
+        simulate(spec, spec.random(np.random.default_rng(0), 1), np.zeros(10), backend="jax")
