@@ -97,39 +97,39 @@ def test_nan_in_file_is_rejected(tmp_path):
     text = json.dumps(make().to_dict()).replace('"enc_w": [', '"enc_w": [NaN, ', 1)
     path = tmp_path / "nan.json"
     path.write_text(text)
-    with pytest.raises(ControllerFileError, match="not valid JSON.*NaN"):
+    with pytest.raises(ControllerFileError, match=r"not valid JSON.*NaN"):
         ControllerFile.load(path)
 
 
 def test_missing_file(tmp_path):
-    with pytest.raises(ControllerFileError, match="nope.json: file not found"):
+    with pytest.raises(ControllerFileError, match=r"nope.json: file not found"):
         ControllerFile.load(tmp_path / "nope.json")
 
 
 def test_truncated_file(tmp_path):
     path = tmp_path / "cut.json"
     path.write_text(json.dumps(make().to_dict())[:500])
-    with pytest.raises(ControllerFileError, match="cut.json: not valid JSON"):
+    with pytest.raises(ControllerFileError, match=r"cut.json: not valid JSON"):
         ControllerFile.load(path)
 
 
 def test_binary_garbage(tmp_path):
     path = tmp_path / "garbage.json"
     path.write_bytes(b"\x80\x81\xff" * 10)
-    with pytest.raises(ControllerFileError, match="garbage.json"):
+    with pytest.raises(ControllerFileError, match=r"garbage.json"):
         ControllerFile.load(path)
 
 
 def test_non_object_top_level(tmp_path):
     path = tmp_path / "list.json"
     path.write_text("[1, 2]")
-    with pytest.raises(ControllerFileError, match="top level"):
+    with pytest.raises(ControllerFileError, match=r"top level"):
         ControllerFile.load(path)
 
 
 def test_save_refuses_out_of_bounds_values(tmp_path):
     cf = make()
     cf.values[0] = 5.0  # enc_w bound is [-2, 2]
-    with pytest.raises(ControllerFileError, match="parameters.enc_w"):
+    with pytest.raises(ControllerFileError, match=r"parameters.enc_w"):
         cf.save(tmp_path / "x.json")
     assert not (tmp_path / "x.json").exists()

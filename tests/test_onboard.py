@@ -69,22 +69,22 @@ def test_pid_and_pd_modes_use_the_reference_gains():
 
 
 def test_unknown_mode_names_the_value():
-    with pytest.raises(ConfigError, match="'bogus' is not one of pid, pd, snn_pd"):
+    with pytest.raises(ConfigError, match=r"'bogus' is not one of pid, pd, snn_pd"):
         build_controller("bogus")
 
 
 def test_integral_file_in_the_pd_slot_is_refused(tmp_path):
-    with pytest.raises(ControllerFileError, match="needs a 'pd' net"):
+    with pytest.raises(ControllerFileError, match=r"needs a 'pd' net"):
         build_controller("snn_pd", pd_file=write_net(tmp_path, "i", "iwta"))
 
 
 def test_net_trained_for_another_rate_is_refused(tmp_path):
-    with pytest.raises(ControllerFileError, match="dt = 0.05"):
+    with pytest.raises(ControllerFileError, match=r"dt = 0.05"):
         build_controller("snn_pd", pd_file=write_net(tmp_path, "pd", "lif", dt=0.05))
 
 
 def test_missing_controller_file_names_it(tmp_path):
-    with pytest.raises(ControllerFileError, match="absent.json: file not found"):
+    with pytest.raises(ControllerFileError, match=r"absent.json: file not found"):
         build_controller("snn_pd", pd_file=tmp_path / "absent.json")
 
 

@@ -81,7 +81,9 @@ def run(
     return out, rec_e, rec_h
 
 
-def run_per_individual(t: dict[str, torch.Tensor], errors: torch.Tensor, recurrent: bool, adaptive: bool):
+def run_per_individual(
+    t: dict[str, torch.Tensor], errors: torch.Tensor, recurrent: bool, adaptive: bool
+):
     """Naive baseline: one individual at a time, the way SNN libraries are usually driven."""
     outs = []
     for p in range(t["enc_w"].shape[0]):
