@@ -1,0 +1,41 @@
+"""Run every benchmark and print the figures: `make bench` or `.venv/bin/python benchmarks/run.py`.
+
+Figures are medians over repeats, each beside a baseline measured in the same run, so
+ratios stay meaningful on a noisy machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import onboard
+import population
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--pop", type=int, default=50, help="individuals (default 50)")
+    ap.add_argument("--steps", type=int, default=1150, help="time steps (default 1150)")
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--quick", action="store_true", help="pair connectivity only, 3 repeats")
+    args = ap.parse_args(argv)
+    conns = ("pair",) if args.quick else ("pair", "full")
+    repeats = 3 if args.quick else args.repeats
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+          f"python {platform.python_version()}")  # fmt: skip
+    print()
+    print(onboard.report(onboard.bench()))
+    print()
+    rows = population.bench(args.pop, args.steps, repeats=repeats, connectivities=conns)
+    print(population.report(rows, args.pop, args.steps))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
