@@ -1,0 +1,91 @@
+"""Step metrics on synthetic responses whose figures are known by construction."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from blimp_snn_core.metrics import format_table, step_metrics, summarize
+
+DT = 0.1
+
+
+def synthetic_run():
+    """Hold 1.0 m for 20 s, step up to 1.5 m for 40 s, step down to 1.0 m for 40 s.
+
+    Up step: a 0.25 m/s ramp (10 % = 1.05 m at 0.2 s, 90 % = 1.45 m at 1.8 s) to a
+    1.6 m peak at 2.4 s, back at 0.04 m/s to 1.52 m and held: overshoot 0.10 m, inside
+    +-5 cm from 3.65 s, steady-state error 0.02 m. Down step: first-order fall to 1.0 m.
+    """
+    t = np.arange(1000) * DT
+    ref = np.where(t < 20, 1.0, np.where(t < 60, 1.5, 1.0))
+    y = np.ones_like(t)
+    up = (t >= 20) & (t < 60)
+    tu = t[up] - 20
+    # 0.25 m/s ramp from 1.0 to 1.6 (2.4 s), straight back to 1.52 by 4.4 s, then held
+    y[up] = np.where(tu < 2.4, 1.0 + 0.25 * tu, np.maximum(1.52, 1.6 - 0.04 * (tu - 2.4)))
+    down = t >= 60
+    td = t[down] - 60
+    # first-order fall from 1.52 toward 1.0 with tau 2 s, no overshoot, ends at 1.0
+    y[down] = 1.0 + 0.52 * np.exp(-td / 2.0)
+    u = np.where(up, 1.0, -0.5)
+    return t, ref, y, u, np.array([0, 200, 600])
+
+
+def test_known_rise_time_overshoot_and_steady_state_error():
+    t, ref, y, u, b = synthetic_run()
+    hold, up, _down = step_metrics(t, ref, y, u, b)
+    assert hold.direction == "hold" and math.isnan(hold.overshoot_m)
+    assert up.direction == "up"
+    assert up.rise_time_s == pytest.approx(1.6, abs=DT)  # 0.05 m at 0.2 s -> 0.45 m at 1.8 s
+    assert up.overshoot_m == pytest.approx(0.10, abs=1e-9)
+    assert up.overshoot_frac == pytest.approx(0.20, abs=1e-9)
+    assert up.ss_error_m == pytest.approx(0.02, abs=1e-9)
+    assert up.ss_bias_m == pytest.approx(-0.02, abs=1e-9)
+    assert up.oscillation_m == pytest.approx(0.0, abs=1e-9)
+    assert up.settling_time_s == pytest.approx(3.65, abs=DT + 1e-9)
+    assert up.effort_v == pytest.approx(1.0)
+
+
+def test_monotone_step_has_no_overshoot_and_first_order_rise_time():
+    t, ref, y, u, b = synthetic_run()
+    down = step_metrics(t, ref, y, u, b)[2]
+    assert down.direction == "down"
+    assert down.start_m == 1.5 and down.target_m == 1.0
+    assert down.overshoot_m == 0.0
+    # y = 1 + 0.52 exp(-t/2) against the 0.5 m step from 1.5: 10 % at 1.45 m, 90 % at 1.05 m
+    t10, t90 = 2 * math.log(0.52 / 0.45), 2 * math.log(0.52 / 0.05)
+    assert down.rise_time_s == pytest.approx(t90 - t10, abs=DT + 1e-9)
+    assert down.settling_time_s == pytest.approx(2 * math.log(0.52 / 0.05), abs=DT + 1e-9)
+
+
+def test_oscillation_is_half_peak_to_peak_over_the_last_window():
+    t = np.arange(600) * DT
+    ref = np.full_like(t, 1.0)
+    y = 1.0 + 0.06 * np.sin(2 * np.pi * t / 4.0)
+    s = step_metrics(t, ref, y, np.zeros_like(t), np.array([0]))[0]
+    assert s.oscillation_m == pytest.approx(0.06, rel=1e-3)
+    assert s.ss_error_m == pytest.approx(0.06 * 2 / np.pi, rel=1e-2)
+
+
+def test_never_settling_step_reports_nan():
+    t = np.arange(300) * DT
+    ref = np.where(t < 10, 0.5, 1.0)
+    y = np.where(t < 10, 0.5, 0.8)  # stuck 20 cm short
+    s = step_metrics(t, ref, y, np.zeros_like(t), np.array([0, 100]))[1]
+    assert math.isnan(s.settling_time_s) and math.isnan(s.rise_time_s)
+    assert s.ss_error_m == pytest.approx(0.2)
+
+
+def test_summary_separates_up_and_down_steps_and_table_lists_them():
+    t, ref, y, u, b = synthetic_run()
+    steps = step_metrics(t, ref, y, u, b)
+    summary = summarize(steps)
+    assert summary["up"]["n"] == 1 and summary["down"]["n"] == 1 and summary["steps"]["n"] == 2
+    assert summary["up"]["overshoot_m"] == pytest.approx(0.10)
+    assert summary["steps"]["overshoot_m"] == pytest.approx(0.05)
+    table = format_table(steps)
+    assert "10.0 (20%)" in table
+    assert table.count("\n") == 2 + len(steps) + 1 + len(summary) - 1
