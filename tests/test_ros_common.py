@@ -1,0 +1,57 @@
+"""Shared node plumbing: parameter descriptors with ranges, diagnostics at a rate."""
+
+from __future__ import annotations
+
+import os
+import time
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+
+from blimp_snn_ros.common import OK, Diagnostics, declare  # noqa: E402
+
+
+@pytest.fixture
+def context():
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=100 + os.getpid() % 100)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+def test_declared_range_is_enforced(context):
+    node = rclpy.create_node("declare_test", context=context)
+    try:
+        assert declare(node, "rate_hz", 10.0, "Loop rate.", low=1.0, high=50.0) == 10.0
+        d = node.describe_parameter("rate_hz")
+        assert d.description == "Loop rate."
+        assert d.floating_point_range[0].to_value == 50.0
+        ok = node.set_parameters([rclpy.parameter.Parameter("rate_hz", value=20.0)])[0]
+        bad = node.set_parameters([rclpy.parameter.Parameter("rate_hz", value=99.0)])[0]
+        assert ok.successful and not bad.successful
+        declare(node, "port", "/dev/ttyS0", "Serial port.", read_only=True)
+        ro = node.set_parameters([rclpy.parameter.Parameter("port", value="/dev/x")])[0]
+        assert not ro.successful
+    finally:
+        node.destroy_node()
+
+
+def test_diagnostics_publish_status_and_values(context):
+    node = rclpy.create_node("diag_test", context=context)
+    got = []
+    node.create_subscription(DiagnosticArray, "/diagnostics", got.append, 10)
+    Diagnostics(node, lambda: (OK, "fine", {"frames_per_s": 100}), rate_hz=20.0)
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(node)
+    deadline = time.monotonic() + 5.0
+    while len(got) < 3 and time.monotonic() < deadline:
+        ex.spin_once(timeout_sec=0.05)
+    node.destroy_node()
+    assert len(got) >= 3
+    st = got[-1].status[0]
+    assert st.name == "diag_test" and st.message == "fine" and st.level == OK
+    assert [(kv.key, kv.value) for kv in st.values] == [("frames_per_s", "100")]
