@@ -12,6 +12,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from blimp_snn_core.errors import BlimpSnnError, ConfigError
+from blimp_snn_core.training import commands as _training
 
 EXIT_USAGE = 2
 
@@ -85,6 +86,9 @@ SUBCOMMANDS: dict[
     tuple[str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]],
 ] = {
     "sim": ("fly the reference controller on the simulated blimp", _add_sim, _run_sim),
+    "dataset": ("build a PD or I training dataset", _training.add_dataset, _training.run_dataset),
+    "train": ("evolve one SNN with CMA-ES", _training.add_train, _training.run_train),
+    "sweep": ("many training sessions on Ray", _training.add_sweep, _training.run_sweep),
 }
 
 

@@ -1,0 +1,149 @@
+"""``blimp-snn dataset``, ``blimp-snn train`` and ``blimp-snn sweep``.
+
+Registered in :data:`blimp_snn_core.cli.SUBCOMMANDS`; heavy imports (torch, numba,
+evotorch, ray) happen inside the ``run_*`` functions only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from blimp_snn_core.errors import ConfigError
+from blimp_snn_core.spec import CONNECTIVITIES, HIDDEN_TYPES, NET_KINDS
+
+
+def _csv(choices: tuple[str, ...]):
+    def parse(text: str) -> list[str]:
+        items = [x.strip() for x in text.split(",") if x.strip()]
+        bad = [x for x in items if x not in choices]
+        if bad or not items:
+            raise argparse.ArgumentTypeError(f"expected a comma list of {', '.join(choices)}")
+        return items
+
+    return parse
+
+
+def add_dataset(p: argparse.ArgumentParser) -> None:
+    p.add_argument("kind", choices=NET_KINDS, help="pd: blimp flights; i: double integrator")
+    p.add_argument("--count", type=int, default=100, help="training sequences (default 100)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, required=True, help="dataset folder to write")
+
+
+def run_dataset(args: argparse.Namespace) -> int:
+    from blimp_snn_core.dataset import build
+
+    ds = build(args.kind, args.count, args.seed)
+    ds.save(args.out)
+    n_tr = sum(s.error.size for s in ds.train)
+    print(
+        f"wrote {args.out}: {len(ds.train)} training sequences ({n_tr * ds.dt:.0f} s), "
+        f"{len(ds.test)} test sequence ({sum(s.error.size for s in ds.test) * ds.dt:.0f} s)"
+    )
+    return 0
+
+
+def _add_training(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--connectivity", choices=CONNECTIVITIES, default="pair")
+    p.add_argument("--generations", type=int, default=1000)
+    p.add_argument("--popsize", type=int, default=50)
+    p.add_argument("--test-every", type=int, default=50, help="test loss interval, generations")
+    p.add_argument("--checkpoint-every", type=int, default=500, help="generations")
+    p.add_argument(
+        "--covariance", choices=("auto", "full", "separable"), default="auto",
+        help="auto: full up to 1000 genes, separable above",
+    )  # fmt: skip
+    p.add_argument(
+        "--bounds", choices=("clip", "resample"), default="clip",
+        help="clip + penalty, or coordinate-wise resampling (separable only)",
+    )  # fmt: skip
+    p.add_argument("--backend", choices=("numba", "torch"), default="numba")
+    p.add_argument(
+        "--data", type=Path, default=None,
+        help="dataset folder (sweep: a folder with pd/ and i/); default: build one",
+    )  # fmt: skip
+    p.add_argument("--data-seed", type=int, default=0, help="seed of the built dataset")
+
+
+def add_train(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--net", choices=NET_KINDS, required=True)
+    p.add_argument("--hidden", choices=HIDDEN_TYPES, required=True)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    _add_training(p)
+
+
+def _dataset(kind: str, folder: Path | None, seed: int):
+    from blimp_snn_core.dataset import Dataset, build
+
+    if folder is not None:
+        ds = Dataset.load(folder)
+        if ds.kind != kind:
+            raise ConfigError(str(folder), "kind", f"is a {ds.kind!r} dataset, need {kind!r}")
+        return ds
+    return build(kind, 100, seed)
+
+
+def _config(args: argparse.Namespace, net: str, hidden: str, seed: int):
+    from blimp_snn_core.training.trainer import TrainConfig
+
+    return TrainConfig(
+        net=net, hidden=hidden, connectivity=args.connectivity, generations=args.generations,
+        popsize=args.popsize, seed=seed, test_every=args.test_every,
+        checkpoint_every=args.checkpoint_every, covariance=args.covariance, bounds=args.bounds,
+        backend=args.backend,
+    )  # fmt: skip
+
+
+def run_train(args: argparse.Namespace) -> int:
+    from blimp_snn_core.training.trainer import Trainer
+
+    cfg = _config(args, args.net, args.hidden, args.seed)
+    trainer = Trainer(cfg, _dataset(args.net, args.data, args.data_seed), args.out)
+    if args.resume:
+        trainer.resume()
+        print(f"resumed at generation {trainer.generation}", file=sys.stderr)
+    finished = trainer.run(progress=not args.quiet)
+    c = trainer.controller()
+    print(
+        f"{'finished' if finished else 'interrupted'} at generation {trainer.generation}: "
+        f"best test loss {c.provenance['test_loss']:.4f} (generation {trainer.best_generation})"
+    )
+    for name, path in trainer.write_outputs().items():
+        print(f"  {name}: {path}")
+    return 0 if finished else 130
+
+
+def add_sweep(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--net", type=_csv(NET_KINDS), default=list(NET_KINDS))
+    p.add_argument("--hidden", type=_csv(HIDDEN_TYPES), default=list(HIDDEN_TYPES))
+    p.add_argument("--seeds", type=int, default=30, help="seeds 0..N-1 per combination")
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--address", default=None, help="Ray cluster address (default: local Ray)")
+    p.add_argument("--num-cpus", type=int, default=None, help="local Ray CPUs (default: all)")
+    _add_training(p)
+
+
+def run_sweep(args: argparse.Namespace) -> int:
+    from blimp_snn_core.training.sweep import run_sweep as sweep
+
+    data_dirs = {}
+    for net in args.net:
+        folder = (args.data if args.data is not None else args.out / "data") / net
+        if not (folder / "meta.json").exists():
+            _dataset(net, None, args.data_seed).save(folder)
+        data_dirs[net] = folder
+    configs = [
+        _config(args, net, hidden, seed)
+        for net in args.net
+        for hidden in args.hidden
+        for seed in range(args.seeds)
+    ]
+    results = sweep(configs, data_dirs, args.out, address=args.address, num_cpus=args.num_cpus)
+    print((args.out / "summary.md").read_text(), end="")
+    unfinished = [r for r in results if not r["finished"]]
+    return 0 if not unfinished else 130

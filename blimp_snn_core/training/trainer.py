@@ -1,0 +1,366 @@
+"""Evolve one SNN with CMA-ES to mimic the target controller (paper section II-C).
+
+Template method, after EvoTorch: :meth:`Trainer.step` does the bookkeeping (pick the
+generation's training set, count, test, log, checkpoint) around one ``searcher.step()``,
+which reads like the paper (sample, evaluate, rank, update mean, step size, covariance).
+
+Paper settings as defaults: population 50; initial mean uniform within bounds; initial
+standard deviation 1/10 of each range (0.1 in normalised genes); one training set drawn at
+random per generation; the test loss every ``test_every`` generations, and the controller
+kept is the one with the lowest test loss (candidates: the distribution mean and the
+generation's best individual).
+
+Reproducibility: every random stream (initial mean, dataset choice, CMA-ES samples) is
+derived from ``seed``; torch runs single-threaded; the numba simulator computes each
+individual independently. A checkpoint (``checkpoint.npz``, no pickle) holds the searcher
+tensors, both generators' states and the best-so-far, so ``resume`` continues
+bit-identically: the final controller file equals an uninterrupted run's.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import signal
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from blimp_snn_core.dataset import Dataset
+from blimp_snn_core.errors import ConfigError
+from blimp_snn_core.loss import loss
+from blimp_snn_core.netfile import ControllerFile
+from blimp_snn_core.population import simulate
+from blimp_snn_core.spec import NetSpec
+from blimp_snn_core.training.cmaes import clip_penalty, get_state, make_searcher, set_state
+
+FULL_COVARIANCE_MAX_DIM = 1000
+"""``covariance="auto"``: full covariance up to this many genes, separable above (cost)."""
+
+LOG_FIELDS = (
+    "generation", "dataset", "train_best", "train_median", "sigma",
+    "test_mean", "test_best_individual", "best_test", "elapsed_s",
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything that determines a training run (``generations`` may grow on resume)."""
+
+    net: str = "pd"
+    hidden: str = "lif"
+    connectivity: str = "pair"
+    neurons: int = 40
+    generations: int = 1000
+    popsize: int = 50
+    seed: int = 0
+    test_every: int = 50
+    checkpoint_every: int = 500
+    covariance: str = "auto"
+    bounds: str = "clip"
+    penalty: float = 1.0
+    backend: str = "numba"
+
+    def __post_init__(self) -> None:
+        src = "training config"
+        checks = {
+            "covariance": self.covariance in ("auto", "full", "separable"),
+            "bounds": self.bounds in ("clip", "resample"),
+            "backend": self.backend in ("numba", "torch"),
+            "generations": self.generations >= 1,
+            "popsize": self.popsize >= 4,
+            "test_every": self.test_every >= 1,
+            "checkpoint_every": self.checkpoint_every >= 1,
+            "penalty": self.penalty >= 0,
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise ConfigError(src, name, f"invalid value {getattr(self, name)!r}")
+
+    def spec(self) -> NetSpec:
+        return NetSpec.for_net(self.net, self.hidden, self.connectivity, self.neurons)
+
+    def separable(self, dim: int) -> bool:
+        if self.covariance == "auto":
+            return dim > FULL_COVARIANCE_MAX_DIM
+        return self.covariance == "separable"
+
+    def identity(self) -> dict[str, Any]:
+        """The fields a resumed run must share with the run it continues."""
+        d = dataclasses.asdict(self)
+        d.pop("generations")
+        return d
+
+
+class Trainer:
+    """One CMA-ES training session writing into ``out`` (checkpoint, log, controller, plot)."""
+
+    def __init__(self, cfg: TrainConfig, data: Dataset, out: str | Path) -> None:
+        if data.kind != cfg.net:
+            raise ConfigError("dataset", "kind", f"is {data.kind!r}, training a {cfg.net!r} net")
+        torch.set_num_threads(1)
+        self.cfg, self.data, self.out = cfg, data, Path(out)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.spec = cfg.spec()
+        dim = self.spec.size
+        s_init, s_pick, s_cma = np.random.SeedSequence(cfg.seed).spawn(3)
+        center = np.random.default_rng(s_init).uniform(0.0, 1.0, dim)
+        self.pick = np.random.default_rng(s_pick)
+        self.separable = cfg.separable(dim)
+        self.searcher = make_searcher(
+            self._fitness, dim,
+            seed=int(s_cma.generate_state(1)[0]), center=center, stdev=0.1,
+            popsize=cfg.popsize, separable=self.separable, resample=cfg.bounds == "resample",
+        )  # fmt: skip
+        self.generation = 0
+        self.best_test = float("inf")
+        self.best_genes = np.clip(center, 0.0, 1.0)
+        self.best_generation = 0
+        self.rows: list[dict[str, Any]] = []
+        self._train = data.train[0]
+        self._stop = False
+        self._t0 = time.perf_counter()
+        self._elapsed0 = 0.0
+
+    # -- evaluation -------------------------------------------------------------------
+    def _fitness(self, genes: np.ndarray) -> np.ndarray:
+        x, pen = clip_penalty(genes, self.cfg.penalty)
+        return self.evaluate(x, self._train.error, self._train.target) + pen
+
+    def evaluate(self, genes: np.ndarray, error: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """Loss (paper eq. 5) of each row of genes run open loop on one error signal."""
+        values = self.spec.from_genes(np.atleast_2d(genes))
+        out = simulate(self.spec, values, error[None, :], backend=self.cfg.backend).output
+        return loss(out[:, 0, :], target)
+
+    def test_loss(self, genes: np.ndarray) -> np.ndarray:
+        """Mean loss over the held-out test sequences."""
+        seqs = self.data.test
+        return np.mean([self.evaluate(genes, s.error, s.target) for s in seqs], axis=0)
+
+    # -- one generation ---------------------------------------------------------------
+    def step(self) -> dict[str, Any]:
+        k = int(self.pick.integers(len(self.data.train)))
+        self._train = self.data.train[k]
+        self.searcher.step()
+        self.generation += 1
+        evals = self.searcher.population.evals[:, 0].numpy()
+        row: dict[str, Any] = {
+            "generation": self.generation,
+            "dataset": k,
+            "train_best": float(evals.min()),
+            "train_median": float(np.median(evals)),
+            "sigma": float(self.searcher.sigma),
+            "test_mean": "",
+            "test_best_individual": "",
+        }
+        if self.generation % self.cfg.test_every == 0 or self.generation == self.cfg.generations:
+            mean = np.clip(self.searcher.m.numpy(), 0.0, 1.0)
+            best_ind = np.clip(self.searcher.population.values[int(evals.argmin())].numpy(), 0, 1)
+            cands = np.stack([mean, best_ind])
+            t = self.test_loss(cands)
+            row["test_mean"], row["test_best_individual"] = float(t[0]), float(t[1])
+            j = int(np.argmin(t))
+            if t[j] < self.best_test:
+                self.best_test, self.best_genes = float(t[j]), cands[j].copy()
+                self.best_generation = self.generation
+        row["best_test"] = self.best_test
+        row["elapsed_s"] = round(self._elapsed0 + time.perf_counter() - self._t0, 3)
+        self.rows.append(row)
+        if self.generation % self.cfg.checkpoint_every == 0:
+            self.checkpoint()
+        return row
+
+    def run(self, progress: bool = True) -> bool:
+        """Train to ``cfg.generations``; return True when finished, False if interrupted.
+
+        Ctrl-C (SIGINT) or SIGTERM stops at the end of the current generation, writes a
+        checkpoint and the best-so-far controller, and returns False.
+        """
+        old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+        bar = Progress(self.cfg.generations, enabled=progress)
+        try:
+            for s in old:
+                signal.signal(s, self._request_stop)
+        except ValueError:  # not the main thread (e.g. a Ray worker): no signal handling
+            old = {}
+        try:
+            while self.generation < self.cfg.generations and not self._stop:
+                bar.update(self.step())
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+            bar.close()
+        self.checkpoint()
+        self.write_outputs()
+        return not self._stop
+
+    def _request_stop(self, signum, frame) -> None:
+        self._stop = True
+
+    # -- files ------------------------------------------------------------------------
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.out / "checkpoint.npz"
+
+    def checkpoint(self) -> Path:
+        """Write the full state atomically; the CSV log is rewritten to match it."""
+        st = get_state(self.searcher)
+        meta = {
+            "config": self.cfg.identity(),
+            "generation": self.generation,
+            "best_test": self.best_test,
+            "best_generation": self.best_generation,
+            "pick_rng": self.pick.bit_generator.state,
+            "elapsed_s": self._elapsed0 + time.perf_counter() - self._t0,
+        }
+        tmp = self.out / "checkpoint.tmp.npz"
+        np.savez(tmp, meta=np.array(json.dumps(meta)), best_genes=self.best_genes, **st)
+        tmp.replace(self.checkpoint_path)
+        self._write_log()
+        return self.checkpoint_path
+
+    def resume(self) -> None:
+        """Continue from ``checkpoint.npz`` in ``out`` (same config except generations)."""
+        path = self.checkpoint_path
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                st = {k: z[k] for k in z.files}
+        except FileNotFoundError:
+            raise ConfigError(str(path), None, "no checkpoint to resume from") from None
+        except (OSError, ValueError) as exc:
+            raise ConfigError(str(path), None, f"unreadable checkpoint: {exc}") from None
+        meta = json.loads(str(st.pop("meta")))
+        if meta["config"] != self.cfg.identity():
+            diff = sorted(k for k in meta["config"] if meta["config"][k] != self.cfg.identity()[k])
+            field = diff[0] if diff else None
+            raise ConfigError(str(path), field, "differs from this run's config")
+        self.best_genes = st.pop("best_genes")
+        set_state(self.searcher, st)
+        self.generation = int(meta["generation"])
+        self.best_test = float(meta["best_test"])
+        self.best_generation = int(meta["best_generation"])
+        self.pick.bit_generator.state = meta["pick_rng"]
+        self._elapsed0, self._t0 = float(meta["elapsed_s"]), time.perf_counter()
+        rows = _read_log(self.out / "log.csv")
+        self.rows = [r for r in rows if r["generation"] <= self.generation]
+
+    def _write_log(self) -> None:
+        tmp = self.out / "log.csv.tmp"
+        with tmp.open("w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=LOG_FIELDS)
+            w.writeheader()
+            w.writerows(self.rows)
+        tmp.replace(self.out / "log.csv")
+
+    def controller(self) -> ControllerFile:
+        """The best controller so far (by test loss) with its provenance."""
+        d = self.data
+        prov = {
+            "dataset": {"kind": d.kind, "seed": d.meta.get("seed"), "count": len(d.train),
+                        "source": d.meta.get("source", "simulation")},
+            "generations": self.generation,
+            "best_generation": self.best_generation,
+            "seed": self.cfg.seed,
+            "test_loss": self.best_test,
+            "loss": "MAE (V) + 1 - pearson, paper eq. (5), mean over the test set",
+            "optimizer": {"algorithm": "CMA-ES (evotorch)", "popsize": self.cfg.popsize,
+                          "covariance": "separable" if self.separable else "full",
+                          "bounds": self.cfg.bounds, "stdev_init": 0.1},
+            "config": dataclasses.asdict(self.cfg),
+        }  # fmt: skip
+        return ControllerFile(d.kind, self.spec, self.spec.from_genes(self.best_genes), d.dt, prov)
+
+    def write_outputs(self) -> dict[str, Path]:
+        name = f"snn_{self.cfg.net}_{self.cfg.hidden}.json"
+        paths = {"controller": self.controller().save(self.out / name)}
+        self._write_log()
+        paths["log"] = self.out / "log.csv"
+        paths["curve"] = plot_curve(self.rows, self.out / "curve.png", title=name)
+        return paths
+
+
+def _read_log(path: Path) -> list[dict[str, Any]]:
+    if not path.exists():
+        return []
+    rows = []
+    with path.open(newline="") as f:
+        for r in csv.DictReader(f):
+            out: dict[str, Any] = {}
+            for k, v in r.items():
+                out[k] = v if v == "" else (int(v) if k in ("generation", "dataset") else float(v))
+            rows.append(out)
+    return rows
+
+
+def plot_curve(rows: list[dict[str, Any]], path: Path, title: str = "") -> Path:
+    """Training curve: per-generation best train loss (and its running median), test loss."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    if rows:
+        g = np.array([r["generation"] for r in rows])
+        tb = np.array([r["train_best"] for r in rows], dtype=float)
+        ax.plot(g, tb, color="0.75", lw=0.5, label="train, best of generation")
+        w = max(1, len(tb) // 100)
+        if w > 1:
+            med = np.array([np.median(tb[max(0, i - w) : i + 1]) for i in range(len(tb))])
+            ax.plot(g, med, color="0.35", lw=1.2, label=f"train, running median ({w})")
+        tested = [r for r in rows if r["test_mean"] != ""]
+        if tested:
+            gt = [r["generation"] for r in tested]
+            ax.plot(gt, [r["test_mean"] for r in tested], "C0.-", ms=3, label="test, mean")
+            ax.plot(gt, [r["best_test"] for r in tested], "C3-", lw=1.5, label="test, best so far")
+    ax.set_xlabel("generation")
+    ax.set_ylabel("loss: MAE (V) + 1 - rho")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+class Progress:
+    """A dependency-free progress line: generation, generations/s, train and test loss."""
+
+    def __init__(self, total: int, enabled: bool = True, stream=sys.stderr) -> None:
+        self.total, self.enabled, self.stream = total, enabled, stream
+        self.tty = enabled and hasattr(stream, "isatty") and stream.isatty()
+        self.t0 = self.last = time.perf_counter()
+        self.n0: int | None = None
+
+    def update(self, row: dict[str, Any]) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        g = row["generation"]
+        if self.n0 is None:
+            self.n0 = g - 1
+        if now - self.last < (0.2 if self.tty else 10.0) and g != self.total:
+            return
+        self.last = now
+        rate = (g - self.n0) / max(now - self.t0, 1e-9)
+        eta = (self.total - g) / rate if rate > 0 else float("inf")
+        test = row["best_test"]
+        line = (
+            f"gen {g}/{self.total} {100 * g / self.total:5.1f}% | {rate:6.1f} gen/s | "
+            f"train {row['train_best']:.4f} | best test {test:.4f} | eta {eta / 60:5.1f} min"
+        )
+        self.stream.write(("\r" + line) if self.tty else (line + "\n"))
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
