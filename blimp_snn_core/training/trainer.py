@@ -8,7 +8,8 @@ Paper settings as defaults: population 50; initial mean uniform within bounds; i
 standard deviation 1/10 of each range (0.1 in normalised genes); one training set drawn at
 random per generation; the test loss every ``test_every`` generations, and the controller
 kept is the one with the lowest test loss (candidates: the distribution mean and the
-generation's best individual).
+generation's best individual). Tests happen on the ``test_every`` grid only, so a run is the
+same whatever its length: extending a finished run with ``resume`` equals a longer run.
 
 Reproducibility: every random stream (initial mean, dataset choice, CMA-ES samples) is
 derived from ``seed``; torch runs single-threaded; the numba simulator computes each
@@ -160,7 +161,7 @@ class Trainer:
             "test_mean": "",
             "test_best_individual": "",
         }
-        if self.generation % self.cfg.test_every == 0 or self.generation == self.cfg.generations:
+        if self.generation % self.cfg.test_every == 0:
             mean = np.clip(self.searcher.m.numpy(), 0.0, 1.0)
             best_ind = np.clip(self.searcher.population.values[int(evals.argmin())].numpy(), 0, 1)
             cands = np.stack([mean, best_ind])

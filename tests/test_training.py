@@ -1,0 +1,167 @@
+"""CMA-ES training: bounds, determinism, checkpoint/resume, interruption, outputs."""
+
+from __future__ import annotations
+
+import dataclasses
+import filecmp
+
+import numpy as np
+import pytest
+import torch
+
+from blimp_snn_core import dataset as D
+from blimp_snn_core.errors import ConfigError
+from blimp_snn_core.netfile import ControllerFile
+from blimp_snn_core.training.cmaes import clip_penalty, get_state, make_searcher, set_state
+from blimp_snn_core.training.trainer import TrainConfig, Trainer
+
+CFG = TrainConfig(net="pd", hidden="lif", generations=24, seed=3, test_every=8,
+                  checkpoint_every=8, popsize=12)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def data():
+    ds = D.build("pd", count=4, seed=5)
+    ds.test[0] = D.Sequence(ds.test[0].error[:1200], ds.test[0].target[:1200], {})
+    return ds
+
+
+def sphere(genes: np.ndarray) -> np.ndarray:
+    return np.sum((genes - 0.9) ** 2, axis=1)
+
+
+def test_clip_penalty_clips_and_charges_distance_outside():
+    x = np.array([[-0.5, 0.5, 1.25], [0.1, 0.2, 0.3]])
+    clipped, pen = clip_penalty(x, 2.0)
+    np.testing.assert_array_equal(clipped, [[0.0, 0.5, 1.0], [0.1, 0.2, 0.3]])
+    np.testing.assert_allclose(pen, [2.0 * (0.25 + 0.0625), 0.0])
+
+
+def test_resampling_keeps_every_sample_inside_bounds():
+    s = make_searcher(sphere, 200, seed=1, center=np.full(200, 0.98), stdev=0.3, popsize=20,
+                      separable=True, resample=True)  # fmt: skip
+    for _ in range(5):
+        s.step()
+        v = s.population.values
+        assert bool(((v >= 0) & (v <= 1)).all())
+
+
+def test_resampling_needs_a_separable_covariance():
+    with pytest.raises(ValueError, match="separable"):
+        make_searcher(sphere, 10, seed=1, center=np.full(10, 0.5), stdev=0.1, popsize=8,
+                      separable=False, resample=True)  # fmt: skip
+
+
+@pytest.mark.parametrize("separable", [False, True])
+def test_searcher_state_round_trip_continues_bit_identically(separable):
+    def make():
+        return make_searcher(sphere, 30, seed=7, center=np.full(30, 0.5), stdev=0.1,
+                             popsize=10, separable=separable, resample=False)  # fmt: skip
+
+    a, b = make(), make()
+    for _ in range(12):
+        a.step()
+    for _ in range(6):
+        b.step()
+    st = get_state(b)
+    c = make()
+    set_state(c, st)
+    for _ in range(6):
+        c.step()
+    assert torch.equal(a.m, c.m) and torch.equal(a.C, c.C) and torch.equal(a.sigma, c.sigma)
+
+
+def test_training_reduces_loss_and_writes_a_loadable_controller(tmp_path, data):
+    cfg = dataclasses.replace(CFG, generations=40, popsize=16)
+    tr = Trainer(cfg, data, tmp_path / "run")
+    assert tr.run(progress=False)
+    tested = [r for r in tr.rows if r["test_mean"] != ""]
+    assert tested[-1]["best_test"] < tested[0]["test_mean"]
+    cf = ControllerFile.load(tmp_path / "run" / "snn_pd_lif.json")
+    assert cf.provenance["generations"] == 40 and cf.provenance["seed"] == 3
+    assert cf.provenance["test_loss"] == pytest.approx(tr.best_test)
+    assert cf.provenance["test_loss"] == pytest.approx(float(tr.test_loss(tr.best_genes)[0]))
+    assert (tmp_path / "run" / "curve.png").stat().st_size > 1000
+    assert (tmp_path / "run" / "log.csv").read_text().count("\n") == 41
+
+
+def test_same_seed_gives_identical_files(tmp_path, data):
+    for name in ("a", "b"):
+        Trainer(CFG, data, tmp_path / name).run(progress=False)
+    assert filecmp.cmp(tmp_path / "a" / "snn_pd_lif.json", tmp_path / "b" / "snn_pd_lif.json",
+                       shallow=False)  # fmt: skip
+
+
+def stop_at(tr: Trainer, generation: int) -> None:
+    """Make ``tr`` receive a stop request (what SIGINT does) after ``generation``."""
+    real_step = tr.step
+
+    def step_then_interrupt():
+        row = real_step()
+        if tr.generation == generation:
+            tr._request_stop(2, None)
+        return row
+
+    tr.step = step_then_interrupt
+
+
+def same_run(a, b) -> bool:
+    """Same controller file and the same log, elapsed times aside."""
+    if not filecmp.cmp(a / "snn_pd_lif.json", b / "snn_pd_lif.json", shallow=False):
+        return False
+    rows = [
+        [",".join(r.split(",")[:-1]) for r in (d / "log.csv").read_text().splitlines()]
+        for d in (a, b)
+    ]
+    return rows[0] == rows[1]
+
+
+@pytest.mark.parametrize("covariance", ["full", "separable"])
+def test_interrupted_then_resumed_equals_uninterrupted(tmp_path, data, covariance):
+    cfg = dataclasses.replace(CFG, covariance=covariance)
+    Trainer(cfg, data, tmp_path / "straight").run(progress=False)
+    first = Trainer(cfg, data, tmp_path / "resumed")
+    stop_at(first, 13)  # between checkpoints and test points
+    assert first.run(progress=False) is False
+    second = Trainer(cfg, data, tmp_path / "resumed")
+    second.resume()
+    assert second.generation == 13
+    assert second.run(progress=False)
+    assert same_run(tmp_path / "straight", tmp_path / "resumed")
+
+
+def test_extending_a_finished_run_equals_a_longer_run(tmp_path, data):
+    Trainer(CFG, data, tmp_path / "straight").run(progress=False)
+    Trainer(dataclasses.replace(CFG, generations=16), data, tmp_path / "ext").run(progress=False)
+    longer = Trainer(CFG, data, tmp_path / "ext")
+    longer.resume()
+    longer.run(progress=False)
+    assert same_run(tmp_path / "straight", tmp_path / "ext")
+
+
+def test_stop_request_leaves_checkpoint_and_best_controller(tmp_path, data):
+    tr = Trainer(CFG, data, tmp_path / "run")
+    stop_at(tr, 10)
+    assert tr.run(progress=False) is False
+    assert tr.generation == 10
+    ControllerFile.load(tmp_path / "run" / "snn_pd_lif.json")
+    again = Trainer(CFG, data, tmp_path / "run")
+    again.resume()
+    assert again.generation == 10
+
+
+def test_resume_with_other_config_is_refused(tmp_path, data):
+    Trainer(dataclasses.replace(CFG, generations=8), data, tmp_path / "run").run(progress=False)
+    other = Trainer(dataclasses.replace(CFG, seed=4), data, tmp_path / "run")
+    with pytest.raises(ConfigError, match="seed"):
+        other.resume()
+
+
+def test_resume_without_checkpoint_names_the_file(tmp_path, data):
+    with pytest.raises(ConfigError, match=r"checkpoint.npz: no checkpoint"):
+        Trainer(CFG, data, tmp_path / "empty").resume()
+
+
+def test_dataset_of_the_wrong_kind_is_refused(tmp_path, data):
+    with pytest.raises(ConfigError, match="kind"):
+        Trainer(dataclasses.replace(CFG, net="i"), data, tmp_path / "x")
