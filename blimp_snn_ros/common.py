@@ -152,6 +152,11 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:
+        # A signal can shut the context down while a callback publishes (RCLError):
+        # that is the clean exit racing a publish, not a fault, unless ROS is still up.
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             close = getattr(node, "close", None)
@@ -160,3 +165,29 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+# Added for the controller / motor / sim / setpoint nodes (names above are unchanged).
+CLOCK_TOPIC = "/clock"
+SIM_ALTITUDE_TOPIC = "sim/altitude"
+"""geometry_msgs/PointStamped, reliable 10: the simulator's true altitude (point.z, m)."""
+SERVO_JOINT, MOTOR_JOINT = "servo", "motor"
+"""actuator_state joints: servo position in rad (0 up, pi down); motor effort in V (>= 0)."""
+
+
+def now_s(node: Node) -> float:
+    """The node clock (ROS time: simulated when use_sim_time is on) in seconds."""
+    return node.get_clock().now().nanoseconds * 1e-9
+
+
+def refuse(reason: str) -> Any:
+    """A failed SetParametersResult with ``reason`` (import-light helper for on-set callbacks)."""
+    from rcl_interfaces.msg import SetParametersResult
+
+    return SetParametersResult(successful=False, reason=reason)
+
+
+def accept() -> Any:
+    from rcl_interfaces.msg import SetParametersResult
+
+    return SetParametersResult(successful=True)

@@ -1,0 +1,418 @@
+"""ROS 2 messages to and from MCAP, in rosbag2's conventions, so ``ros2 bag info`` opens our runs.
+
+What rosbag2 (Jazzy, ``rosbag2_storage_mcap``) writes and so do we:
+
+- header profile ``ros2``; one schema per message type, named ``pkg/msg/Type``, encoding
+  ``ros2msg``, whose data is the type's ``.msg`` file followed by every dependency once,
+  depth first in sorted order, each after an 80-``=`` line and ``MSG: pkg/Type``
+  (:func:`message_definition`, read from the installed interface files, never hand-written);
+- one channel per topic (fully qualified name), message encoding ``cdr`` (the bytes ROS put
+  on the wire), metadata ``offered_qos_profiles`` (the publishers' QoS as rosbag2's YAML,
+  :func:`offered_qos_yaml`) and ``topic_type_hash`` (``RIHS01_...``, :func:`type_hash`);
+- log time = publish time = receive time, integer nanoseconds.
+
+Crash safety: the open chunk is closed and handed to the OS once ``flush_period_s`` (default
+0.5 s) has passed since the last flush, checked on every write and by
+:meth:`BagWriter.maybe_flush` (the recorder calls it every half period), so a SIGKILL loses at
+most 1.5 flush periods (0.75 s) of data; :func:`read_messages` reads such a file (no summary,
+torn last chunk) up to its last complete chunk. ``fsync=True`` also survives a power cut.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import struct
+import sys
+import time
+from collections.abc import Callable, Iterable, Iterator
+from importlib.util import find_spec
+from pathlib import Path
+from typing import IO, Any, NamedTuple
+
+from mcap.exceptions import EndOfFile, McapError
+from mcap.reader import NonSeekingReader
+from mcap.stream_reader import CRCValidationError
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
+from mcap_ros2.decoder import DecoderFactory
+
+from blimp_snn_core.errors import BlimpSnnError
+
+try:  # only present when zstd chunks can be read at all
+    from zstandard import ZstdError
+except ImportError:  # pragma: no cover - zstandard ships with mcap's usual installs
+    ZstdError = McapError
+
+PROFILE = "ros2"
+SCHEMA_ENCODING = "ros2msg"
+MESSAGE_ENCODING = "cdr"
+LIBRARY = f"blimp-snn {LIBRARY_IDENTIFIER}"
+SEPARATOR = "=" * 80
+DEFAULT_CHUNK_SIZE = 256 * 1024
+DEFAULT_FLUSH_PERIOD_S = 0.5
+COMPRESSIONS = {"none": CompressionType.NONE, "lz4": CompressionType.LZ4,
+                "zstd": CompressionType.ZSTD}
+
+_PRIMITIVES = frozenset(
+    "bool byte char float32 float64 int8 uint8 int16 uint16 int32 uint32 int64 uint64 string"
+    .split()
+)
+# rosbag2's own pattern for field types in a .msg (local_message_definition_source.cpp), so
+# our dependency lists match the ones it writes.
+_FIELD_TYPE = re.compile(r"(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+")
+_TYPE_NAME = re.compile(r"^([a-zA-Z]\w*)/(?:(msg|srv|action)/)?([a-zA-Z]\w*)$")
+
+
+class BagError(BlimpSnnError):
+    """An MCAP file cannot be written or read; the message names the file or type and a fix."""
+
+
+class BagMessage(NamedTuple):
+    """One recorded message: the channel's topic, the decoded message, the receive time."""
+
+    topic: str
+    message: Any
+    log_time_ns: int
+
+
+# ---------------------------------------------------------------------------------------------
+# Type information from the installed interface packages
+# ---------------------------------------------------------------------------------------------
+
+
+def type_name(msg_type: type | str) -> str:
+    """``pkg/msg/Type`` for a message class or any spelling of its name (``pkg/Type`` too)."""
+    if not isinstance(msg_type, str):
+        return f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"
+    m = _TYPE_NAME.match(msg_type)
+    if m is None:
+        raise BagError(f"{msg_type!r} is not a ROS message type name; write it as pkg/msg/Type")
+    return f"{m[1]}/{m[2] or 'msg'}/{m[3]}"
+
+
+def _prefixes(package: str) -> list[Path]:
+    """Install prefixes that may hold ``share/<package>``: ament's, the package's own, ours.
+
+    The PyPI wheels install interface files under ``<venv>/share`` without setting
+    ``AMENT_PREFIX_PATH``; an apt install sets it. Both put the Python package at
+    ``<prefix>/lib/pythonX.Y/site-packages/<package>``.
+    """
+    out = [Path(p) for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    spec = find_spec(package)
+    if spec is not None and spec.origin:
+        out.append(Path(spec.origin).resolve().parents[4])
+    out.append(Path(sys.prefix))
+    return out
+
+
+def _interface_file(name: str, suffix: str) -> Path:
+    pkg, ns, typ = type_name(name).split("/")
+    tried = []
+    for prefix in _prefixes(pkg):
+        path = prefix / "share" / pkg / ns / f"{typ}{suffix}"
+        if path.is_file():
+            return path
+        tried.append(str(path))
+    raise BagError(
+        f"{name}: no {suffix} interface file found (looked in {', '.join(tried)}); "
+        "install the message package or set AMENT_PREFIX_PATH"
+    )
+
+
+def _dependencies(text: str, package: str) -> list[str]:
+    deps = set()
+    for m in _FIELD_TYPE.finditer(text):
+        t = m[1]
+        if t not in _PRIMITIVES:
+            deps.add(t if "/" in t else f"{package}/{t}")
+    return sorted(deps)
+
+
+def message_definition(msg_type: type | str) -> str:
+    """The full ``ros2msg`` text rosbag2 stores as a schema: the type, then each dependency."""
+    root = type_name(msg_type)
+    seen: set[str] = set()
+
+    def append(name: str, depth: int) -> str:
+        if depth <= 0:
+            raise BagError(f"{root}: message definitions nest too deep (a cycle?)")
+        text = _interface_file(name, ".msg").read_text(encoding="utf-8")
+        for dep in _dependencies(text, name.split("/")[0]):
+            if dep not in seen:
+                seen.add(dep)
+                text += f"\n{SEPARATOR}\nMSG: {dep}\n" + append(dep, depth - 1)
+        return text
+
+    return append(root, 50)
+
+
+def type_hash(msg_type: type | str) -> str | None:
+    """The type's ``RIHS01_...`` hash from its installed type description, None if absent.
+
+    rosbag2 takes the hash from the publisher's endpoint info; this is the same value (rosidl
+    writes it next to the .msg file), available before any publisher exists.
+    """
+    name = type_name(msg_type)
+    try:
+        desc = json.loads(_interface_file(name, ".json").read_text(encoding="utf-8"))
+    except (BagError, OSError, ValueError):
+        return None
+    for entry in desc.get("type_hashes", []):
+        if entry.get("type_name") == name:
+            return entry.get("hash_string")
+    return None
+
+
+def _policy(value: Any, enum: type) -> str:
+    try:
+        return enum(int(value)).name.lower()
+    except ValueError:
+        return "unknown"
+
+
+def _duration(key: str, ns: int) -> str:
+    return f"\n  {key}:\n    sec: {ns // 1_000_000_000}\n    nsec: {ns % 1_000_000_000}"
+
+
+def offered_qos_yaml(profiles: Iterable[Any]) -> str:
+    """rosbag2's ``offered_qos_profiles`` YAML (metadata v9, policies by name) for rclpy QoS.
+
+    ``profiles`` are :class:`rclpy.qos.QoSProfile`, e.g. from
+    ``node.get_publishers_info_by_topic(topic)[i].qos_profile``. No profiles gives ``[]``.
+    """
+    from rclpy.qos import (
+        QoSDurabilityPolicy,
+        QoSHistoryPolicy,
+        QoSLivelinessPolicy,
+        QoSReliabilityPolicy,
+    )
+
+    items = []
+    for q in profiles:
+        items.append(
+            f"- history: {_policy(q.history, QoSHistoryPolicy)}"
+            f"\n  depth: {q.depth}"
+            f"\n  reliability: {_policy(q.reliability, QoSReliabilityPolicy)}"
+            f"\n  durability: {_policy(q.durability, QoSDurabilityPolicy)}"
+            + _duration("deadline", q.deadline.nanoseconds)
+            + _duration("lifespan", q.lifespan.nanoseconds)
+            + f"\n  liveliness: {_policy(q.liveliness, QoSLivelinessPolicy)}"
+            + _duration("liveliness_lease_duration", q.liveliness_lease_duration.nanoseconds)
+            + f"\n  avoid_ros_namespace_conventions: "
+            f"{str(q.avoid_ros_namespace_conventions).lower()}"
+        )
+    return "\n".join(items) if items else "[]"
+
+
+# ---------------------------------------------------------------------------------------------
+# Writing
+# ---------------------------------------------------------------------------------------------
+
+
+class BagWriter:
+    """Writes serialized ROS 2 messages to one MCAP file, crash-safely (see the module doc).
+
+    >>> with BagWriter("run.mcap") as bag:                      # doctest: +SKIP
+    ...     bag.add_topic("/range", "sensor_msgs/msg/Range", offered_qos=pubs_qos)
+    ...     bag.write("/range", cdr_bytes, log_time_ns)
+
+    :meth:`write_message` serializes a message object and registers its topic on first use.
+    Not thread-safe: call it from one thread (the node's executor).
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        chunk_size: int = DEFAULT_CHUNK_SIZE,
+        flush_period_s: float = DEFAULT_FLUSH_PERIOD_S,
+        compression: str = "none",
+        fsync: bool = False,
+        overwrite: bool = True,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        if compression not in COMPRESSIONS:
+            raise BagError(f"compression {compression!r}: use one of {', '.join(COMPRESSIONS)}")
+        if flush_period_s <= 0:
+            raise BagError(f"flush_period_s {flush_period_s}: must be > 0")
+        self.path = Path(path)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._file: IO[bytes] = open(self.path, "wb" if overwrite else "xb")
+        except FileExistsError:
+            raise BagError(
+                f"{self.path}: exists; choose another path or allow overwrite "
+                "(recorder: -p overwrite:=true)"
+            ) from None
+        except OSError as exc:
+            raise BagError(
+                f"{self.path}: cannot create the MCAP file ({exc.strerror or exc}); "
+                "choose a writable path"
+            ) from None
+        self._writer = Writer(
+            self._file, chunk_size=chunk_size, compression=COMPRESSIONS[compression]
+        )
+        try:
+            self._writer.start(profile=PROFILE, library=LIBRARY)
+            self._file.flush()
+        except OSError as exc:
+            self._file.close()
+            raise BagError(f"{self.path}: cannot write ({exc.strerror or exc})") from None
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self.message_counts: dict[str, int] = {}
+        self.bytes_written = 0
+        """Message payload bytes written (CDR), not counting MCAP framing."""
+        self.flush_period_s = flush_period_s
+        self._fsync = fsync
+        self._clock = clock
+        self.last_flush = clock()
+        self.closed = False
+
+    def __enter__(self) -> BagWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def topics(self) -> list[str]:
+        return list(self._channels)
+
+    def has_topic(self, topic: str) -> bool:
+        return topic in self._channels
+
+    def add_topic(
+        self,
+        topic: str,
+        msg_type: type | str,
+        *,
+        offered_qos: Iterable[Any] | str = (),
+        hash_string: str | None = None,
+    ) -> int:
+        """Register a channel (and its type's schema, once); return the channel id.
+
+        ``offered_qos`` is the publishers' QoS profiles (or the YAML string already made);
+        ``hash_string`` is the publisher's RIHS01 type hash, else the installed one is used.
+        """
+        if topic in self._channels:
+            return self._channels[topic]
+        name = type_name(msg_type)
+        if name not in self._schemas:
+            data = message_definition(name).encode("utf-8")
+            self._schemas[name] = self._writer.register_schema(name, SCHEMA_ENCODING, data)
+        qos = offered_qos if isinstance(offered_qos, str) else offered_qos_yaml(offered_qos)
+        metadata = {"offered_qos_profiles": qos}
+        hash_string = hash_string or type_hash(name)
+        if hash_string:
+            metadata["topic_type_hash"] = hash_string
+        cid = self._writer.register_channel(topic, MESSAGE_ENCODING, self._schemas[name], metadata)
+        self._channels[topic] = cid
+        self.message_counts[topic] = 0
+        return cid
+
+    def write(
+        self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None
+    ) -> None:
+        """Append one CDR-serialized message on a registered topic; flush if one is due."""
+        if self.closed:
+            raise BagError(f"{self.path}: already closed")
+        try:
+            cid = self._channels[topic]
+        except KeyError:
+            raise BagError(f"{topic}: not registered; call add_topic first") from None
+        t = int(log_time_ns)
+        self._writer.add_message(
+            cid, log_time=t, data=data, publish_time=t if publish_time_ns is None
+            else int(publish_time_ns)
+        )
+        self.message_counts[topic] += 1
+        self.bytes_written += len(data)
+        self.maybe_flush()
+
+    def write_message(self, topic: str, msg: Any, log_time_ns: int, **add_topic: Any) -> None:
+        """Serialize a ROS message exactly as rclpy puts it on the wire, then :meth:`write`."""
+        from rclpy.serialization import serialize_message
+
+        if topic not in self._channels:
+            self.add_topic(topic, type(msg), **add_topic)
+        self.write(topic, serialize_message(msg), log_time_ns)
+
+    def maybe_flush(self) -> bool:
+        """Flush when ``flush_period_s`` has passed since the last flush; return whether it did."""
+        if self.closed or self._clock() - self.last_flush < self.flush_period_s:
+            return False
+        self.flush()
+        return True
+
+    def flush(self) -> None:
+        """Close the open chunk and hand everything to the OS (and the disk, with ``fsync``)."""
+        self._writer.flush()
+        if self._fsync:
+            os.fsync(self._file.fileno())
+        self.last_flush = self._clock()
+
+    def close(self) -> None:
+        """Write the summary and footer and close the file; safe to call twice."""
+        if self.closed:
+            return
+        self.closed = True
+        try:
+            self._writer.finish()
+            self._file.flush()
+            if self._fsync:
+                os.fsync(self._file.fileno())
+        finally:
+            self._file.close()
+
+
+# ---------------------------------------------------------------------------------------------
+# Reading
+# ---------------------------------------------------------------------------------------------
+
+_TORN_TAIL = (EndOfFile, CRCValidationError, struct.error, UnicodeDecodeError, ZstdError)
+"""What mcap's stream reader raises on a file cut short: EOF, a short read, a torn chunk."""
+
+
+def read_messages(
+    path: str | os.PathLike[str],
+    topics: Iterable[str] | None = None,
+    *,
+    allow_truncated: bool = True,
+) -> Iterator[BagMessage]:
+    """Yield ``(topic, message, log_time_ns)`` in file (= receive) order.
+
+    Messages are decoded by mcap-ros2-support from the file's own schemas (attribute access
+    like the ROS message: ``m.message.header.stamp.sec``), so no ROS install is needed. The
+    file is read front to back, so a run whose recorder was killed (no summary, a torn last
+    chunk) yields everything up to its last complete chunk; with ``allow_truncated=False``
+    such a file raises :class:`BagError` after its readable messages. A message that cannot
+    be decoded raises mcap-ros2-support's error: that is a bad file, not a short one.
+    """
+    wanted = None if topics is None else list(topics)
+    factory = DecoderFactory()
+    decoders: dict[int, Callable[[bytes], Any]] = {}
+    with open(path, "rb") as f:
+        it = NonSeekingReader(f, validate_crcs=True).iter_messages(wanted, log_time_order=False)
+        while True:
+            try:
+                schema, channel, message = next(it)
+            except StopIteration:
+                return
+            except _TORN_TAIL as exc:
+                if allow_truncated:
+                    return
+                raise BagError(
+                    f"{path}: ends before its footer ({type(exc).__name__}); the recorder "
+                    "was killed or the file is still being written"
+                ) from exc
+            decode = decoders.get(channel.id)
+            if decode is None:
+                decode = factory.decoder_for(channel.message_encoding, schema)
+                if decode is None:
+                    raise BagError(
+                        f"{path}: {channel.topic} is not ROS 2 CDR with a ros2msg schema"
+                    )
+                decoders[channel.id] = decode
+            yield BagMessage(channel.topic, decode(message.data), message.log_time)

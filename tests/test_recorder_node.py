@@ -1,0 +1,237 @@
+"""The recorder node: contract topics with their QoS, a latched setpoint, clean exits, bad paths."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+pytest.importorskip("mcap_ros2")
+
+import yaml  # noqa: E402
+from mcap.reader import make_reader  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import JointState, Range  # noqa: E402
+from std_msgs.msg import Float64, String  # noqa: E402
+
+from blimp_snn_core.errors import ConfigError  # noqa: E402
+from blimp_snn_ros import bag  # noqa: E402
+from blimp_snn_ros.common import COMMAND_QOS, OK, SENSOR_QOS, SETPOINT_QOS  # noqa: E402
+from blimp_snn_ros.recorder import CONTRACT, DEFAULT_PATH, Recorder  # noqa: E402
+
+DOMAIN_ID = 150 + os.getpid() % 80
+RECORDER = Path(sys.executable).with_name("recorder")
+PARAMS = Path(__file__).resolve().parents[1] / "params" / "recorder.yaml"
+
+
+@pytest.fixture
+def context():
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN_ID)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+def spin_until(ex: SingleThreadedExecutor, done, timeout: float = 15.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while not done() and time.monotonic() < deadline:
+        ex.spin_once(timeout_sec=0.02)
+    return done()
+
+
+def test_records_contract_topics_with_their_qos_and_the_latched_setpoint(context, tmp_path):
+    path = tmp_path / "sub" / "run.mcap"
+    talker = rclpy.create_node("talker", context=context)
+    pubs = {
+        "range": talker.create_publisher(Range, "range", SENSOR_QOS),
+        "setpoint": talker.create_publisher(Float64, "altitude_setpoint", SETPOINT_QOS),
+        "command": talker.create_publisher(Float64, "motor_command", COMMAND_QOS),
+        "actuator": talker.create_publisher(JointState, "actuator_state", COMMAND_QOS),
+        "extra": talker.create_publisher(String, "extra", COMMAND_QOS),
+    }
+    pubs["setpoint"].publish(Float64(data=1.25))  # latched: before the recorder exists
+    rec = Recorder(context=context, parameter_overrides=[
+        Parameter("path", value=str(path)),
+        Parameter("topics", value=[*CONTRACT, "extra"]),  # extra: not in the contract
+    ])
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(talker)
+    ex.add_node(rec)
+    try:
+        # "extra" is subscribed by the 1 Hz discovery poll once its publisher is seen.
+        assert spin_until(ex, lambda: all(p.get_subscription_count() for p in pubs.values()))
+        assert spin_until(ex, lambda: rec.bag.message_counts.get("/altitude_setpoint") == 1)
+        for i in range(5):
+            r = Range(range=0.5 + i, variance=0.0036)
+            r.header.frame_id = "lidar_link"
+            pubs["range"].publish(r)
+            pubs["command"].publish(Float64(data=-float(i)))
+            ex.spin_once(timeout_sec=0.01)
+        pubs["actuator"].publish(JointState(name=["servo"], position=[3.0]))
+        pubs["extra"].publish(String(data="hello"))
+        want = {"/range": 5, "/motor_command": 5, "/actuator_state": 1, "/extra": 1,
+                "/altitude_setpoint": 1}
+        assert spin_until(
+            ex, lambda: all(rec.bag.message_counts.get(t) == n for t, n in want.items())
+        ), rec.bag.message_counts
+        status = rec._status()
+        assert status[0] == OK and status[2]["path"] == path and status[2]["messages"] >= 13
+    finally:
+        rec.close()
+        ex.shutdown()
+        rec.destroy_node()
+        talker.destroy_node()
+
+    got = list(bag.read_messages(path, allow_truncated=False))
+    counts = Counter(m.topic for m in got if m.topic != "/diagnostics")
+    assert counts == want
+    by_topic = {t: [m.message for m in got if m.topic == t] for t in want}
+    assert [m.range for m in by_topic["/range"]] == [0.5, 1.5, 2.5, 3.5, 4.5]
+    assert by_topic["/range"][0].header.frame_id == "lidar_link"
+    assert [m.data for m in by_topic["/motor_command"]] == [0.0, -1.0, -2.0, -3.0, -4.0]
+    assert by_topic["/altitude_setpoint"][0].data == 1.25
+    assert list(by_topic["/actuator_state"][0].position) == [3.0]
+    assert by_topic["/extra"][0].data == "hello"
+    times = [m.log_time_ns for m in got]
+    assert times == sorted(times) and abs(times[-1] / 1e9 - time.time()) < 60
+
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    schemas = {s.id: s.name for s in summary.schemas.values()}
+    channels = {c.topic: c for c in summary.channels.values()}
+    assert schemas[channels["/range"].schema_id] == "sensor_msgs/msg/Range"
+    assert schemas[channels["/extra"].schema_id] == "std_msgs/msg/String"
+    # Offered QoS is the publisher's, as rosbag2 records it (Fast DDS reports no history).
+    rng = yaml.safe_load(channels["/range"].metadata["offered_qos_profiles"])
+    sp = yaml.safe_load(channels["/altitude_setpoint"].metadata["offered_qos_profiles"])
+    assert [q["reliability"] for q in rng] == ["best_effort"]
+    assert [(q["reliability"], q["durability"]) for q in sp] == [("reliable", "transient_local")]
+    # The publisher's announced type hash is the one rosidl installed next to the .msg.
+    assert channels["/range"].metadata["topic_type_hash"] == bag.type_hash(Range)
+
+
+def test_discover_records_new_topics_stamped_with_sim_time(context, tmp_path):
+    """With use_sim_time the log time is the /clock time the message arrived at."""
+    path = tmp_path / "sim.mcap"
+    talker = rclpy.create_node("talker", context=context)
+    clock_pub = talker.create_publisher(Clock, "/clock", 10)
+    other = talker.create_publisher(String, "not_in_the_contract", COMMAND_QOS)
+    rec = Recorder(context=context, parameter_overrides=[
+        Parameter("path", value=str(path)),
+        Parameter("topics", value=["motor_command"]),
+        Parameter("discover", value=True),
+        Parameter("use_sim_time", value=True),
+    ])
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(talker)
+    ex.add_node(rec)
+    sim_now = Clock()
+    sim_now.clock.sec = 1234
+
+    def clock_reached() -> bool:
+        clock_pub.publish(sim_now)
+        return rec.get_clock().now().nanoseconds == 1234 * 10**9
+
+    try:
+        assert spin_until(ex, clock_reached)
+        assert spin_until(ex, lambda: other.get_subscription_count() > 0)
+        other.publish(String(data="found"))
+        assert spin_until(ex, lambda: rec.bag.message_counts.get("/not_in_the_contract") == 1)
+    finally:
+        rec.close()
+        ex.shutdown()
+        rec.destroy_node()
+        talker.destroy_node()
+    found = [m for m in bag.read_messages(path) if m.topic == "/not_in_the_contract"]
+    assert [(m.message.data, m.log_time_ns) for m in found] == [("found", 1234 * 10**9)]
+
+
+def test_bad_parameters_are_refused_naming_the_parameter(context, tmp_path):
+    with pytest.raises(ConfigError, match="flush_period_s"):
+        Recorder(context=context, parameter_overrides=[
+            Parameter("path", value=str(tmp_path / "a.mcap")),
+            Parameter("flush_period_s", value=100.0),
+        ])
+    with pytest.raises(ConfigError, match="compression"):
+        Recorder(context=context, parameter_overrides=[
+            Parameter("path", value=str(tmp_path / "b.mcap")),
+            Parameter("compression", value="bzip9"),
+        ])
+    with pytest.raises(ConfigError, match="topics: 'bad name!'"):
+        Recorder(context=context, parameter_overrides=[
+            Parameter("path", value=str(tmp_path / "c.mcap")),
+            Parameter("topics", value=["range", "bad name!"]),
+        ])
+    assert list(tmp_path.iterdir()) == []  # refused before any file is made
+
+
+def test_shipped_params_file_matches_the_defaults(context, tmp_path):
+    shipped = yaml.safe_load(PARAMS.read_text())["recorder"]["ros__parameters"]
+    rec = Recorder(context=context, parameter_overrides=[
+        Parameter("path", value=str(tmp_path / "d.mcap")),
+    ])
+    try:
+        assert shipped.pop("path") == DEFAULT_PATH
+        assert {k: rec.get_parameter(k).value for k in shipped} == shipped
+    finally:
+        rec.close()
+        rec.destroy_node()
+
+
+def _env() -> dict[str, str]:
+    env = os.environ.copy()  # the wheels' bootstrap needs LD_LIBRARY_PATH and friends
+    env["ROS_DOMAIN_ID"] = str(DOMAIN_ID)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    return env
+
+
+def test_sigterm_exits_0_and_leaves_a_finalised_file(tmp_path):
+    path = tmp_path / "x.mcap"
+    proc = subprocess.Popen(
+        [str(RECORDER), "--ros-args", "--params-file", str(PARAMS), "-p", f"path:={path}",
+         "-p", "flush_period_s:=0.1"],
+        stderr=subprocess.PIPE, text=True, env=_env(),
+    )
+    try:
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline:
+            line = proc.stderr.readline()
+            if not line or "recording to" in line:
+                break
+        assert "recording to" in line, "recorder did not start"
+        # Its own /diagnostics (1 Hz) is a contract topic: wait until one is on disk.
+        while time.monotonic() < deadline and not list(bag.read_messages(path)):
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err
+    assert "wrote" in err
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+    assert summary is not None and summary.statistics.message_count >= 1
+    assert [c.topic for c in summary.channels.values()] == ["/diagnostics"]
+    assert {m.topic for m in bag.read_messages(path, allow_truncated=False)} == {"/diagnostics"}
+
+
+def test_unwritable_path_exits_2_naming_the_path():
+    proc = subprocess.run(
+        [str(RECORDER), "--ros-args", "-p", "path:=/proc/x/y.mcap"],
+        capture_output=True, text=True, env=_env(), timeout=60,
+    )
+    assert proc.returncode == 2
+    assert re.search(r"error: /proc/x/y\.mcap: cannot create", proc.stderr), proc.stderr
