@@ -1,0 +1,212 @@
+"""Build docs/training.md from the shipped training runs: tables, plots, closed-loop validation.
+
+    bash docs/train_shipped.sh                          # the training runs (runs/ship/...)
+    .venv/bin/python docs/make_training_report.py --ship  # copy nets to params/, write report
+
+Reads runs/ship/<net>_<hidden>/ (log.csv and the controller file) and runs/data/<net>/,
+writes docs/training_results.md (included by docs/training.md) and docs/img/*.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import shutil
+from itertools import product
+from pathlib import Path
+
+import numpy as np
+
+from blimp_snn_core import evaluation as ev
+from blimp_snn_core.controllers import build_controller
+from blimp_snn_core.dataset import Dataset
+from blimp_snn_core.loss import loss, mae, pearson
+from blimp_snn_core.netfile import ControllerFile
+from blimp_snn_core.pid import REFERENCE_GAINS
+from blimp_snn_core.plants import load_blimp_params
+from blimp_snn_core.spec import HIDDEN_TYPES
+from blimp_snn_core.training.sweep import HIDDEN_NAMES, PAPER_TABLE_II
+
+ROOT = Path(__file__).resolve().parent.parent
+RUNS, DATA = ROOT / "runs" / "ship", ROOT / "runs" / "data"
+IMG = ROOT / "docs" / "img"
+EQUAL_BUDGET = 10000
+
+
+def log_rows(net: str, hidden: str) -> list[dict]:
+    with (RUNS / f"{net}_{hidden}" / "log.csv").open() as f:
+        return [r for r in csv.DictReader(f) if r["test_mean"] != ""]
+
+
+def best_at(rows: list[dict], generation: int) -> float:
+    vals = [float(r["best_test"]) for r in rows if int(r["generation"]) <= generation]
+    return vals[-1] if vals else math.nan
+
+
+def net_file(net: str, hidden: str) -> Path:
+    return RUNS / f"{net}_{hidden}" / f"snn_{net}_{hidden}.json"
+
+
+def outputs(cf: ControllerFile, error: np.ndarray) -> np.ndarray:
+    net = cf.build()
+    return np.array([net.step(e) for e in error.tolist()])
+
+
+def loss_table(net: str, data: Dataset) -> tuple[str, dict[str, np.ndarray]]:
+    lines = [
+        f"| hidden | genes | test loss at {EQUAL_BUDGET:,} gen. | final (generations) | "
+        "MAE (V) | Pearson | paper |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    outs = {}
+    test = data.test[0]
+    for h in HIDDEN_TYPES:
+        if not net_file(net, h).exists():
+            continue
+        cf = ControllerFile.load(net_file(net, h))
+        rows = log_rows(net, h)
+        u = outputs(cf, test.error)
+        outs[h] = u
+        final_gen = int(rows[-1]["generation"])
+        paper = PAPER_TABLE_II[h] if net == "pd" else "-"
+        lines.append(
+            f"| {HIDDEN_NAMES[h]} | {cf.spec.size:,} | {best_at(rows, EQUAL_BUDGET):.3f} | "
+            f"{float(loss(u, test.target)):.3f} ({final_gen:,}) | "
+            f"{float(mae(u, test.target)):.3f} | {float(pearson(u, test.target)):.3f} | {paper} |"
+        )
+    return "\n".join(lines), outs
+
+
+def moving_average(x: np.ndarray, w: int = 5) -> np.ndarray:
+    return np.convolve(x, np.ones(w) / w, mode="same")
+
+
+def plot_pd_step(data: Dataset, outs: dict[str, np.ndarray], path: Path) -> Path:
+    """Paper Fig. 6 style: one step of the test set, target, P-only and each SNN."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    e = data.test[0].error
+    k = int(np.argmax(np.abs(np.diff(e)))) + 1  # the largest setpoint step
+    sl = slice(max(0, k - 20), min(e.size, k + 200))
+    t = (np.arange(e.size)[sl] - k) * data.dt
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    ax.plot(t, data.test[0].target[sl], "r-", lw=2, label="target (PD)")
+    ax.plot(t, np.clip(REFERENCE_GAINS.kp * e[sl], -3.3, 3.3), "r--", lw=1.2, label="P only")
+    for i, (h, u) in enumerate(outs.items()):
+        ax.plot(t, moving_average(u)[sl], f"C{i}", lw=1.2, label=f"{HIDDEN_NAMES[h]} (moving avg.)")
+    ax.set_xlabel("time from the step (s)")
+    ax.set_ylabel("command (V)")
+    ax.set_title("PD nets on the test set: one step")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_i(data: Dataset, outs: dict[str, np.ndarray], path: Path) -> Path:
+    """Paper Fig. 7 style: integral nets against the integral target over the test set."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.arange(data.test[0].error.size) * data.dt
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    ax.plot(t, data.test[0].target, "r-", lw=2, label="target (integral term)")
+    for i, (h, u) in enumerate(outs.items()):
+        ax.plot(t, moving_average(u, 9), f"C{i}", lw=1.0, label=f"{HIDDEN_NAMES[h]} (moving avg.)")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("command (V)")
+    ax.set_title("Integral nets on the test set (bias redrawn at every step)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def pair_table(seeds: tuple[int, ...]) -> tuple[str, tuple[str, str]]:
+    """Every PD net x integral net as snn_full on the default negatively buoyant blimp."""
+    params = load_blimp_params(buoyancy="negative")
+    pid_rows = [ev.summary_row(ev.fly(build_controller("pid"), params, s)) for s in seeds]
+    pid_over = np.nanmean([max(r["up_overshoot_m"], r["down_overshoot_m"]) for r in pid_rows])
+    lines = [
+        "| PD net | integral net | steady-state error (cm) | max overshoot (cm) | "
+        "within goals |",
+        "|---|---|---:|---:|---|",
+    ]
+    best, best_key = None, None
+    for hp, hi in product(HIDDEN_TYPES, HIDDEN_TYPES):
+        if not (net_file("pd", hp).exists() and net_file("i", hi).exists()):
+            continue
+        rows = [
+            ev.summary_row(ev.fly(build_controller(
+                "snn_full", pd_file=net_file("pd", hp), i_file=net_file("i", hi)), params, s))
+            for s in seeds
+        ]  # fmt: skip
+        ss = float(np.nanmean([r["steps_ss_error_m"] for r in rows]))
+        over = float(np.nanmean([max(r["up_overshoot_m"], r["down_overshoot_m"]) for r in rows]))
+        ok = ss <= 0.03 and over <= 1.5 * pid_over
+        lines.append(
+            f"| {HIDDEN_NAMES[hp]} | {HIDDEN_NAMES[hi]} | {100 * ss:.1f} | {100 * over:.1f} | "
+            f"{'yes' if ok else 'no'} |"
+        )
+        score = ss + max(0.0, over - 1.5 * pid_over)
+        if best is None or score < best:
+            best, best_key = score, (hp, hi)
+    lines.append(f"\nPID on the same runs: max overshoot {100 * pid_over:.1f} cm.")
+    return "\n".join(lines), best_key
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--ship", action="store_true", help="copy the trained nets into params/")
+    ap.add_argument("--seeds", type=int, default=3)
+    args = ap.parse_args(argv)
+    IMG.mkdir(parents=True, exist_ok=True)
+    seeds = tuple(range(args.seeds))
+    parts = []
+    pd_data, i_data = Dataset.load(DATA / "pd"), Dataset.load(DATA / "i")
+    pd_table, pd_outs = loss_table("pd", pd_data)
+    i_table, i_outs = loss_table("i", i_data)
+    plot_pd_step(pd_data, pd_outs, IMG / "pd_step.png")
+    plot_i(i_data, i_outs, IMG / "i_test.png")
+    parts += ["## PD nets (Table II)", "", pd_table, "", "![PD step](img/pd_step.png)", ""]
+    parts += ["## Integral nets", "", i_table, "", "![integral nets](img/i_test.png)", ""]
+    pairs, best = pair_table(seeds)
+    parts += ["## Choosing the pair for snn_full", "", pairs, "",
+              f"Best pair by these runs: PD {HIDDEN_NAMES[best[0]]}, "
+              f"integral {HIDDEN_NAMES[best[1]]}.", ""]  # fmt: skip
+    if args.ship:
+        for net, h in product(("pd", "i"), HIDDEN_TYPES):
+            if net_file(net, h).exists():
+                shutil.copyfile(net_file(net, h), ROOT / "params" / f"snn_{net}_{h}.json")
+    pd_file, i_file = ROOT / "params" / "snn_pd_lif.json", ROOT / "params" / "snn_i_iwta.json"
+    modes = ["pid", "pd", "pd_snn_i", "snn_full"]
+
+    def factory(m):
+        return lambda: build_controller(m, pd_file=pd_file, i_file=i_file)
+
+    rows = ev.validate({m: factory(m) for m in modes}, seeds=seeds)
+    parts += ["## Closed-loop validation (shipped nets)", "",
+              "Negatively buoyant blimp, 0.5 -> 1.0 -> 1.5 -> 1.0 -> 0.5 m held 70 s, "
+              f"mean over seeds {list(seeds)}; figures from the true altitude.", "",
+              ev.default_table(rows), "", "### On variations of the blimp", "",
+              ev.spread_table(rows), "", "![closed loop](img/closed_loop.png)", ""]  # fmt: skip
+    base = load_blimp_params(buoyancy="negative")
+    ev.plot_runs({m: ev.fly(factory(m)(), base, 0) for m in modes}, IMG / "closed_loop.png",
+                 "shipped controllers, negatively buoyant blimp, seed 0")  # fmt: skip
+    (ROOT / "docs" / "training_results.md").write_text("\n".join(parts) + "\n")
+    print("\n".join(parts))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
