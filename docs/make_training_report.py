@@ -4,7 +4,7 @@
     .venv/bin/python docs/make_training_report.py --ship  # copy nets to params/, write report
 
 Reads runs/ship/<net>_<hidden>/ (log.csv and the controller file) and runs/data/<net>/,
-writes docs/training_results.md (included by docs/training.md) and docs/img/*.png.
+rewrites the results section of docs/training.md (between its markers) and docs/img/*.png.
 """
 
 from __future__ import annotations
@@ -76,6 +76,44 @@ def loss_table(net: str, data: Dataset) -> tuple[str, dict[str, np.ndarray]]:
             f"{float(mae(u, test.target)):.3f} | {float(pearson(u, test.target)):.3f} | {paper} |"
         )
     return "\n".join(lines), outs
+
+
+def budget_table() -> str:
+    lines = ["| net | hidden | genes | generations | wall time (min) | generations/s |",
+             "|---|---|---:|---:|---:|---:|"]  # fmt: skip
+    for net, h in product(("pd", "i"), HIDDEN_TYPES):
+        path = RUNS / f"{net}_{h}" / "log.csv"
+        if not path.exists():
+            continue
+        with path.open() as f:
+            last = list(csv.DictReader(f))[-1]
+        g, sec = int(last["generation"]), float(last["elapsed_s"])
+        size = ControllerFile.load(net_file(net, h)).spec.size
+        lines.append(f"| {net.upper()} | {HIDDEN_NAMES[h]} | {size:,} | {g:,} | "
+                     f"{sec / 60:.1f} | {g / sec:.1f} |")  # fmt: skip
+    lines.append("\nOne seed (0) per net. Wall times include the other jobs that shared the "
+                 "machine (tests, other training runs), so generations/s are lower bounds.")
+    return "\n".join(lines)
+
+
+def choice_table() -> str:
+    """Test loss after 3,000 generations per (covariance, bounds), seeds 0-2."""
+    lines = ["| covariance | bounds | test loss, seeds 0/1/2 | median | s/1000 generations |",
+             "|---|---|---|---:|---:|"]  # fmt: skip
+    for cov, bnd in (("full", "clip"), ("separable", "clip"), ("separable", "resample")):
+        losses, rates = [], []
+        for seed in range(3):
+            path = ROOT / "runs" / "choices" / f"{cov}_{bnd}_s{seed}" / "log.csv"
+            if not path.exists():
+                continue
+            with path.open() as f:
+                rows = list(csv.DictReader(f))
+            losses.append(float(rows[-1]["best_test"]))
+            rates.append(1000 * float(rows[-1]["elapsed_s"]) / int(rows[-1]["generation"]))
+        if losses:
+            lines.append(f"| {cov} | {bnd} | {' / '.join(f'{x:.3f}' for x in losses)} | "
+                         f"{np.median(losses):.3f} | {np.median(rates):.0f} |")  # fmt: skip
+    return "\n".join(lines)
 
 
 def moving_average(x: np.ndarray, w: int = 5) -> np.ndarray:
@@ -172,7 +210,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     IMG.mkdir(parents=True, exist_ok=True)
     seeds = tuple(range(args.seeds))
-    parts = []
+    parts = ["## Training budget (this machine, 2 cores)", "", budget_table(), ""]
+    if (ROOT / "runs" / "choices").exists():
+        parts += ["## Covariance and bound handling (PD-LIF)", "", choice_table(), ""]
     pd_data, i_data = Dataset.load(DATA / "pd"), Dataset.load(DATA / "i")
     pd_table, pd_outs = loss_table("pd", pd_data)
     i_table, i_outs = loss_table("i", i_data)
@@ -203,8 +243,13 @@ def main(argv=None) -> int:
     base = load_blimp_params(buoyancy="negative")
     ev.plot_runs({m: ev.fly(factory(m)(), base, 0) for m in modes}, IMG / "closed_loop.png",
                  "shipped controllers, negatively buoyant blimp, seed 0")  # fmt: skip
-    (ROOT / "docs" / "training_results.md").write_text("\n".join(parts) + "\n")
-    print("\n".join(parts))
+    doc = ROOT / "docs" / "training.md"
+    text = doc.read_text()
+    head, rest = text.split("<!-- results:start -->", 1)
+    tail = rest.split("<!-- results:end -->", 1)[1]
+    body = "\n".join(parts)
+    doc.write_text(f"{head}<!-- results:start -->\n{body}\n<!-- results:end -->{tail}")
+    print(body)
     return 0
 
 
