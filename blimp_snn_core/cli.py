@@ -11,6 +11,7 @@ import argparse
 import sys
 from collections.abc import Callable, Sequence
 
+from blimp_snn_core import evaluation as _eval
 from blimp_snn_core.errors import BlimpSnnError, ConfigError
 from blimp_snn_core.training import commands as _training
 
@@ -85,10 +86,29 @@ SUBCOMMANDS: dict[
     str,
     tuple[str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]],
 ] = {
-    "sim": ("fly the reference controller on the simulated blimp", _add_sim, _run_sim),
+    "sim": (  # the ROS 2 closed loop (blimp_snn_ros.loop); --core keeps the in-process loop
+        "fly the simulated blimp over ROS 2 (--core: the core closed loop alone)",
+        lambda p: __import__("blimp_snn_ros.sim_cli").sim_cli.add_arguments(p, _add_sim),
+        lambda a: __import__("blimp_snn_ros.sim_cli").sim_cli.run(a, _run_sim),
+    ),
     "dataset": ("build a PD or I training dataset", _training.add_dataset, _training.run_dataset),
     "train": ("evolve one SNN with CMA-ES", _training.add_train, _training.run_train),
     "sweep": ("many training sessions on Ray", _training.add_sweep, _training.run_sweep),
+    "validate": (
+        "fly controllers on the blimp and its variations",
+        _eval.add_validate,
+        _eval.run_validate,
+    ),
+    "analyze": (  # MCAP runs -> figures, plots, open-loop re-evaluation (blimp_snn_ros.analyze)
+        "step-response figures and plots of recorded MCAP runs (--evaluate: re-run a controller)",
+        lambda p: __import__("blimp_snn_ros.analyze").analyze.add_arguments(p),
+        lambda a: __import__("blimp_snn_ros.analyze").analyze.run(a),
+    ),
+    "replay": (  # republish an MCAP run over ROS 2 with /clock (blimp_snn_ros.replay)
+        "republish a recorded MCAP run over ROS 2 with its timing and /clock",
+        lambda p: __import__("blimp_snn_ros.replay").replay.add_arguments(p),
+        lambda a: __import__("blimp_snn_ros.replay").replay.run(a),
+    ),
 }
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Protocol, runtime_checkable
 
-from blimp_snn_core.plants.actuator import Actuator
+from blimp_snn_core.plants.actuator import Actuator, Rotor, ServoSequencer
 from blimp_snn_core.plants.blimp import Blimp
 from blimp_snn_core.plants.double_integrator import BIAS_RANGE_V, DoubleIntegrator
 from blimp_snn_core.plants.lidar import Lidar
@@ -59,6 +59,8 @@ __all__ = [
     "Lidar",
     "LidarParams",
     "Plant",
+    "Rotor",
+    "ServoSequencer",
     "default_blimp_params",
     "load_blimp_params",
 ]

@@ -27,6 +27,7 @@ Euler on ``substep_s`` (10 ms by default, far below the model's time constants: 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -101,16 +102,32 @@ class Blimp:
 
     def step(self, u: float) -> float:
         """Hold command ``u`` (V) for one control period; return the new lidar reading (m)."""
+        act_step, u = self.actuator.step, float(u)
+        self._integrate(lambda hs: act_step(u, hs))
+        self.measured = self.lidar.measure(self.h)
+        return self.measured
+
+    def step_applied(self, motor_v: float, servo_angle_deg: float) -> None:
+        """Advance one period ``dt`` with the motor voltage and servo angle held; no reading.
+
+        For a simulator fed by a separate motor driver (the ROS ``sim`` node): the driver
+        has already done the sequencing (deadzone, saturation, servo wait), so only the
+        rotor physics runs here; the caller samples the lidar at its own rate with
+        ``lidar.measure(true_altitude)``.
+        """
+        rotor_step, v, a = self.actuator.rotor.step, float(motor_v), float(servo_angle_deg)
+        self._integrate(lambda hs: rotor_step(v, a, hs))
+
+    def _integrate(self, thrust: Callable[[float], float]) -> None:
+        """Semi-implicit Euler over one period; ``thrust(substep)`` gives each substep's N."""
         d = self.params.dynamics
-        act_step = self.actuator.step
         inv_m = 1.0 / d.effective_mass_kg
         c1, c2 = d.drag_linear_n_per_mps, d.drag_quadratic_n_per_mps2
         f_const = self.net_buoyancy_n + self.disturbance_n + self.air_force_n
         hs, floor, ceiling = self._h_sub, self._floor, self._ceiling
         h, v = self.h, self.v
-        u = float(u)
         for _ in range(self._n_sub):
-            force = act_step(u, hs) + f_const - c1 * v - c2 * v * abs(v)
+            force = thrust(hs) + f_const - c1 * v - c2 * v * abs(v)
             v += force * inv_m * hs
             h += v * hs
             if h <= floor:
@@ -121,8 +138,6 @@ class Blimp:
                 v = min(v, 0.0)
         self.h, self.v = h, v
         self.air_force_n = self._air_a * self.air_force_n + self._air_gain * self._draw()
-        self.measured = self.lidar.measure(h)
-        return self.measured
 
     @property
     def true_altitude(self) -> float:

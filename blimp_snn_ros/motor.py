@@ -1,0 +1,250 @@
+"""The ``motor`` node: motor command (V) -> servo and motor outputs, with a watchdog.
+
+The command sequencing the real firmware does lives in the core
+:class:`~blimp_snn_core.plants.actuator.ServoSequencer` (saturation, deadzone, servo
+turn before thrust on a reversal, turn estimate since a hobby servo reports nothing); this
+node advances it on the node clock, on every command (no added latency) and on a timer at
+``output_rate_hz``, and hands the result to a backend:
+
+* ``sim``: publishes ``actuator_state`` (sensor_msgs/JointState): joint ``servo`` with the
+  estimated angle in ``position`` (rad, 0 up, pi down) and joint ``motor`` with the applied
+  voltage in ``effort`` (V, >= 0). The ``sim`` node runs only the rotor physics on it, so
+  the reversal wait is applied once, here.
+* ``pwm``: Linux kernel PWM and a GPIO line through sysfs (:mod:`blimp_snn_ros.pwm`).
+
+Safety: no command for ``watchdog_timeout_s`` (node clock) acts as a 0 V command until the
+next one arrives; a non-finite command is taken as 0 V and counted; a failed output write
+zeroes the motors (and reports ERROR); close() (shutdown, SIGINT/SIGTERM, or an exception
+escaping the executor: common.run calls it in its ``finally``) zeroes and disables them.
+"""
+
+from __future__ import annotations
+
+import math
+
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.exceptions import ParameterException
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from blimp_snn_core.errors import ConfigError
+from blimp_snn_core.plants.actuator import ServoSequencer
+from blimp_snn_ros.common import (
+    ACTUATOR_TOPIC,
+    COMMAND_QOS,
+    COMMAND_TOPIC,
+    ERROR,
+    MOTOR_JOINT,
+    OK,
+    SERVO_JOINT,
+    WARN,
+    Diagnostics,
+    declare,
+    now_s,
+    run,
+)
+
+BACKENDS = ("sim", "pwm")
+
+
+class SimBackend:
+    """Publishes the applied actuator state for the ``sim`` node."""
+
+    def __init__(self, node: Node) -> None:
+        self.node = node
+        self.pub = node.create_publisher(JointState, ACTUATOR_TOPIC, COMMAND_QOS)
+
+    def write(self, target_deg: float, angle_deg: float, motor_v: float) -> None:
+        msg = JointState(
+            name=[SERVO_JOINT, MOTOR_JOINT],
+            position=[math.radians(angle_deg), 0.0],
+            effort=[0.0, float(motor_v)],
+        )
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        try:
+            self.pub.publish(msg)
+        except RCLError:  # only at shutdown: the signal handler invalidated the context first
+            pass
+
+    def zero(self) -> None:
+        """Nothing to hold: the next write carries 0 V."""
+
+    def close(self) -> None:
+        """The last write (0 V) stands."""
+
+
+class MotorNode(Node):
+    """Watchdog + sequencer + backend; see the module docstring."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("motor", **kwargs)
+        try:
+            self._declare()
+        except ParameterException as exc:
+            raise ConfigError("motor parameters", None, str(exc)) from exc
+        if self.backend_name not in BACKENDS:
+            raise ConfigError("backend", None, f"{self.backend_name!r} is not one of sim, pwm")
+        self.seq = ServoSequencer(self.deadzone_v, self.u_max_v, self.servo_reversal_time_s)
+        self.backend = SimBackend(self) if self.backend_name == "sim" else self._pwm()
+        self.command_v = 0.0
+        self.last_command_s: float | None = None
+        self.last_step_s = now_s(self)
+        self.watchdog_tripped = False
+        self.output_error = ""
+        self.counts = dict(commands=0, bad_commands=0, watchdog_trips=0, output_errors=0)
+        self.create_subscription(Float64, COMMAND_TOPIC, self.on_command, COMMAND_QOS)
+        self.timer = self.create_timer(1.0 / self.output_rate_hz, self.on_timer)
+        self.diagnostics = Diagnostics(self, self.status, hardware_id=f"motor {self.backend_name}")
+        self._output()
+
+    def _declare(self) -> None:
+        def ro(name, default, text, **kw):
+            return declare(self, name, default, text, read_only=True, **kw)
+
+        self.backend_name: str = ro("backend", "sim", "Output backend.", choices=BACKENDS)
+        self.watchdog_timeout_s: float = declare(
+            self, "watchdog_timeout_s", 0.5, "No command this long zeroes thrust, s.",
+            low=0.05, high=10.0,
+        )  # fmt: skip
+        self.output_rate_hz: float = ro(
+            "output_rate_hz", 50.0, "Output update rate, Hz.", low=1.0, high=1000.0
+        )
+        self.deadzone_v: float = ro("deadzone_v", 0.1, "|u| below gives no thrust, V.",
+                                    low=0.0, high=3.3)  # fmt: skip
+        self.u_max_v: float = ro("u_max_v", 3.3, "Command saturation = full duty, V.",
+                                 low=0.1, high=24.0)  # fmt: skip
+        self.servo_reversal_time_s: float = ro(
+            "servo_reversal_time_s", 0.5, "Servo 180-degree turn; thrust waits for it, s.",
+            low=0.0, high=10.0,
+        )  # fmt: skip
+        self.sysfs_root: str = ro("sysfs_root", "/sys", "sysfs mount (pwm backend).")
+        self.motor_pwm_chip: int = ro("motor_pwm_chip", 0, "pwmchip of the motors.",
+                                      low=0, high=63)  # fmt: skip
+        self.motor_channels: list[int] = list(
+            ro("motor_channels", [0, 1], "PWM channels of motor A and motor B.")
+        )
+        self.motor_pwm_frequency_hz: float = ro(
+            "motor_pwm_frequency_hz", 20000.0, "Motor PWM frequency, Hz.", low=10.0, high=1e5
+        )
+        self.servo_pwm_chip: int = ro("servo_pwm_chip", 1, "pwmchip of the servo.",
+                                      low=0, high=63)  # fmt: skip
+        self.servo_channel: int = ro("servo_channel", 0, "PWM channel of the servo.",
+                                     low=0, high=63)  # fmt: skip
+        self.servo_up_us: float = ro("servo_up_us", 1000.0, "Servo pulse for up thrust, us.",
+                                     low=400.0, high=2600.0)  # fmt: skip
+        self.servo_down_us: float = ro("servo_down_us", 2000.0, "Servo pulse for down, us.",
+                                       low=400.0, high=2600.0)  # fmt: skip
+        self.direction_gpio: int = ro("direction_gpio", -1, "GPIO line high for down thrust "
+                                      "(global sysfs number); -1: none.",
+                                      low=-1, high=4095)  # fmt: skip
+
+    def _pwm(self):
+        from blimp_snn_ros.pwm import PwmBackend
+
+        if len(self.motor_channels) != 2:
+            got = self.motor_channels
+            raise ConfigError("motor_channels", None, f"needs two channels, got {got}")
+        return PwmBackend(
+            self.sysfs_root,
+            motor_chip=self.motor_pwm_chip,
+            motor_channels=(self.motor_channels[0], self.motor_channels[1]),
+            motor_frequency_hz=self.motor_pwm_frequency_hz,
+            servo_chip=self.servo_pwm_chip,
+            servo_channel=self.servo_channel,
+            servo_up_us=self.servo_up_us,
+            servo_down_us=self.servo_down_us,
+            direction_gpio=self.direction_gpio,
+            u_max_v=self.u_max_v,
+        )
+
+    def on_command(self, msg: Float64) -> None:
+        now = now_s(self)
+        self._advance(now)
+        u = float(msg.data)
+        self.counts["commands"] += 1
+        if not math.isfinite(u):
+            self.counts["bad_commands"] += 1
+            self.get_logger().warning(f"command {u} V is not a number; 0 V applied")
+            u = 0.0
+        self.command_v, self.last_command_s = u, now
+        if self.watchdog_tripped:
+            self.watchdog_tripped = False
+            self.get_logger().info("commands resumed")
+        self.seq.step(self._effective(now), 0.0)  # the new command applies at once
+        self._output()
+
+    def on_timer(self) -> None:
+        self._advance(now_s(self))
+        self._output()
+
+    def _effective(self, now: float) -> float:
+        """The command in force: 0 V before the first one and while the watchdog holds."""
+        if self.last_command_s is None:
+            return 0.0
+        age = now - self.last_command_s
+        if 0.0 <= age <= self.watchdog_timeout_s:
+            return self.command_v
+        if not self.watchdog_tripped:
+            self.watchdog_tripped = True
+            self.counts["watchdog_trips"] += 1
+            self.get_logger().warning(f"watchdog: no command for {age:.2f} s; thrust zeroed")
+        return 0.0
+
+    def _advance(self, now: float) -> None:
+        """Run the sequencer from the last update to ``now`` with the command in force."""
+        dt = now - self.last_step_s
+        self.last_step_s = now
+        self.seq.step(self._effective(now), max(dt, 0.0))
+
+    def _output(self) -> None:
+        s = self.seq
+        try:
+            self.backend.write(s.target_angle_deg, s.servo_angle_deg, s.motor_v)
+            self.output_error = ""
+        except (OSError, ValueError) as exc:
+            self.counts["output_errors"] += 1
+            self.output_error = f"output failed: {exc}"
+            self.get_logger().error(f"{self.output_error}; zeroing", throttle_duration_sec=2.0)
+            self._zero()
+
+    def _zero(self) -> None:
+        try:
+            self.backend.zero()
+        except (OSError, ValueError) as exc:
+            self.get_logger().error(f"could not zero the motors: {exc}")
+
+    def close(self) -> None:
+        """Shutdown: 0 V now, then the backend's off state."""
+        self.command_v, self.last_command_s = 0.0, None
+        self.seq.step(0.0, 0.0)
+        self._output()
+        try:
+            self.backend.close()
+        except (OSError, ValueError) as exc:
+            self.get_logger().error(f"could not disable the outputs: {exc}")
+
+    def status(self):
+        s = self.seq
+        state = dict(
+            backend=self.backend_name,
+            servo_angle_deg=round(s.servo_angle_deg, 1),
+            direction="up" if s.target_direction > 0 else "down",
+            motor_v=round(s.motor_v, 3),
+            **self.counts,
+        )
+        if self.output_error:
+            return ERROR, self.output_error, state
+        if self.watchdog_tripped:
+            return WARN, f"watchdog: no command for > {self.watchdog_timeout_s} s", state
+        if self.last_command_s is None:
+            return WARN, "no command yet", state
+        return OK, f"{state['direction']} {s.motor_v:.2f} V", state
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(MotorNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,189 @@
+"""The ``setpoint`` node: altitude reference schedules on ``altitude_setpoint`` (latched).
+
+``schedule`` picks the source, all built by :mod:`blimp_snn_core.schedule`:
+
+* ``steps``: ``levels`` (m) each held ``hold_s`` (the paper's 0.5 / 1.0 / 1.5 m for 70 s);
+* ``random``: seeded heights 0.4-1.8 m, steps 0.3-1.0 m, held 20-35 s, for ``duration_s``;
+* ``file``: a YAML file (:func:`load_schedule_file`), e.g.::
+
+      steps:
+        - {altitude_m: 0.5, hold_s: 30}
+        - {altitude_m: 1.2, hold_s: 45}
+
+The schedule starts at the node's first timer tick on the node clock (with ``use_sim_time``
+that is the first tick of simulated time, however late the node started) and is sampled
+every ``dt`` (0.1 s); a value is published when it changes (SETPOINT_QOS is transient
+local, so late joiners get the current one). The first height is also published at start.
+After the end the last height holds, or the schedule restarts when ``repeat`` is true.
+Changing any schedule parameter at run time rebuilds the schedule (a bad value or file is
+refused with the reason) and restarts it from the next tick.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from rclpy.exceptions import ParameterException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_msgs.msg import Float64
+
+from blimp_snn_core.errors import BlimpSnnError, ConfigError
+from blimp_snn_core.schedule import (
+    PAPER_HOLD_S,
+    Schedule,
+    random_schedule,
+    step_schedule,
+)
+from blimp_snn_ros.common import (
+    OK,
+    SETPOINT_QOS,
+    SETPOINT_TOPIC,
+    Diagnostics,
+    accept,
+    declare,
+    now_s,
+    refuse,
+    run,
+)
+
+KINDS = ("steps", "random", "file")
+SCHEDULE_PARAMS = ("schedule", "levels", "hold_s", "duration_s", "seed", "file")
+DT_S = 0.1
+
+
+def load_schedule_file(path: str | Path, dt: float = DT_S) -> Schedule:
+    """Read a ``steps: [{altitude_m, hold_s}, ...]`` YAML file; errors name file and field."""
+    import yaml
+
+    src = str(path)
+    try:
+        data: Any = yaml.safe_load(Path(path).read_text())
+    except OSError as exc:
+        raise ConfigError(src, None, f"cannot read file ({exc.strerror})") from exc
+    except yaml.YAMLError as exc:
+        raise ConfigError(src, None, f"not valid YAML ({exc})") from exc
+    if not isinstance(data, dict) or not isinstance(data.get("steps"), list) or not data["steps"]:
+        raise ConfigError(src, "steps", "expected a non-empty list of {altitude_m, hold_s}")
+    levels, holds = [], []
+    for i, step in enumerate(data["steps"]):
+        if not isinstance(step, dict) or set(step) != {"altitude_m", "hold_s"}:
+            raise ConfigError(src, f"steps[{i}]", "expected exactly altitude_m and hold_s")
+        for key, low in (("altitude_m", 0.0), ("hold_s", dt)):
+            v = step[key]
+            if isinstance(v, bool) or not isinstance(v, int | float) or not v >= low:
+                raise ConfigError(src, f"steps[{i}].{key}", f"must be a number >= {low}, got {v!r}")
+        levels.append(float(step["altitude_m"]))
+        holds.append(float(step["hold_s"]))
+    return step_schedule(levels, holds, dt=dt)
+
+
+def build_schedule(values: dict[str, Any]) -> Schedule:
+    """The schedule the parameter values describe."""
+    kind = values["schedule"]
+    if kind == "steps":
+        return step_schedule(list(values["levels"]), values["hold_s"], dt=DT_S)
+    if kind == "random":
+        return random_schedule(values["duration_s"], seed=values["seed"], dt=DT_S)
+    if kind == "file":
+        if not values["file"]:
+            raise ConfigError("file", None, "schedule 'file' needs the file parameter")
+        return load_schedule_file(values["file"])
+    raise ConfigError("schedule", None, f"{kind!r} is not one of {', '.join(KINDS)}")
+
+
+class SetpointNode(Node):
+    """Samples a :class:`Schedule` on a timer and publishes the height when it changes."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("setpoint", **kwargs)
+        try:
+            self.values = {
+                "schedule": declare(self, "schedule", "steps", "Source.", choices=KINDS),
+                "levels": declare(self, "levels", [0.5, 1.0, 1.5], "Heights for steps, m."),
+                "hold_s": declare(self, "hold_s", PAPER_HOLD_S, "Hold per height, s.",
+                                  low=DT_S, high=1e6),
+                "duration_s": declare(self, "duration_s", 300.0, "Random schedule length, s.",
+                                      low=DT_S, high=1e6),
+                "seed": declare(self, "seed", 0, "Random schedule seed.", low=0, high=2**31 - 1),
+                "file": declare(self, "file", "", "Schedule YAML for schedule:=file."),
+            }
+            self.repeat: bool = declare(self, "repeat", False, "Restart at the end.")
+        except ParameterException as exc:
+            raise ConfigError("setpoint parameters", None, str(exc)) from exc
+        self.schedule = build_schedule(self.values)
+        self._pending: Schedule | None = None
+        self.t0: float | None = None
+        self.current: float | None = None
+        self.finished = False
+        self.pub = self.create_publisher(Float64, SETPOINT_TOPIC, SETPOINT_QOS)
+        self.timer = self.create_timer(DT_S, self.tick)
+        self.add_on_set_parameters_callback(self.validate)
+        self.add_post_set_parameters_callback(self.apply)
+        self.diagnostics = Diagnostics(self, self.status)
+        self._publish(float(self.schedule.reference[0]))
+        self.get_logger().info(
+            f"{self.values['schedule']} schedule, {self.schedule.duration_s:g} s, heights "
+            + ", ".join(f"{x:.2f}" for x in self.schedule.levels)
+            + " m"
+        )
+
+    def _publish(self, value: float) -> None:
+        if value != self.current:
+            self.current = value
+            self.pub.publish(Float64(data=value))
+
+    def tick(self) -> None:
+        now = now_s(self)
+        if self.t0 is None:
+            self.t0 = now
+        t = now - self.t0
+        duration = self.schedule.duration_s
+        if t >= duration:
+            if self.repeat:
+                self.t0 += duration * (t // duration)
+                t = now - self.t0
+            elif not self.finished:
+                self.finished = True
+                self.get_logger().info(f"schedule finished; holding {self.current} m")
+        self._publish(self.schedule.at(t))
+
+    def validate(self, params: list[Parameter]):
+        new = {p.name: p.value for p in params if p.name in SCHEDULE_PARAMS}
+        if not new:
+            return accept()
+        try:
+            self._pending = build_schedule({**self.values, **new})
+        except BlimpSnnError as exc:
+            return refuse(str(exc))
+        return accept()
+
+    def apply(self, params: list[Parameter]) -> None:
+        for p in params:
+            if p.name in SCHEDULE_PARAMS:
+                self.values[p.name] = p.value
+            elif p.name == "repeat":
+                self.repeat = p.value
+        if self._pending is not None:
+            self.schedule, self._pending = self._pending, None
+            self.t0, self.finished = None, False
+            self.get_logger().info("schedule replaced; restarting")
+
+    def status(self):
+        t = 0.0 if self.t0 is None else now_s(self) - self.t0
+        values = dict(
+            schedule=self.values["schedule"],
+            setpoint_m=self.current,
+            elapsed_s=round(t, 1),
+            duration_s=self.schedule.duration_s,
+        )
+        return OK, "finished, holding" if self.finished else "running", values
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(SetpointNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

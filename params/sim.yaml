@@ -1,0 +1,14 @@
+# The simulated blimp: ros2 run blimp_snn_ros sim --ros-args --params-file params/sim.yaml
+# (run the other nodes with -p use_sim_time:=true).
+sim:
+  ros__parameters:
+    params_file: ""          # blimp constants; "" = shipped params/blimp.yaml
+    buoyancy: negative       # preset: negative | neutral (run time)
+    buoyancy_trim_n: 0.0     # added buoyancy force, N, up + (run time)
+    disturbance_n: 0.0       # extra vertical force, N, up + (run time)
+    real_time_factor: 1.0    # simulated s per wall s (run time)
+    paused: false            # hold the clock (run time)
+    step_s: 0.01             # physics and /clock step, s
+    range_rate_hz: 50.0      # lidar rate, Hz
+    initial_altitude_m: 0.5  # start at rest here, m
+    seed: 0                  # sensor and air-current noise

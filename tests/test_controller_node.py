@@ -1,0 +1,186 @@
+"""The controller node in-process, on simulated time: commands, refused inputs, mode changes."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from ros_harness import Harness  # noqa: E402
+from sensor_msgs.msg import Range  # noqa: E402
+from std_msgs.msg import Float64  # noqa: E402
+from test_onboard import write_net  # noqa: E402
+
+from blimp_snn_core.errors import ConfigError, ControllerFileError  # noqa: E402
+from blimp_snn_core.pid import PID  # noqa: E402
+from blimp_snn_ros.common import COMMAND_QOS, SENSOR_QOS, SETPOINT_QOS, WARN  # noqa: E402
+from blimp_snn_ros.controller import ControllerNode  # noqa: E402
+
+
+class Rig:
+    """The node under test plus probe publishers and recorders of its outputs."""
+
+    def __init__(self, **params) -> None:
+        self.h = Harness()
+        self.node = self.h.add(ControllerNode, **params)
+        p = self.h.probe
+        self.range_pub = p.create_publisher(Range, "range", SENSOR_QOS)
+        self.sp_pub = p.create_publisher(Float64, "altitude_setpoint", SETPOINT_QOS)
+        self.got: dict[str, list[float]] = {}
+        for topic in ("motor_command", "controller/error", "controller/p", "controller/i",
+                      "controller/d", "controller/snn_pd", "controller/snn_i"):  # fmt: skip
+            self.got[topic] = []
+            p.create_subscription(
+                Float64, topic, lambda m, t=topic: self.got[t].append(m.data), COMMAND_QOS
+            )
+        self.diags: list = []
+        p.create_subscription(DiagnosticArray, "/diagnostics", self._diag, 10)
+        self.h.set_time(0.001, settle=0.3)
+
+    def _diag(self, msg: DiagnosticArray) -> None:
+        self.diags += [s for s in msg.status if s.name == "controller"]
+
+    def range(self, r: float) -> None:
+        self.range_pub.publish(Range(range=r))
+        self.h.spin(0.03)
+
+    def setpoint(self, x: float) -> None:
+        self.sp_pub.publish(Float64(data=x))
+        self.h.spin(0.03)
+
+    def tick(self, r: float | None = None) -> float:
+        """Optionally feed a range, advance one 0.1 s tick, return the last command."""
+        if r is not None:
+            self.range(r)
+        n = len(self.got["motor_command"])
+        self.h.set_time(round(self.h.t + 0.1, 6), settle=0.0)
+        assert self.h.spin(2.0, until=lambda: len(self.got["motor_command"]) > n)
+        self.h.spin(0.03)  # the error and term messages follow the command
+        return self.got["motor_command"][-1]
+
+    def close(self) -> None:
+        self.h.close()
+
+
+@pytest.fixture
+def rig(request):
+    r = Rig(**getattr(request, "param", {}))
+    yield r
+    r.close()
+
+
+def test_commands_are_the_pid_of_setpoint_minus_range(rig):
+    rig.setpoint(1.0)
+    ref = PID()
+    for r in (0.5, 0.6, 0.75, 0.9):
+        u = rig.tick(r)
+        assert u == pytest.approx(ref.step(1.0 - r))
+    assert rig.got["controller/error"][-1] == pytest.approx(0.1)
+    terms = ref.terms
+    assert rig.got["controller/p"][-1] == pytest.approx(terms["p"])
+    assert rig.got["controller/i"][-1] == pytest.approx(terms["i"])
+    assert rig.got["controller/d"][-1] == pytest.approx(terms["d"])
+
+
+def test_stale_range_gives_zero_command_and_a_warning(rig):
+    rig.setpoint(1.0)
+    assert rig.tick(0.5) > 0
+    for _ in range(3):  # 0.3 s without a reading: older than stale_timeout_s = 0.25
+        u = rig.tick()
+    assert u == 0.0
+    rig.h.advance(1.0, step=0.1)
+    stale = [d for d in rig.diags if d.level == WARN and "stale" in d.message]
+    assert stale, [d.message for d in rig.diags]
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 0.05, 12.5])
+def test_invalid_range_gives_zero_command_and_a_warning(rig, bad):
+    rig.setpoint(1.0)
+    assert rig.tick(0.5) > 0
+    assert rig.tick(bad) == 0.0
+    assert rig.node.counts["invalid_ranges"] == 1
+    assert "invalid range" in rig.node.fault
+    rig.h.advance(1.0, step=0.1)
+    assert any(d.level == WARN and "invalid range" in d.message for d in rig.diags), [
+        (d.level, d.message) for d in rig.diags
+    ]
+    assert rig.tick(0.5) > 0  # a valid reading flies again
+
+
+def test_no_setpoint_gives_zero_command(rig):
+    assert rig.tick(0.5) == 0.0
+    assert rig.node.fault == "no setpoint yet"
+
+
+def test_bad_setpoint_is_ignored_and_the_previous_one_kept(rig):
+    rig.setpoint(1.0)
+    rig.setpoint(math.nan)
+    rig.setpoint(-3.0)
+    assert rig.node.setpoint_m == 1.0 and rig.node.counts["bad_setpoints"] == 2
+    assert rig.tick(0.5) > 0
+
+
+def test_short_dropout_keeps_the_integral_and_long_one_resets_it(rig):
+    rig.setpoint(1.0)
+    for _ in range(20):
+        rig.tick(0.5)
+    i_before = rig.got["controller/i"][-1]
+    rig.tick(math.nan)  # 0.1 s fault: no reset
+    rig.tick(0.5)
+    assert rig.got["controller/i"][-1] > i_before
+    for _ in range(12):  # 1.2 s fault >= reset_after_s
+        rig.tick(math.nan)
+    rig.tick(0.5)
+    first = PID()
+    first.step(0.5)
+    assert rig.got["controller/i"][-1] == pytest.approx(first.terms["i"])  # integral restarted
+    assert rig.node.counts["resets"] == 1
+
+
+def test_unknown_mode_at_start_names_the_value():
+    h = Harness()
+    try:
+        with pytest.raises(ConfigError, match="'bogus' is not one of"):
+            h.add(ControllerNode, mode="bogus")
+    finally:
+        h.close()
+
+
+def test_bad_controller_file_at_start_names_the_file(tmp_path):
+    bad = tmp_path / "garbage.json"
+    bad.write_text("{not json")
+    h = Harness()
+    try:
+        with pytest.raises(ControllerFileError, match=r"garbage\.json"):
+            h.add(ControllerNode, mode="snn_pd", pd_file=str(bad))
+    finally:
+        h.close()
+
+
+def test_run_time_mode_change_swaps_the_controller_or_is_refused(rig, tmp_path):
+    rig.setpoint(1.0)
+    rig.tick(0.5)
+    res = rig.node.set_parameters([Parameter("mode", value="bogus")])[0]
+    assert not res.successful and "'bogus'" in res.reason
+    missing = str(tmp_path / "absent.json")
+    res = rig.node.set_parameters_atomically(
+        [Parameter("mode", value="snn_pd"), Parameter("pd_file", value=missing)]
+    )
+    assert not res.successful and "absent.json" in res.reason
+    assert rig.node.mode == "pid"
+    pd = write_net(tmp_path, "pd", "lif")
+    i = write_net(tmp_path, "i", "iwta")
+    res = rig.node.set_parameters_atomically(
+        [Parameter("mode", value="snn_full"), Parameter("pd_file", value=str(pd)),
+         Parameter("i_file", value=str(i))]
+    )  # fmt: skip
+    assert res.successful, res.reason
+    assert set(rig.node.controller.terms) == {"snn_pd", "snn_i"}
+    n = len(rig.got["controller/snn_pd"])
+    rig.tick(0.5)
+    rig.h.spin(0.2, until=lambda: len(rig.got["controller/snn_pd"]) > n)
+    assert len(rig.got["controller/snn_pd"]) > n

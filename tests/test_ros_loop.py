@@ -1,0 +1,190 @@
+"""Over real DDS, between processes: the console scripts fly the blimp; blimp-snn sim end to end.
+
+Each test gets its own ROS_DOMAIN_ID (from the pid and a counter), discovery on localhost only,
+and the full inherited environment (the ROS wheels need LD_LIBRARY_PATH).
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from geometry_msgs.msg import PointStamped  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from sensor_msgs.msg import Range  # noqa: E402
+from std_msgs.msg import Float64  # noqa: E402
+from test_onboard import write_net  # noqa: E402
+
+from blimp_snn_ros.common import COMMAND_QOS, SENSOR_QOS, SETPOINT_QOS  # noqa: E402
+
+BIN = Path(sys.executable).parent
+_ids = itertools.count()
+pytestmark = pytest.mark.slow
+
+
+def domain() -> int:
+    return 200 + (os.getpid() * 3 + next(_ids)) % 30
+
+
+def env_for(dom: int) -> dict[str, str]:
+    return {**os.environ, "ROS_DOMAIN_ID": str(dom), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+
+
+def start(exe: str, dom: int, *params: str) -> subprocess.Popen:
+    argv = [str(BIN / exe), "--ros-args"]
+    for p in params:
+        argv += ["-p", p]
+    return subprocess.Popen(argv, env=env_for(dom), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)  # fmt: skip
+
+
+def stop(procs: list[subprocess.Popen]) -> list[int]:
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    return [p.wait(timeout=20) for p in procs]
+
+
+class Probe:
+    def __init__(self, dom: int, sim_time: bool = False) -> None:
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=dom)
+        self.node = rclpy.create_node("probe", context=self.ctx, parameter_overrides=[
+            Parameter("use_sim_time", value=sim_time)])  # fmt: skip
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+
+    def spin_until(self, pred, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            self.ex.spin_once(timeout_sec=0.05)
+            if pred():
+                return True
+        return False
+
+    def close(self) -> None:
+        self.ex.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+
+def test_console_scripts_fly_the_blimp_to_the_setpoint_and_hold_it():
+    dom = domain()
+    probe = Probe(dom, sim_time=True)
+    alt: list[tuple[float, float]] = []
+    probe.node.create_subscription(
+        PointStamped, "sim/altitude",
+        lambda m: alt.append((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.point.z)),
+        COMMAND_QOS,
+    )  # fmt: skip
+    procs = [
+        start("sim", dom, "real_time_factor:=10.0", "initial_altitude_m:=0.5", "paused:=true"),
+        start("setpoint", dom, "use_sim_time:=true", "levels:=[0.5, 1.0]", "hold_s:=30.0"),
+        start("controller", dom, "use_sim_time:=true", "mode:=pid"),
+        start("motor", dom, "use_sim_time:=true", "backend:=sim"),
+    ]
+    try:
+        from rclpy.parameter_client import AsyncParameterClient
+
+        names = {"sim", "setpoint", "controller", "motor"}
+        assert probe.spin_until(lambda: names <= set(probe.node.get_node_names()), 30.0)
+        probe.spin_until(lambda: False, 1.0)  # let their topics match
+        fut = AsyncParameterClient(probe.node, "sim").set_parameters(
+            [Parameter("paused", value=False)]
+        )
+        assert probe.spin_until(fut.done, 10.0)
+        assert probe.spin_until(lambda: bool(alt) and alt[-1][0] >= 60.0, timeout=60.0), (
+            f"sim time reached {alt[-1][0] if alt else None}"
+        )
+    finally:
+        codes = stop(procs)
+        probe.close()
+    t = np.array([a[0] for a in alt])
+    h = np.array([a[1] for a in alt])
+    late = h[(t > 45.0) & (t <= 60.0)]  # the last 15 s of the 1.0 m hold (sim started first)
+    assert late.size > 50
+    assert abs(late.mean() - 1.0) < 0.06 and np.abs(late - 1.0).max() < 0.15
+    assert h[t > 32.0].max() > 0.95  # it climbed
+    assert codes == [0, 0, 0, 0]  # SIGINT: clean exit 0 everywhere
+
+
+def test_controller_script_with_snn_files_publishes_commands_from_another_process(tmp_path):
+    dom = domain()
+    pd, i = write_net(tmp_path, "pd", "lif"), write_net(tmp_path, "i", "iwta")
+    proc = start("controller", dom, "mode:=snn_full", f"pd_file:={pd}", f"i_file:={i}")
+    probe = Probe(dom)
+    got: list[float] = []
+    probe.node.create_subscription(Float64, "motor_command", lambda m: got.append(m.data),
+                                   COMMAND_QOS)  # fmt: skip
+    rng = probe.node.create_publisher(Range, "range", SENSOR_QOS)
+    sp = probe.node.create_publisher(Float64, "altitude_setpoint", SETPOINT_QOS)
+    feed = probe.node.create_timer(0.02, lambda: rng.publish(Range(range=0.6)))
+    try:
+        sp.publish(Float64(data=1.0))
+        assert probe.spin_until(lambda: any(u != 0.0 for u in got), timeout=30.0), got[-5:]
+    finally:
+        probe.node.destroy_timer(feed)
+        codes = stop([proc])
+        out = proc.stdout.read()
+        probe.close()
+    assert codes == [0], out
+    assert "mode snn_full" in out
+
+
+def test_controller_script_with_a_bogus_mode_exits_nonzero_naming_it():
+    r = subprocess.run([str(BIN / "controller"), "--ros-args", "-p", "mode:=bogus"],
+                       env=env_for(domain()), capture_output=True, text=True,
+                       timeout=30)  # fmt: skip
+    assert r.returncode == 2
+    assert "'bogus' is not one of pid, pd, snn_pd, pd_snn_i, snn_full" in r.stderr
+
+
+def _mcap_is_finalised(path: Path) -> bool:
+    data = path.read_bytes()
+    magic = b"\x89MCAP0\r\n"
+    return data.startswith(magic) and data.endswith(magic) and len(data) > 1000
+
+
+def test_blimp_snn_sim_prints_the_table_and_writes_mcap_and_png(tmp_path):
+    r = subprocess.run(
+        [str(BIN / "blimp-snn"), "sim", "--steps", "0.5,1.0", "--hold", "15", "--speed", "10",
+         "--out", str(tmp_path), "--domain-id", str(domain())],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "NOTICE: mode snn_full needs a trained controller" in r.stdout
+    assert "overshoot cm" in r.stdout and "0.50->1.00" in r.stdout
+    mcap, png = tmp_path / "sim_pid.mcap", tmp_path / "sim_pid.png"
+    assert f"MCAP: {mcap}" in r.stdout and f"plot: {png}" in r.stdout
+    assert _mcap_is_finalised(mcap)
+    assert png.read_bytes().startswith(b"\x89PNG")
+
+
+def test_blimp_snn_sim_interrupted_ends_cleanly_with_a_valid_mcap(tmp_path):
+    p = subprocess.Popen(
+        [str(BIN / "blimp-snn"), "sim", "--mode", "pid", "--hold", "70", "--speed", "5",
+         "--out", str(tmp_path), "--domain-id", str(domain())],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    lines = []
+    for line in p.stdout:
+        lines.append(line)
+        if "flying" in line:
+            break
+    time.sleep(3.0)
+    p.send_signal(signal.SIGINT)
+    out = "".join(lines) + p.stdout.read()
+    assert p.wait(timeout=60) == 130, out
+    assert "interrupted at t =" in out
+    assert _mcap_is_finalised(tmp_path / "sim_pid.mcap"), out

@@ -1,0 +1,94 @@
+"""The setpoint node on simulated time: step lists, random schedules, YAML files."""
+
+from __future__ import annotations
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from rclpy.parameter import Parameter  # noqa: E402
+from ros_harness import Harness  # noqa: E402
+from std_msgs.msg import Float64  # noqa: E402
+
+from blimp_snn_core.errors import ConfigError  # noqa: E402
+from blimp_snn_core.schedule import random_schedule  # noqa: E402
+from blimp_snn_ros.common import SETPOINT_QOS  # noqa: E402
+from blimp_snn_ros.setpoint import SetpointNode, load_schedule_file  # noqa: E402
+
+
+def start(**params):
+    h = Harness()
+    got: list[tuple[float, float]] = []
+    node = h.add(SetpointNode, **params)
+    h.probe.create_subscription(
+        Float64, "altitude_setpoint", lambda m: got.append((h.t, m.data)), SETPOINT_QOS
+    )
+    h.spin(0.3)  # transient local: the first height arrives even though it was sent earlier
+    return h, node, got
+
+
+def test_step_list_is_published_at_its_times():
+    h, _, got = start(levels=[0.5, 1.0, 1.5], hold_s=1.0)
+    try:
+        h.advance(3.5, step=0.1)
+        values = [v for _, v in got]
+        assert values == [0.5, 1.0, 1.5]
+        t_changes = [t for t, _ in got[1:]]
+        assert t_changes == [pytest.approx(1.1, abs=0.05), pytest.approx(2.1, abs=0.05)]
+    finally:
+        h.close()
+
+
+def test_random_schedule_is_the_cores_seeded_one():
+    h, node, got = start(schedule="random", duration_s=120.0, seed=7)
+    try:
+        expected = random_schedule(120.0, seed=7, dt=0.1)
+        assert list(node.schedule.levels) == list(expected.levels)
+        assert got[0][1] == expected.levels[0]
+    finally:
+        h.close()
+
+
+def test_yaml_file_schedule(tmp_path):
+    f = tmp_path / "s.yaml"
+    f.write_text("steps:\n  - {altitude_m: 0.8, hold_s: 0.5}\n  - {altitude_m: 1.2, hold_s: 5}\n")
+    h, _, got = start(schedule="file", file=str(f))
+    try:
+        h.advance(1.0, step=0.1)
+        assert [v for _, v in got] == [0.8, 1.2]
+    finally:
+        h.close()
+
+
+@pytest.mark.parametrize(
+    "text, where",
+    [
+        ("steps: [", "not valid YAML"),
+        ("levels: [1, 2]\n", "steps: expected a non-empty list"),
+        ("steps:\n  - {altitude_m: 1.0, hold_s: -2}\n", r"steps\[0\].hold_s: must be a number"),
+        ("steps:\n  - {altitude_m: 1.0}\n", r"steps\[0\]: expected exactly"),
+    ],
+)
+def test_bad_yaml_file_names_the_file_and_field(tmp_path, text, where):
+    f = tmp_path / "bad.yaml"
+    f.write_text(text)
+    with pytest.raises(ConfigError, match=rf"bad.yaml: {where}"):
+        load_schedule_file(f)
+
+
+def test_bad_file_at_start_and_at_run_time(tmp_path):
+    h = Harness()
+    try:
+        with pytest.raises(ConfigError, match=r"absent\.yaml: cannot read file"):
+            h.add(SetpointNode, schedule="file", file=str(tmp_path / "absent.yaml"))
+    finally:
+        h.close()
+    h, node, _ = start(levels=[0.5])
+    try:
+        res = node.set_parameters_atomically(
+            [Parameter("schedule", value="file"), Parameter("file", value="/nope.yaml")]
+        )
+        assert not res.successful and "/nope.yaml" in res.reason
+        assert node.values["schedule"] == "steps"
+    finally:
+        h.close()
