@@ -16,6 +16,6 @@ run() {  # net hidden generations
 }
 for h in lif iwta rlif riwta; do run pd $h 10000; done
 for h in lif iwta rlif riwta; do run i $h 10000; done
-run pd lif 50000
-run i iwta 50000
+run pd lif 30000
+run i iwta 30000
 echo ALL DONE
