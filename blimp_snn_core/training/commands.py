@@ -26,16 +26,49 @@ def _csv(choices: tuple[str, ...]):
 
 
 def add_dataset(p: argparse.ArgumentParser) -> None:
-    p.add_argument("kind", choices=NET_KINDS, help="pd: blimp flights; i: double integrator")
+    p.add_argument(
+        "source", choices=(*NET_KINDS, "from-mcap"),
+        help="pd: simulated blimp flights; i: double integrator; from-mcap: recorded flights",
+    )  # fmt: skip
+    p.add_argument(
+        "runs", nargs="*", type=Path, metavar="RUN.mcap",
+        help="from-mcap: recorded flights; with several, the last is the test set",
+    )  # fmt: skip
     p.add_argument("--count", type=int, default=100, help="training sequences (default 100)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, required=True, help="dataset folder to write")
+    p.add_argument(
+        "--kind", choices=NET_KINDS, default="pd",
+        help="from-mcap: target of the dataset (default pd, as the paper's flight data)",
+    )  # fmt: skip
+    p.add_argument(
+        "--segment", type=float, default=115.0,
+        help="from-mcap: training sequence length, s (default 115, the authors' files)",
+    )  # fmt: skip
+    p.add_argument(
+        "--test-fraction", type=float, default=0.2,
+        help="from-mcap with one flight: the held-out end of it (default 0.2)",
+    )  # fmt: skip
+    p.add_argument("--namespace", default="", help="from-mcap: the runs' ROS namespace")
 
 
 def run_dataset(args: argparse.Namespace) -> int:
     from blimp_snn_core.dataset import build
 
-    ds = build(args.kind, args.count, args.seed)
+    if args.source == "from-mcap":
+        from blimp_snn_ros.flights import dataset_from_flights  # ROS-free: mcap readers only
+
+        ds, notes = dataset_from_flights(
+            args.runs, kind=args.kind, segment_s=args.segment,
+            test_fraction=args.test_fraction, namespace=args.namespace,
+        )  # fmt: skip
+        for note in notes:
+            print(f"note: {note}")
+    elif args.runs:
+        raise ConfigError("dataset", None, f"{args.source} builds from simulation; "
+                          "recorded flights go with `dataset from-mcap RUN.mcap ...`")  # fmt: skip
+    else:
+        ds = build(args.source, args.count, args.seed)
     ds.save(args.out)
     n_tr = sum(s.error.size for s in ds.train)
     print(

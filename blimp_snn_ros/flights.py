@@ -1,0 +1,549 @@
+"""Recorded flights (MCAP) as time series on the control tick, without a ROS install.
+
+Reads our recorder's files and ``ros2 bag record`` MCAP files alike (profile ``ros2``,
+``ros2msg`` schemas, ``cdr``; topics with or without a leading slash) through
+:func:`blimp_snn_ros.bag.read_messages`, which decodes with mcap-ros2-support: importing
+this module loads no rclpy.
+
+Rules, so every user gets the same numbers from the same file:
+
+* **Time**: the log (receive) time. Our recorder runs on sim time, so that is the
+  simulator's clock. ``ros2 bag record`` without ``--use-sim-time`` logs wall time; when such
+  a file holds ``/clock`` and the two disagree (by > 0.5 s), log times are mapped to sim time
+  through the recorded ``/clock``. Time 0 is the first setpoint message: the scenario's start.
+* **Grid**: the controller's tick (:func:`tick_period` of ``controller/error``, else of
+  ``motor_command``, else 0.1 s); every signal is sampled on it by zero-order hold (the
+  latest sample at or before the tick), as the controller itself sees its inputs.
+* **Altitude**: ``sim/altitude`` (the simulator's true altitude) when recorded, else
+  ``range`` (the lidar; readings outside the message's [min_range, max_range] or non-finite
+  are dropped and counted). :attr:`Flight.altitude_source` says which.
+* **Controller mode** (how runs are grouped): the ``mode`` value of the controller's
+  ``/diagnostics`` status; else the set of ``controller/<term>`` topics (p+i+d: pid, p+d: pd,
+  snn_pd: snn_pd, p+d+snn_i: pd_snn_i, snn_pd+snn_i: snn_full); else a mode name in the file
+  name (``sim_pid.mcap``); else ``unknown``. :attr:`Flight.controller_source` says which.
+* **Damage**: a file cut short (recorder killed) or corrupted after a point is read up to
+  its last complete chunk; :attr:`Flight.damage` says so, with the time reached and the
+  number of messages recovered. A file that is not a ROS 2 MCAP at all, or lacks the
+  setpoint or any altitude, raises :class:`FlightError` naming the file and the topics.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from blimp_snn_core.errors import BlimpSnnError
+
+MODES = ("pid", "pd", "snn_pd", "pd_snn_i", "snn_full")
+TERMS = ("p", "i", "d", "snn_pd", "snn_i")
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+DEFAULT_DT_S = 0.1
+CLOCK_MISMATCH_S = 0.5
+
+SETPOINT, RANGE, ALTITUDE = "altitude_setpoint", "range", "sim/altitude"
+COMMAND, ERROR, CLOCK, DIAGNOSTICS = "motor_command", "controller/error", "clock", "diagnostics"
+TOPICS = (SETPOINT, RANGE, ALTITUDE, COMMAND, ERROR, CLOCK, DIAGNOSTICS,
+          *(f"controller/{t}" for t in TERMS))  # fmt: skip
+TERM_MODES = {
+    frozenset("pid"): "pid",
+    frozenset("pd"): "pd",
+    frozenset({"snn_pd"}): "snn_pd",
+    frozenset({"p", "d", "snn_i"}): "pd_snn_i",
+    frozenset({"snn_pd", "snn_i"}): "snn_full",
+}
+
+
+class FlightError(BlimpSnnError):
+    """A recording cannot be analysed; the message names the file and what is wrong."""
+
+
+@dataclass
+class Signal:
+    """Raw samples of one topic: times (s, on the flight's time axis) and values."""
+
+    t: np.ndarray
+    v: np.ndarray
+
+    def hold(self, grid: np.ndarray, before: float = math.nan) -> np.ndarray:
+        """Zero-order hold: the latest sample at or before each grid time."""
+        if self.t.size == 0:
+            return np.full(grid.size, before)
+        idx = np.searchsorted(self.t, grid + 1e-9, side="right") - 1
+        out = self.v[np.clip(idx, 0, None)].astype(np.float64)
+        out[idx < 0] = before
+        return out
+
+    def nearest(self, grid: np.ndarray, tol: float) -> np.ndarray:
+        """The sample nearest each grid time if within ``tol``, else NaN."""
+        out = np.full(grid.size, math.nan)
+        if self.t.size == 0:
+            return out
+        right = np.clip(np.searchsorted(self.t, grid), 0, self.t.size - 1)
+        left = np.clip(right - 1, 0, None)
+        j = np.where(np.abs(self.t[left] - grid) <= np.abs(self.t[right] - grid), left, right)
+        ok = np.abs(self.t[j] - grid) <= tol
+        out[ok] = self.v[j[ok]]
+        return out
+
+
+@dataclass
+class Flight:
+    """One recorded run on the control tick; see the module doc for every rule."""
+
+    path: Path
+    t: np.ndarray
+    """Tick times, s from the first setpoint."""
+    dt: float
+    reference: np.ndarray
+    altitude: np.ndarray
+    command: np.ndarray
+    terms: dict[str, np.ndarray]
+    boundaries: np.ndarray
+    """Tick indices where a setpoint step starts (0 first)."""
+    h0: float
+    altitude_source: str
+    controller: str
+    controller_source: str
+    time_base: str
+    messages: int
+    signals: dict[str, Signal] = field(default_factory=dict)
+    """Raw samples by contract topic name (no leading slash), times on the same axis as t."""
+    damage: str | None = None
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def name(self) -> str:
+        return self.path.name
+
+    def error_signal(self) -> tuple[np.ndarray, np.ndarray, str]:
+        """The controller's error (m) at its ticks: (times, errors, where it came from).
+
+        ``controller/error`` is exactly what the controller stepped on (one message per tick
+        it flew; refused ticks publish none). Without it: setpoint - range at the command
+        times (else on the grid), the lidar reading the controller would have seen, never the
+        true altitude.
+        """
+        if ERROR in self.signals and self.signals[ERROR].t.size >= 2:
+            s = self.signals[ERROR]
+            return s.t, s.v, "controller/error"
+        if RANGE in self.signals and self.signals[RANGE].t.size >= 2:
+            cmd = self.signals.get(COMMAND)
+            ticks = cmd.t if cmd is not None and cmd.t.size >= 2 else self.t
+            ticks = ticks[ticks >= 0.0]  # the controller's ticks, from the first setpoint on
+            e = self.signals[SETPOINT].hold(ticks) - self.signals[RANGE].hold(ticks)
+            ok = np.isfinite(e)
+            return ticks[ok], e[ok], "altitude_setpoint - range"
+        raise FlightError(
+            f"{self.path}: no error signal: needs controller/error, or range with "
+            f"altitude_setpoint (found: {', '.join(sorted(self.signals)) or 'no topics'})"
+        )
+
+
+    def command_at_ticks(self, t: np.ndarray, source: str) -> tuple[np.ndarray, str]:
+        """The command flown at each error tick (V; NaN where unknown) and how it was paired.
+
+        The controller publishes one ``motor_command`` and one ``controller/error`` per tick
+        it flies, so with equal counts the k-th of each belong together (DDS keeps each
+        topic's order; receive times across topics jitter by more than half a tick under
+        load). Otherwise (refused ticks publish a command only) the nearest command within
+        half a tick is taken.
+        """
+        cmd = self.signals.get(COMMAND)
+        if cmd is None:
+            return np.full(t.size, math.nan), "motor_command not recorded"
+        if source == "controller/error" and cmd.v.size == t.size:
+            return cmd.v.copy(), "paired in order (one command per error)"
+        return cmd.nearest(t, self.dt / 2), "nearest in time (within half a tick)"
+
+
+# ---------------------------------------------------------------------------------------------
+# Reading
+# ---------------------------------------------------------------------------------------------
+
+
+def _check_header(path: Path) -> None:
+    """Refuse what is not a ROS 2 MCAP before reading it: a clear error naming the file."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4096)
+    except FileNotFoundError:
+        raise FlightError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise FlightError(
+            f"{path}: is a folder; pass the .mcap file inside it (rosbag2 writes "
+            "<bag>/<bag>_0.mcap)"
+        ) from None
+    except OSError as exc:
+        raise FlightError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    if not head.startswith(MCAP_MAGIC):
+        what = "a PNG image" if head.startswith(PNG_MAGIC) else (
+            "empty" if not head else f"starts with {head[:8]!r}")
+        raise FlightError(f"{path}: not an MCAP file ({what}); pass a recording (.mcap)")
+    from mcap.records import Header
+    from mcap.stream_reader import StreamReader
+
+    try:
+        with open(path, "rb") as f:
+            header = next(iter(StreamReader(f).records), None)
+    except Exception as exc:  # any parse failure of the first record is a foreign file
+        raise FlightError(f"{path}: MCAP header unreadable ({type(exc).__name__}: {exc})") from None
+    if not isinstance(header, Header):
+        raise FlightError(f"{path}: MCAP without a header record; not a recording we can read")
+    if header.profile != "ros2":
+        raise FlightError(
+            f"{path}: MCAP profile {header.profile!r}, not 'ros2'; blimp-snn reads ROS 2 "
+            "recordings (ros2msg schemas, cdr messages), e.g. from its recorder or ros2 bag record"
+        )
+
+
+def _channel_topics(path: Path) -> list[str]:
+    """Every channel's topic in the file (for naming what is there when something is missing)."""
+    from mcap.records import Channel
+    from mcap.stream_reader import StreamReader
+
+    out: list[str] = []
+    try:
+        with open(path, "rb") as f:
+            for rec in StreamReader(f).records:
+                if isinstance(rec, Channel) and rec.topic not in out:
+                    out.append(rec.topic)
+    except Exception:  # best effort on a damaged file: list what was readable
+        pass
+    return out
+
+
+def _spellings(name: str, namespace: str) -> list[str]:
+    ns = namespace.strip("/")
+    base = f"{ns}/{name}" if ns and name != CLOCK and name != DIAGNOSTICS else name
+    return [base, "/" + base]
+
+
+def read_topics(
+    path: str | os.PathLike[str], names: Iterable[str] = TOPICS, *, namespace: str = ""
+) -> tuple[dict[str, list[tuple[int, Any]]], int, str | None]:
+    """Decoded messages of the wanted contract topics: ``{name: [(log_ns, msg), ...]}``.
+
+    Returns the messages, their count, and a damage note (None for an intact file).
+    """
+    from mcap.exceptions import McapError
+
+    from blimp_snn_ros import bag
+
+    path = Path(path)
+    _check_header(path)
+    lookup = {s: n for n in names for s in _spellings(n, namespace)}
+    out: dict[str, list[tuple[int, Any]]] = {}
+    count, last_ns, first_ns = 0, None, None
+    damage = None
+    it = bag.read_messages(path, list(lookup), allow_truncated=False)
+    while True:
+        try:
+            topic, msg, log_ns = next(it)
+        except StopIteration:
+            break
+        except bag.BagError as exc:
+            if exc.__cause__ is None:  # not a torn tail: a channel we cannot decode
+                raise FlightError(str(exc)) from None
+            damage = "file truncated (recorder killed, or still being written)"
+            break
+        except McapError as exc:
+            if count == 0:
+                raise FlightError(
+                    f"{path}: unreadable MCAP ({type(exc).__name__}: {exc})"
+                ) from None
+            damage = f"file corrupt after its readable part ({type(exc).__name__})"
+            break
+        except (ValueError, IndexError, TypeError) as exc:
+            raise FlightError(
+                f"{path}: a message cannot be decoded ({type(exc).__name__}: {exc}); the file "
+                "is damaged or its schemas do not match its messages"
+            ) from None
+        out.setdefault(lookup[topic], []).append((log_ns, msg))
+        count += 1
+        first_ns = log_ns if first_ns is None else min(first_ns, log_ns)
+        last_ns = log_ns if last_ns is None else max(last_ns, log_ns)
+    if damage is not None:
+        reached = 0.0 if last_ns is None else (last_ns - (first_ns or 0)) * 1e-9
+        damage = (
+            f"{damage}: last complete chunk at t = {reached:.1f} s of the recording; "
+            f"{count} messages recovered, anything later is lost"
+        )
+    return out, count, damage
+
+
+# ---------------------------------------------------------------------------------------------
+# Messages -> signals
+# ---------------------------------------------------------------------------------------------
+
+
+def _stamp(msg: Any) -> float:
+    s = msg.header.stamp if hasattr(msg, "header") else msg.clock
+    return float(s.sec) + float(s.nanosec) * 1e-9
+
+
+def _time_map(raw: dict[str, list[tuple[int, Any]]], notes: list[str]):
+    """log ns -> flight seconds, and the name of the time base used."""
+    clock = raw.get(CLOCK, [])
+    if len(clock) >= 2:
+        log = np.array([n for n, _ in clock], np.float64) * 1e-9
+        sim = np.array([_stamp(m) for _, m in clock])
+        order = np.argsort(log, kind="stable")
+        log, sim = log[order], sim[order]
+        if float(np.median(np.abs(log - sim))) > CLOCK_MISMATCH_S:
+            notes.append("log times are not sim time: mapped through the recorded /clock")
+            return (lambda ns: np.interp(np.asarray(ns, np.float64) * 1e-9, log, sim)), (
+                "sim time from the recorded /clock")
+    return (lambda ns: np.asarray(ns, np.float64) * 1e-9), "log time (receive time)"
+
+
+def _signal(items: list[tuple[int, Any]], to_s, value) -> Signal:
+    if not items:
+        return Signal(np.zeros(0), np.zeros(0))
+    t = to_s([n for n, _ in items])
+    v = np.array([value(m) for _, m in items], np.float64)
+    order = np.argsort(t, kind="stable")
+    return Signal(t[order], v[order])
+
+
+def _range_signal(items: list[tuple[int, Any]], to_s, notes: list[str]) -> Signal:
+    def valid(m: Any) -> bool:
+        r = float(m.range)
+        lo, hi = float(m.min_range), float(m.max_range)
+        return math.isfinite(r) and (not hi > lo or lo <= r <= hi)
+
+    good = [x for x in items if valid(x[1])]
+    if len(good) < len(items):
+        notes.append(f"range: {len(items) - len(good)} invalid readings dropped")
+    return _signal(good, to_s, lambda m: m.range)
+
+
+def _mode_from_diagnostics(items: list[tuple[int, Any]]) -> list[str]:
+    modes: list[str] = []
+    for _, arr in items:
+        for st in arr.status:
+            for kv in st.values:
+                if kv.key == "mode" and kv.value in MODES and (not modes or modes[-1] != kv.value):
+                    modes.append(kv.value)
+    return modes
+
+
+def _controller(path: Path, raw, terms: Iterable[str], notes: list[str]) -> tuple[str, str]:
+    modes = _mode_from_diagnostics(raw.get(DIAGNOSTICS, []))
+    if modes:
+        if len(set(modes)) > 1:
+            notes.append(f"controller mode changed during the run: {' -> '.join(modes)}")
+            return "->".join(modes), "/diagnostics (mode changed)"
+        return modes[0], "/diagnostics mode"
+    mode = TERM_MODES.get(frozenset(terms))
+    if mode:
+        return mode, "controller/<term> topics"
+    for token in sorted(MODES, key=len, reverse=True):
+        if re.search(rf"(^|[^a-z]){token}([^a-z]|$)", path.stem.lower()):
+            return token, "file name"
+    return "unknown", "not recorded (no /diagnostics mode, terms or mode in the file name)"
+
+
+def tick_period(t: np.ndarray) -> tuple[float, float]:
+    """(grid period, measured mean tick spacing) from tick times, s.
+
+    Receive times jitter by tens of ms (sim time at 10x, DDS delivery), and a timer on sim
+    time fires late or skips ticks, so the mean spacing over gap-free stretches is the
+    measure. Within 25 % of the project's 0.1 s the grid is 0.1 s (the rate the nets are
+    trained for: each recorded error is still one controller step); otherwise the
+    recording is of another rate and the grid is its mean spacing, rounded to 1 ms.
+    """
+    d = np.diff(t)
+    d = d[d < 1.0]
+    if d.size == 0:
+        return DEFAULT_DT_S, math.nan
+    mean = float(np.mean(d))
+    if abs(mean - DEFAULT_DT_S) <= 0.25 * DEFAULT_DT_S:
+        return DEFAULT_DT_S, mean
+    return (round(mean, 3) or DEFAULT_DT_S), mean
+
+
+def load_flight(path: str | os.PathLike[str], *, namespace: str = "") -> Flight:
+    """Read a recording into a :class:`Flight` (see the module doc for the rules)."""
+    path = Path(path)
+    raw, count, damage = read_topics(path, namespace=namespace)
+    notes: list[str] = []
+    missing = [n for n in (SETPOINT,) if not raw.get(n)]
+    if not raw.get(ALTITUDE) and not raw.get(RANGE):
+        missing.append(f"{ALTITUDE} or {RANGE}")
+    if missing:
+        found = _channel_topics(path)
+        raise FlightError(
+            f"{path}: missing topic(s) {', '.join(missing)}"
+            + (f" (namespace {namespace!r})" if namespace else "")
+            + f"; the file has: {', '.join(found) or 'no topics'}"
+            + (f" [{damage}]" if damage else "")
+        )
+    to_s, time_base = _time_map(raw, notes)
+    signals: dict[str, Signal] = {}
+    for name in (SETPOINT, COMMAND, ERROR, *(f"controller/{t}" for t in TERMS)):
+        if raw.get(name):
+            signals[name] = _signal(raw[name], to_s, lambda m: m.data)
+    if raw.get(ALTITUDE):
+        signals[ALTITUDE] = _signal(raw[ALTITUDE], to_s, lambda m: m.point.z)
+    if raw.get(RANGE):
+        signals[RANGE] = _range_signal(raw[RANGE], to_s, notes)
+    alt_name = ALTITUDE if ALTITUDE in signals else RANGE
+    if signals[alt_name].t.size == 0:
+        raise FlightError(f"{path}: {alt_name} has no valid readings")
+    alt_source = "sim/altitude (true altitude)" if alt_name == ALTITUDE else "range (lidar)"
+
+    ticked = [signals[n] for n in (ERROR, COMMAND) if n in signals and signals[n].t.size > 2]
+    tick_src = ticked[0] if ticked else None
+    dt, mean = tick_period(tick_src.t) if tick_src is not None else (DEFAULT_DT_S, math.nan)
+    if abs(mean - dt) > 0.05 * dt:
+        notes.append(f"controller ticks every {mean:.3f} s on average ({dt:g} s nominal): "
+                     "ticks came late or were skipped")  # fmt: skip
+    t0 = float(signals[SETPOINT].t[0])
+    t_end = max(float(s.t[-1]) for s in signals.values() if s.t.size)
+    n = math.floor((t_end - t0) / dt + 1e-6) + 1
+    if n < 2:
+        raise FlightError(f"{path}: less than two control ticks after the first setpoint")
+    abs_grid = t0 + np.arange(n) * dt
+    ref = signals[SETPOINT].hold(abs_grid)
+    alt = signals[alt_name].hold(abs_grid, before=float(signals[alt_name].v[0]))
+    cmd = signals[COMMAND].hold(abs_grid, before=0.0) if COMMAND in signals else np.full(n, np.nan)
+    if COMMAND not in signals:
+        notes.append("motor_command not recorded: control effort is not available")
+    terms = {t: signals[f"controller/{t}"].hold(abs_grid, before=0.0)
+             for t in TERMS if f"controller/{t}" in signals}  # fmt: skip
+    bounds = np.concatenate([[0], np.flatnonzero(np.abs(np.diff(ref)) > 1e-9) + 1])
+    mode, mode_src = _controller(path, raw, terms, notes)
+    for s in signals.values():  # one time axis for all: 0 at the first setpoint
+        s.t = s.t - t0
+    return Flight(
+        path=path, t=abs_grid - t0, dt=dt, reference=ref, altitude=alt, command=cmd,
+        terms=terms, boundaries=bounds, h0=float(alt[0]), altitude_source=alt_source,
+        controller=mode, controller_source=mode_src, time_base=time_base, messages=count,
+        signals=signals, damage=damage, notes=notes,
+    )  # fmt: skip
+
+
+# ---------------------------------------------------------------------------------------------
+# Training datasets from flights
+# ---------------------------------------------------------------------------------------------
+
+SEGMENT_S = 115.0
+"""Training sequences are cut to the authors' 115 s files (blimp_snn_core.dataset.TRAIN_S)."""
+MIN_SEGMENT_S = 20.0
+TEST_FRACTION = 0.2
+
+
+RESET_AFTER_S = 1.0
+"""The controller node's default ``reset_after_s``: after a gap this long it starts afresh."""
+
+
+def _pieces(t: np.ndarray, e: np.ndarray) -> list[tuple[float, np.ndarray]]:
+    """Split an error signal where the controller reset (gaps >= 1 s): (start, samples).
+
+    Shorter gaps (refused ticks) do not split: the controller was not stepped and kept its
+    state, so the samples on either side are consecutive controller steps.
+    """
+    cuts = np.flatnonzero(np.diff(t) >= RESET_AFTER_S) + 1
+    return [(float(tt[0]), ee) for tt, ee in zip(np.split(t, cuts), np.split(e, cuts), strict=True)
+            if ee.size]  # fmt: skip
+
+
+def dataset_from_flights(
+    paths: list[str | os.PathLike[str]],
+    *,
+    kind: str = "pd",
+    segment_s: float = SEGMENT_S,
+    test_fraction: float = TEST_FRACTION,
+    namespace: str = "",
+) -> tuple[Any, list[str]]:
+    """A training dataset (:class:`blimp_snn_core.dataset.Dataset`) from recorded flights.
+
+    The error is what each controller stepped on (:meth:`Flight.error_signal`); the target is
+    :func:`blimp_snn_core.dataset.targets` of it, computed over each gap-free piece before
+    cutting, so a segment's first derivative is not a false kick. Split: with two or more
+    flights the last one is the test set (whole: a flight the nets never saw, like the
+    paper's separate test file); with one flight its last ``test_fraction`` is. Training
+    pieces are cut into ``segment_s`` sequences; shorter rests of at least 20 s are kept.
+    Returns the dataset and notes (damage, dropped pieces) to print.
+    """
+    from blimp_snn_core.dataset import KINDS, Dataset, Sequence, target_gains, targets
+    from blimp_snn_core.errors import ConfigError
+
+    if kind not in KINDS:
+        raise ConfigError("--kind", None, f"{kind!r} is not one of {', '.join(KINDS)}")
+    if not paths:
+        raise ConfigError("dataset from-mcap", None, "pass at least one recorded flight (.mcap)")
+    if not 0.0 < test_fraction < 1.0:
+        raise ConfigError("--test-fraction", None, f"{test_fraction}: must be in (0, 1)")
+    if segment_s < MIN_SEGMENT_S:
+        raise ConfigError("--segment", None, f"{segment_s} s: must be >= {MIN_SEGMENT_S:g} s")
+    flights = [load_flight(p, namespace=namespace) for p in paths]
+    dts = {f.dt for f in flights}
+    if len(dts) > 1:
+        raise ConfigError(
+            "dataset from-mcap", None,
+            f"flights have different control periods ({', '.join(f'{d:g} s' for d in dts)}); "
+            "a dataset needs one",
+        )  # fmt: skip
+    dt = dts.pop()
+    notes: list[str] = []
+    train: list[Any] = []
+    test: list[Any] = []
+    for k, f in enumerate(flights):
+        if f.damage:
+            notes.append(f"{f.path}: {f.damage}")
+        t, e, src = f.error_signal()
+        is_test = len(flights) > 1 and k == len(flights) - 1
+        pieces = [(start, piece, targets(kind, piece)) for start, piece in _pieces(t, e)]
+        base = {"source": f"mcap:{f.path.name}", "path": str(f.path), "error": src,
+                "controller": f.controller}  # fmt: skip
+        if is_test:
+            test += [Sequence(p, g, {**base, "t_start_s": round(s0, 3), "split": "last flight"})
+                     for s0, p, g in pieces]  # fmt: skip
+            continue
+        if len(flights) == 1 and pieces:  # hold out the end of the flight
+            s0, p, g = pieces[-1]
+            n_test = min(p.size, round(sum(x.size for _, x, _ in pieces) * test_fraction))
+            cut = p.size - n_test
+            test.append(Sequence(p[cut:], g[cut:], {
+                **base, "t_start_s": round(s0 + cut * dt, 3),
+                "split": f"last {test_fraction:.0%} of the flight"}))  # fmt: skip
+            pieces[-1] = (s0, p[:cut], g[:cut])
+        n_seg = max(1, round(segment_s / dt))
+        for s0, p, g in pieces:
+            for a in range(0, p.size, n_seg):
+                seg, tgt = p[a : a + n_seg], g[a : a + n_seg]
+                if seg.size * dt < MIN_SEGMENT_S:
+                    notes.append(f"{f.path}: left out {seg.size * dt:.1f} s at "
+                                 f"t = {s0 + a * dt:.1f} s (< {MIN_SEGMENT_S:g} s)")  # fmt: skip
+                    continue
+                train.append(Sequence(seg, tgt, {**base, "t_start_s": round(s0 + a * dt, 3)}))
+    test = [q for q in test if q.error.size >= 2]  # a dataset refuses shorter sequences
+    if not train or not test:
+        raise ConfigError(
+            "dataset from-mcap", None,
+            f"got {len(train)} training and {len(test)} test sequences from {len(flights)} "
+            f"flight(s); need at least one of each (fly longer, or add flights)",
+        )  # fmt: skip
+    tg = target_gains(kind)
+    meta = {
+        "source": "mcap",
+        "seed": None,
+        "count": len(train),
+        "flights": [str(f.path) for f in flights],
+        "split": "last flight" if len(flights) > 1 else f"last {test_fraction:.0%} of the flight",
+        "segment_s": segment_s,
+        "target": {"controller": "PD" if kind == "pd" else "I",
+                   "gains_v": {"kp": tg.kp, "ki": tg.ki, "kd": tg.kd},
+                   "derivative_window": tg.derivative_window, "u_max_v": tg.u_max,
+                   "i_clamp_v": tg.i_clamp},
+    }
+    return Dataset(kind, dt, train, test, meta), notes

@@ -1,0 +1,347 @@
+"""``blimp-snn replay``: republish a recorded run over ROS 2 with its timing and ``/clock``.
+
+What it publishes, and why:
+
+* every recorded topic (or those in ``--topics``), the recorded CDR bytes unchanged (never
+  decoded and re-encoded: what a subscriber gets is what was flown), in log-time order, each
+  at ``wall start + (log time - first log time) / rate``;
+* ``/clock`` (rosgraph_msgs/Clock) with the recording's log time, like ``ros2 bag play
+  --clock``: our recorder logs sim time, so nodes with ``use_sim_time`` (a live controller,
+  a visualiser) run on the flight's own clock. It is published before each message whose
+  time is later than the last one published, and every ``--clock-period`` of recording time
+  between messages, so timers tick through quiet stretches. A recorded ``/clock`` topic is
+  then not republished (two clocks would fight); ``--no-clock`` republishes it instead.
+* ``--loop`` starts over at the end with the clock still increasing (each pass shifted by
+  the recording's span plus one clock period): a controller's timer never sees time jump
+  back. Message header stamps stay as recorded.
+
+QoS per topic: the contract's (:mod:`blimp_snn_ros.common`: ``range`` sensor data, the
+setpoint latched, the rest reliable 10) for contract topics, so our own subscribers match;
+for any other topic the recorded publishers' ``offered_qos_profiles`` with rosbag2's rule
+(reliable / transient local only if every recorded publisher offered it, the deepest
+history); without that metadata reliable, keep last 10.
+
+To drive a live controller from a flight, replay only its inputs (``--topics range
+altitude_setpoint``), or its ``motor_command`` would meet the live one. SIGINT / SIGTERM
+stop the replay between messages and exit 0.
+
+This module is import-light (the CLI builds its parser); the node is
+:mod:`blimp_snn_ros.replay_node`, loaded by :func:`run`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import signal
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from blimp_snn_core.errors import BlimpSnnError
+
+CLOCK = "/clock"
+DEFAULT_QOS = {"reliability": "reliable", "durability": "volatile", "depth": 10}
+CONTRACT_QOS = {
+    "range": {"reliability": "best_effort", "durability": "volatile", "depth": 5},
+    "altitude_setpoint": {"reliability": "reliable", "durability": "transient_local", "depth": 1},
+}
+"""Contract topics whose QoS is not reliable 10 (see blimp_snn_ros.common)."""
+CONTRACT_RELIABLE = ("motor_command", "controller/", "actuator_state", "sim/altitude",
+                     "diagnostics")  # fmt: skip
+SLICE_S = 0.05
+"""Longest sleep between stop checks: SIGINT is honoured within this."""
+
+
+class ReplayError(BlimpSnnError):
+    """A recording cannot be replayed as asked; the message names the file or topic."""
+
+
+@dataclass(frozen=True)
+class Item:
+    """One recorded message: log time (ns), topic, type (pkg/msg/Type), CDR bytes."""
+
+    log_ns: int
+    topic: str
+    type_name: str
+    data: bytes
+
+
+@dataclass
+class Recording:
+    """The messages to replay, each topic's type and QoS, and what was lost, if anything."""
+
+    path: Path
+    items: list[Item]
+    types: dict[str, str]
+    qos: dict[str, dict[str, Any]]
+    damage: str | None = None
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("recording", type=Path, metavar="RUN.mcap", help="recorded run")
+    p.add_argument("--rate", type=float, default=1.0, help="speed factor (2: twice as fast)")
+    p.add_argument(
+        "--topics", nargs="+", default=None, metavar="TOPIC",
+        help="replay only these (leading slash optional; default: all recorded topics)",
+    )  # fmt: skip
+    p.add_argument("--loop", action="store_true", help="start over at the end, until stopped")
+    p.add_argument("--no-clock", action="store_true", help="do not publish /clock from log time")
+    p.add_argument(
+        "--clock-period", type=float, default=0.01,
+        help="/clock interval between messages, s of recording time (default 0.01)",
+    )  # fmt: skip
+    p.add_argument(
+        "--delay", type=float, default=1.0,
+        help="wall seconds to wait for subscribers before the first message (default 1)",
+    )  # fmt: skip
+    p.add_argument(
+        "--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=[],
+        help="the rest goes to ROS (remaps, e.g. --ros-args -r /range:=/replayed/range)",
+    )  # fmt: skip
+
+
+# ---------------------------------------------------------------------------------------------
+# Reading (no rclpy)
+# ---------------------------------------------------------------------------------------------
+
+
+def _policy(value: Any, names: dict[int, str]) -> str:
+    """rosbag2 writes policies by name (Jazzy) or by rmw enum number (older releases)."""
+    if isinstance(value, int):
+        return names.get(value, "system_default")
+    return str(value).strip().lower()
+
+
+def offered_qos(text: str) -> dict[str, Any] | None:
+    """Publisher QoS from rosbag2's ``offered_qos_profiles`` YAML, with rosbag2's adaptation."""
+    import yaml
+
+    try:
+        offers = yaml.safe_load(text or "[]")
+    except yaml.YAMLError:
+        return None
+    if not isinstance(offers, list) or not offers or not all(isinstance(o, dict) for o in offers):
+        return None
+    rel = [_policy(o.get("reliability"), {1: "reliable", 2: "best_effort"}) for o in offers]
+    dur = [_policy(o.get("durability"), {1: "transient_local", 2: "volatile"}) for o in offers]
+    depths = [int(o.get("depth") or 0) for o in offers]
+    return {
+        "reliability": "reliable" if all(r == "reliable" for r in rel) else "best_effort",
+        "durability": "transient_local" if all(d == "transient_local" for d in dur)
+        else "volatile",
+        "depth": max(1, max(depths)) if any(depths) else DEFAULT_QOS["depth"],
+    }  # fmt: skip
+
+
+def topic_qos(topic: str, metadata: dict[str, str]) -> dict[str, Any]:
+    """The QoS to publish ``topic`` with: the contract's, else the recorded offers, else 10."""
+    name = topic.lstrip("/")
+    for key, qos in CONTRACT_QOS.items():
+        if name == key or name.endswith("/" + key):
+            return dict(qos)
+    if any(name == k or name.startswith(k) or name.endswith("/" + k) for k in CONTRACT_RELIABLE):
+        return dict(DEFAULT_QOS)
+    return offered_qos(metadata.get("offered_qos_profiles", "")) or dict(DEFAULT_QOS)
+
+
+def _normalise(topics: Iterable[str]) -> set[str]:
+    return {"/" + t.lstrip("/") for t in topics}
+
+
+def load_recording(path: str | os.PathLike[str], topics: Iterable[str] | None = None) -> Recording:
+    """Every wanted message as raw bytes in log-time order; a torn tail is reported, not fatal."""
+    from mcap.exceptions import McapError
+    from mcap.reader import NonSeekingReader
+
+    from blimp_snn_ros.bag import _TORN_TAIL
+    from blimp_snn_ros.flights import FlightError, _check_header
+
+    path = Path(path)
+    try:
+        _check_header(path)
+    except FlightError as exc:
+        raise ReplayError(str(exc)) from None
+    wanted = None if topics is None else _normalise(topics)
+    items: list[Item] = []
+    types: dict[str, str] = {}
+    qos: dict[str, dict[str, Any]] = {}
+    damage = None
+    with open(path, "rb") as f:
+        it = NonSeekingReader(f, validate_crcs=True).iter_messages(log_time_order=False)
+        while True:
+            try:
+                schema, channel, message = next(it)
+            except StopIteration:
+                break
+            except (*_TORN_TAIL, McapError) as exc:
+                damage = f"{type(exc).__name__}"
+                break
+            topic = "/" + channel.topic.lstrip("/")
+            if wanted is not None and topic not in wanted:
+                continue
+            if channel.message_encoding != "cdr" or schema is None:
+                raise ReplayError(f"{path}: {topic} is not ROS 2 CDR; cannot republish it")
+            if topic not in types:
+                types[topic] = schema.name
+                qos[topic] = topic_qos(topic, dict(channel.metadata))
+            items.append(Item(int(message.log_time), topic, schema.name, bytes(message.data)))
+    if damage is not None:
+        end = (items[-1].log_ns - items[0].log_ns) * 1e-9 if items else 0.0
+        damage = (f"file truncated or corrupt ({damage}): last complete chunk at t = {end:.1f} s; "
+                  f"{len(items)} messages recovered, the rest is lost")  # fmt: skip
+    if wanted is not None:
+        missing = sorted(wanted - set(types))
+        if missing:
+            raise ReplayError(
+                f"{path}: topic(s) {', '.join(missing)} not in the recording (it has: "
+                f"{', '.join(sorted(types)) or 'none of the asked ones'})"
+            )
+    if not items:
+        raise ReplayError(f"{path}: no messages to replay")
+    items.sort(key=lambda m: m.log_ns)
+    return Recording(path, items, types, qos, damage)
+
+
+# ---------------------------------------------------------------------------------------------
+# Timing (no rclpy)
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass
+class Event:
+    """Something to publish at recording time ``t_ns``: a message, or a /clock tick (None)."""
+
+    t_ns: int
+    item: Item | None
+
+
+def events(
+    items: list[Item], *, clock_period_ns: int | None, loop: bool = False
+) -> Iterable[Event]:
+    """The replay's events in order: messages, /clock ticks between them, passes for --loop.
+
+    Clock ticks (``item`` None) come at every ``clock_period_ns`` from the first message and
+    at each message whose time passes the last tick; each pass of ``loop`` is shifted by the
+    span plus one period, so time never goes back.
+    """
+    t0 = items[0].log_ns
+    span = items[-1].log_ns - t0
+    shift = 0
+    last_clock = None
+    while True:
+        next_tick = t0 + shift
+        for it in items:
+            t = it.log_ns + shift
+            if clock_period_ns:
+                while next_tick < t:
+                    yield Event(next_tick, None)
+                    last_clock = next_tick
+                    next_tick += clock_period_ns
+                if last_clock is None or t > last_clock:
+                    yield Event(t, None)
+                    last_clock = t
+                    next_tick = max(next_tick, t + clock_period_ns)
+            yield Event(t, it)
+        if not loop:
+            return
+        shift += span + (clock_period_ns or 1_000_000)
+
+
+def play(
+    evs: Iterable[Event],
+    *,
+    rate: float,
+    publish: Callable[[Item], None],
+    publish_clock: Callable[[int], None],
+    stop: Callable[[], bool],
+    clock: Callable[[], float] = time.monotonic,
+    sleep: Callable[[float], None] = time.sleep,
+) -> tuple[int, bool]:
+    """Publish each event at its scaled time; return (messages published, whether stopped)."""
+    wall0 = t0 = None
+    count = 0
+    for ev in evs:
+        if t0 is None:
+            t0, wall0 = ev.t_ns, clock()
+        due = wall0 + (ev.t_ns - t0) * 1e-9 / rate
+        while True:
+            if stop():
+                return count, True
+            left = due - clock()
+            if left <= 0:
+                break
+            sleep(min(left, SLICE_S))
+        if ev.item is None:
+            publish_clock(ev.t_ns)
+        else:
+            publish(ev.item)
+            count += 1
+    return count, stop()
+
+
+# ---------------------------------------------------------------------------------------------
+# Command
+# ---------------------------------------------------------------------------------------------
+
+
+def run(args: argparse.Namespace) -> int:
+    if not (args.rate > 0 and math.isfinite(args.rate)):
+        raise ReplayError(f"--rate {args.rate}: must be a positive number")
+    if not args.clock_period > 0:
+        raise ReplayError(f"--clock-period {args.clock_period}: must be > 0 s")
+    rec = load_recording(args.recording, args.topics)
+    if rec.damage:
+        print(f"{rec.path}: WARNING: {rec.damage}", flush=True)
+    items = rec.items
+    if not args.no_clock:
+        items = [m for m in items if m.topic != CLOCK]
+        if not items:
+            raise ReplayError(f"{rec.path}: only /clock was recorded; use --no-clock to replay it")
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    from blimp_snn_ros.replay_node import ReplayNode
+
+    stopped: list[int] = []
+    old = {s: signal.signal(s, lambda signum, frame: stopped.append(signum))
+           for s in (signal.SIGINT, signal.SIGTERM)}  # fmt: skip
+    rclpy.init(args=["blimp-snn-replay", "--ros-args", *args.ros_args] if args.ros_args else None,
+               signal_handler_options=SignalHandlerOptions.NO)  # fmt: skip
+    node = None
+    try:
+        topics = {t: rec.types[t] for t in dict.fromkeys(m.topic for m in items)}
+        node = ReplayNode(topics, {t: rec.qos[t] for t in topics}, clock=not args.no_clock)
+        span = (items[-1].log_ns - items[0].log_ns) * 1e-9
+        print(
+            f"replaying {len(items)} messages on {len(topics)} topics from {rec.path} "
+            f"({span:.1f} s of recording at {args.rate:g}x"
+            + (", looping" if args.loop else "")
+            + ("" if args.no_clock else ", publishing /clock") + ")",
+            flush=True,
+        )
+        deadline = time.monotonic() + max(0.0, args.delay)
+        while time.monotonic() < deadline and not stopped:
+            time.sleep(SLICE_S)
+        t_wall = time.monotonic()
+        period = None if args.no_clock else round(args.clock_period * 1e9)
+        count, was_stopped = play(
+            events(items, clock_period_ns=period, loop=args.loop), rate=args.rate,
+            publish=node.publish_item, publish_clock=node.publish_clock,
+            stop=lambda: bool(stopped) or not rclpy.ok(),
+        )  # fmt: skip
+        print(
+            f"{'stopped' if was_stopped else 'done'}: published {count} messages in "
+            f"{time.monotonic() - t_wall:.1f} s",
+            flush=True,
+        )
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+        for s, h in old.items():
+            signal.signal(s, h)
+    return 0

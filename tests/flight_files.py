@@ -1,0 +1,147 @@
+"""Synthetic recorded flights for the analysis, replay and dataset tests (written fresh each call).
+
+:func:`step_response` is a flight whose figures are known by construction; :func:`write_flight`
+writes any flight with :class:`blimp_snn_ros.bag.BagWriter` as our recorder does (topics
+``/range`` ...) or as ``ros2 bag record`` does with wall-clock log times and ``/clock``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from blimp_snn_core.pid import REFERENCE_GAINS, pid_terms
+
+ROSBAG2_QOS = (
+    "- history: keep_last\n  depth: 7\n  reliability: best_effort\n  durability: volatile\n"
+    "  deadline:\n    sec: 0\n    nsec: 0\n  lifespan:\n    sec: 0\n    nsec: 0\n"
+    "  liveliness: automatic\n  liveliness_lease_duration:\n    sec: 0\n    nsec: 0\n"
+    "  avoid_ros_namespace_conventions: false"
+)
+WALL_EPOCH_NS = 1_765_000_000_000_000_000
+
+
+@dataclass
+class FlightSpec:
+    """Signals of a flight: setpoint changes, 100 Hz altitude, 10 Hz controller output."""
+
+    setpoints: list[tuple[float, float]]
+    """(time s, level m) of each setpoint message."""
+    t_alt: np.ndarray
+    altitude: np.ndarray
+    t_ctl: np.ndarray
+    error: np.ndarray | None
+    command: np.ndarray | None
+    terms: dict[str, np.ndarray] = field(default_factory=dict)
+    mode: str | None = None
+    """Written as the controller's /diagnostics ``mode`` value when set."""
+
+
+def step_response(
+    *, overshoot: float = 0.2, offset: float = 0.03, duration: float = 50.0
+) -> FlightSpec:
+    """0.5 m until t = 10 s, then 1.0 m. The altitude ramps at 0.5 m/s to 1 + overshoot,
+    decays linearly over 2 s to 1 - offset and stays there; the command is 1 V throughout.
+
+    Known figures: rise 0.8 s (0.55 m at +0.1 s, 0.95 m at +0.9 s), overshoot ``overshoot``,
+    steady-state |e| ``offset``, oscillation 0, effort 1 V; with the defaults the altitude
+    enters the 5 cm band for good at +2.70 s.
+    """
+    t = np.round(np.arange(0.0, duration, 0.01), 6)
+    peak = 1.0 + overshoot
+    t_peak = (peak - 0.5) / 0.5
+    s = t - 10.0
+    y = np.where(s < 0, 0.5, 0.5 + 0.5 * s)
+    decay = peak + (1.0 - offset - peak) * (s - t_peak) / 2.0
+    y = np.where(s >= t_peak, np.maximum(decay, 1.0 - offset), y)
+    t_ctl = np.round(np.arange(0.05, duration, 0.1), 6)
+    ref = np.where(t_ctl < 10.0, 0.5, 1.0)
+    y_ctl = np.interp(t_ctl, t, y)
+    return FlightSpec([(0.0, 0.5), (10.0, 1.0)], t, y, t_ctl, ref - y_ctl,
+                      np.ones(t_ctl.size))  # fmt: skip
+
+
+def pid_flight(seed: int, duration: float = 150.0, *, mode: str | None = "pid") -> FlightSpec:
+    """A flight whose command is the reference PID of its (noisy, wandering) error."""
+    rng = np.random.default_rng(seed)
+    t_ctl = np.round(np.arange(0.0, duration, 0.1), 6) + 0.05
+    levels = [(0.0, 0.8), (duration / 3, 1.3), (2 * duration / 3, 0.6)]
+    ref = np.select([t_ctl >= a for a, _ in reversed(levels)], [v for _, v in reversed(levels)])
+    y = ref - 0.3 * np.exp(-((t_ctl % (duration / 3)) / 8.0)) * np.cos(t_ctl) \
+        + rng.normal(0, 0.01, t_ctl.size)
+    err = ref - y
+    terms = pid_terms(err, REFERENCE_GAINS)
+    return FlightSpec(levels, t_ctl, y, t_ctl, err, terms["u"],
+                      {k: terms[k] for k in ("p", "i", "d")}, mode)  # fmt: skip
+
+
+def write_flight(
+    path: Path,
+    spec: FlightSpec,
+    *,
+    slash: bool = True,
+    rosbag2: bool = False,
+    true_altitude: bool = True,
+    lidar: bool = True,
+    chunk_size: int = 256 * 1024,
+    flush_every: int | None = None,
+) -> Path:
+    """Write ``spec`` as an MCAP; ``rosbag2``: wall-clock log times, ``/clock``, QoS metadata.
+
+    ``flush_every`` closes a chunk every that many messages (so a cut file keeps most chunks).
+    """
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from geometry_msgs.msg import PointStamped
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import Range
+    from std_msgs.msg import Float64
+
+    from blimp_snn_ros.bag import BagWriter
+
+    pre = "/" if slash else ""
+    events: list[tuple[float, int, str, object]] = []
+
+    def stamp(msg, t: float) -> None:
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(round(t * 1e9), 1_000_000_000)
+
+    for t, level in spec.setpoints:
+        events.append((t, 0, "altitude_setpoint", Float64(data=float(level))))
+    for t, z in zip(spec.t_alt.tolist(), spec.altitude.tolist(), strict=True):
+        if true_altitude:
+            m = PointStamped()
+            stamp(m, t)
+            m.point.z = z
+            events.append((t, 1, "sim/altitude", m))
+        if lidar:
+            r = Range(min_range=0.1, max_range=12.0, range=z)
+            stamp(r, t)
+            events.append((t, 2, "range", r))
+    for k, t in enumerate(spec.t_ctl.tolist()):
+        if spec.command is not None:
+            events.append((t, 3, "motor_command", Float64(data=float(spec.command[k]))))
+        if spec.error is not None:
+            events.append((t, 4, "controller/error", Float64(data=float(spec.error[k]))))
+        for name, v in spec.terms.items():
+            events.append((t, 5, f"controller/{name}", Float64(data=float(v[k]))))
+    if spec.mode is not None:
+        for t in np.arange(0.0, float(spec.t_ctl[-1]), 1.0).tolist():
+            st = DiagnosticStatus(name="controller", message="flying",
+                                  values=[KeyValue(key="mode", value=spec.mode)])  # fmt: skip
+            events.append((t, 6, "diagnostics", DiagnosticArray(status=[st])))
+    if rosbag2:
+        for t in np.arange(0.0, float(spec.t_ctl[-1]), 0.01).tolist():
+            c = Clock()
+            c.clock.sec, c.clock.nanosec = divmod(round(t * 1e9), 1_000_000_000)
+            events.append((t, -1, "clock", c))
+    events.sort(key=lambda e: (e[0], e[1]))
+    with BagWriter(path, chunk_size=chunk_size) as bag:
+        for k, (t, _, topic, msg) in enumerate(events):
+            name = "/" + topic if topic in ("clock", "diagnostics") else pre + topic
+            ns = round(t * 1e9) + (WALL_EPOCH_NS + round(t * 1e9 * 0.1) if rosbag2 else 0)
+            qos = {"offered_qos": ROSBAG2_QOS if topic == "range" else "[]"} if rosbag2 else {}
+            bag.write_message(name, msg, ns, **qos)
+            if flush_every and k % flush_every == flush_every - 1:
+                bag.flush()
+    return path

@@ -1,0 +1,180 @@
+"""``blimp-snn analyze``: figures of recorded runs, grouping, plots, damage and foreign files."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy")  # the synthetic files are written with rclpy's serializer
+
+from flight_files import pid_flight, step_response, write_flight
+
+from blimp_snn_core.cli import main
+from blimp_snn_ros.flights import load_flight
+
+
+def analyze(capsys, *argv: object) -> tuple[int, str, str]:
+    rc = main(["analyze", *map(str, argv)])
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+def step_figures(report: dict, run: int = 0) -> dict:
+    return next(s for s in report["runs"][run]["steps"] if s["direction"] == "up")
+
+
+def test_figures_of_a_synthetic_run_are_the_known_ones(tmp_path, capsys):
+    path = write_flight(tmp_path / "known.mcap", step_response(overshoot=0.2, offset=0.03))
+    rc, out, _ = analyze(capsys, path, "--json", tmp_path / "r.json", "--plot", tmp_path / "p.png")
+    assert rc == 0
+    up = step_figures(json.loads((tmp_path / "r.json").read_text()))
+    assert up["start_m"] == pytest.approx(0.5) and up["target_m"] == pytest.approx(1.0)
+    assert up["rise_time_s"] == pytest.approx(0.8, abs=0.11)
+    assert up["overshoot_m"] == pytest.approx(0.2, abs=0.006)
+    assert up["ss_error_m"] == pytest.approx(0.03, abs=1e-6)
+    assert up["ss_bias_m"] == pytest.approx(0.03, abs=1e-6)
+    assert up["oscillation_m"] == pytest.approx(0.0, abs=1e-9)
+    assert up["effort_v"] == pytest.approx(1.0)
+    assert up["settling_time_s"] == pytest.approx(2.75, abs=0.1)  # 1.2 -> 1.05 m at +2.70 s
+    assert "sim/altitude (true altitude)" in out and "20.0 (40%)" in out and "ss|e| cm" in out
+    assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_lidar_is_used_and_named_when_the_true_altitude_is_absent(tmp_path, capsys):
+    path = write_flight(tmp_path / "real.mcap", step_response(overshoot=0.1), true_altitude=False)
+    rc, out, _ = analyze(capsys, path, "--json", tmp_path / "r.json")
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert rc == 0 and "altitude from range (lidar)" in out
+    assert step_figures(report)["overshoot_m"] == pytest.approx(0.1, abs=0.006)
+
+
+@pytest.mark.parametrize("slash", [True, False])
+def test_rosbag2_file_reads_like_ours(tmp_path, capsys, slash):
+    """ros2 bag record: wall-clock log times, /clock, QoS metadata, leading slashes or not."""
+    ours = write_flight(tmp_path / "ours.mcap", step_response())
+    bag2 = write_flight(tmp_path / "bag2_0.mcap", step_response(), rosbag2=True, slash=slash)
+    rc, out, _ = analyze(capsys, ours, bag2, "--json", tmp_path / "r.json")
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert rc == 0 and "sim time from the recorded /clock" in out
+    a, b = step_figures(report, 0), step_figures(report, 1)
+    for key in ("rise_time_s", "overshoot_m", "ss_error_m", "settling_time_s"):
+        assert b[key] == pytest.approx(a[key], abs=0.011), key
+
+
+def test_three_runs_give_mean_and_spread_per_controller(tmp_path, capsys):
+    paths = []
+    for k, over in enumerate((0.1, 0.2, 0.3)):
+        spec = step_response(overshoot=over)
+        spec.mode = "pid"
+        paths.append(write_flight(tmp_path / f"run{k}.mcap", spec))
+    pd = pid_flight(1, mode=None)
+    pd.terms.pop("i")  # p + d only: the mode is read from the terms recorded
+    paths.append(write_flight(tmp_path / "flight.mcap", pd))
+    rc, out, _ = analyze(capsys, *paths, "--json", tmp_path / "r.json",
+                         "--plot", tmp_path / "p.png")
+    assert rc == 0
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert set(report["controllers"]) == {"pid", "pd"}
+    over = report["controllers"]["pid"]["stats"]["up"]["overshoot_m"]
+    assert over["mean"] == pytest.approx(0.2, abs=0.006) and over["n"] == 3
+    assert over["sd"] == pytest.approx(0.1, abs=0.006)
+    assert over["min"] == pytest.approx(0.1, abs=0.006)
+    sources = [r["controller_source"] for r in report["runs"]]
+    assert sources == ["/diagnostics mode"] * 3 + ["controller/<term> topics"]
+    assert "controller pid: 3 runs" in out and "mean +- sd" in out
+    assert (tmp_path / "p.png").stat().st_size > 10_000
+
+
+def test_controller_from_the_file_name_when_nothing_else_says(tmp_path, capsys):
+    spec = step_response()
+    path = write_flight(tmp_path / "sim_snn_full.mcap", spec)
+    assert load_flight(path).controller == "snn_full"
+    assert load_flight(write_flight(tmp_path / "x.mcap", spec)).controller == "unknown"
+
+
+def test_truncated_file_is_analysed_up_to_its_last_chunk(tmp_path, capsys):
+    full = write_flight(tmp_path / "full.mcap", step_response(duration=40.0), flush_every=500)
+    data = full.read_bytes()
+    cut = tmp_path / "killed.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.8)])
+    rc, out, _ = analyze(capsys, cut, "--json", tmp_path / "r.json")
+    assert rc == 0
+    assert "WARNING: file truncated" in out and "messages recovered" in out
+    run = json.loads((tmp_path / "r.json").read_text())["runs"][0]
+    assert 20.0 < run["duration_s"] < 39.0
+    assert "last complete chunk at t = " in run["damage"]
+    n = int(run["damage"].split(";")[1].split()[0])
+    assert 0 < n < load_flight(full).messages
+
+
+def _write_foreign_profile(path: Path) -> Path:
+    from mcap.writer import Writer
+
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start(profile="ros1", library="test")
+        sid = w.register_schema("std_msgs/Float64", "ros1msg", b"float64 data")
+        cid = w.register_channel("/altitude_setpoint", "ros1", sid)
+        w.add_message(cid, log_time=0, data=b"\0" * 8, publish_time=0)
+        w.finish()
+    return path
+
+
+@pytest.mark.parametrize(
+    "make, expect",
+    [
+        (lambda p: p.write_bytes(b"\x89PNG\r\n\x1a\n" + b"\0" * 64) or p, "(a PNG image)"),
+        (lambda p: p.write_text("time,altitude\n0,0.5\n") or p, "not an MCAP file"),
+        (lambda p: p.write_bytes(b"") or p, "not an MCAP file (empty)"),
+        (lambda p: p.write_bytes(b"\x89MCAP0\r\n" + b"\xff" * 40) or p, "MCAP header unreadable"),
+        (_write_foreign_profile, "profile 'ros1'"),
+        (lambda p: p, "no such file"),
+    ],
+)
+def test_foreign_or_corrupt_files_give_a_clear_error_naming_it(tmp_path, capsys, make, expect):
+    path = tmp_path / "input.mcap"
+    make(path)
+    rc, _, err = analyze(capsys, path)
+    assert rc == 2 and expect in err and str(path) in err
+    assert "Traceback" not in err
+
+
+def test_missing_topics_are_named_with_what_the_file_has(tmp_path, capsys):
+    spec = step_response()
+    spec.setpoints = []
+    path = write_flight(tmp_path / "nosetpoint.mcap", spec)
+    rc, _, err = analyze(capsys, path)
+    assert rc == 2 and "missing topic(s) altitude_setpoint" in err and "/sim/altitude" in err
+    path = write_flight(tmp_path / "noalt.mcap", step_response(), true_altitude=False, lidar=False)
+    rc, _, err = analyze(capsys, path)
+    assert rc == 2 and "sim/altitude or range" in err and str(path) in err
+
+
+def test_evaluate_reproduces_the_flown_pid_and_scores_another_mode(tmp_path, capsys):
+    path = write_flight(tmp_path / "flight.mcap", pid_flight(0, mode="pid"))
+    rc, out, _ = analyze(capsys, path, "--evaluate", "mode=pid", "--json", tmp_path / "e.json")
+    assert rc == 0 and (tmp_path / "flight_eval_pid.png").exists()
+    figs = json.loads((tmp_path / "e.json").read_text())[0]["figures"]
+    assert figs["pid vs flown"]["mae_v"] == pytest.approx(0.0, abs=1e-9)
+    assert figs["flown (pid) vs PID target"]["loss"] == pytest.approx(0.0, abs=1e-9)
+    rc, out, _ = analyze(capsys, path, "--evaluate", "pd", "--plot", tmp_path / "pd.png",
+                         "--json", tmp_path / "e.json")  # fmt: skip
+    figs = json.loads((tmp_path / "e.json").read_text())[0]["figures"]
+    assert rc == 0 and (tmp_path / "pd.png").exists() and "loss (eq. 5)" in out
+    assert figs["pd vs PID target"]["loss"] > 0.01  # the integral term is missing
+    rc, _, err = analyze(capsys, path, "--evaluate", "snn_full", "--pd-file", tmp_path / "no.json")
+    assert rc == 2 and "no.json" in err
+
+
+def test_evaluate_without_controller_error_uses_setpoint_minus_range(tmp_path):
+    from blimp_snn_ros.analyze import evaluate
+
+    spec = pid_flight(2)
+    spec.error = None
+    ev = evaluate(load_flight(write_flight(tmp_path / "f.mcap", spec)), "pid")
+    assert ev.error_source == "altitude_setpoint - range"
+    assert ev.figures["pid vs flown"]["pearson"] > 0.99
+    assert np.isfinite(ev.command).all()
