@@ -35,7 +35,7 @@ EQUAL_BUDGET = 10000
 
 
 def log_rows(net: str, hidden: str) -> list[dict]:
-    with (RUNS / f"{net}_{hidden}" / "log.csv").open() as f:
+    with (net_file(net, hidden).parent / "log.csv").open() as f:
         return [r for r in csv.DictReader(f) if r["test_mean"] != ""]
 
 
@@ -44,8 +44,39 @@ def best_at(rows: list[dict], generation: int) -> float:
     return vals[-1] if vals else math.nan
 
 
+def run_dirs(net: str, hidden: str) -> list[Path]:
+    """All training runs of one net type: seed 0 and any extra seeds (``_sN``)."""
+    dirs = [RUNS / f"{net}_{hidden}", *sorted(RUNS.glob(f"{net}_{hidden}_s*"))]
+    return [d for d in dirs if (d / f"snn_{net}_{hidden}.json").exists()]
+
+
 def net_file(net: str, hidden: str) -> Path:
-    return RUNS / f"{net}_{hidden}" / f"snn_{net}_{hidden}.json"
+    """The run kept for this type: lowest test loss over its seeds (the paper's selection)."""
+    dirs = run_dirs(net, hidden)
+    if not dirs:
+        return RUNS / f"{net}_{hidden}" / f"snn_{net}_{hidden}.json"
+    files = [d / f"snn_{net}_{hidden}.json" for d in dirs]
+    return min(files, key=lambda f: ControllerFile.load(f).provenance["test_loss"])
+
+
+def seed_table() -> str:
+    lines = ["| net | hidden | seed | generations | test loss at 10,000 | final test loss | kept |",
+             "|---|---|---:|---:|---:|---:|---|"]  # fmt: skip
+    for net, h in product(("pd", "i"), HIDDEN_TYPES):
+        dirs = run_dirs(net, h)
+        if len(dirs) < 2:
+            continue
+        kept = net_file(net, h).parent
+        for d in dirs:
+            cf = ControllerFile.load(d / f"snn_{net}_{h}.json")
+            with (d / "log.csv").open() as f:
+                rows = [r for r in csv.DictReader(f) if r["test_mean"] != ""]
+            lines.append(
+                f"| {net.upper()} | {HIDDEN_NAMES[h]} | {cf.provenance['seed']} | "
+                f"{cf.provenance['generations']:,} | {best_at(rows, EQUAL_BUDGET):.3f} | "
+                f"{cf.provenance['test_loss']:.3f} | {'yes' if d == kept else ''} |"
+            )
+    return "\n".join(lines)
 
 
 def outputs(cf: ControllerFile, error: np.ndarray) -> np.ndarray:
@@ -82,16 +113,15 @@ def budget_table() -> str:
     lines = ["| net | hidden | genes | generations | wall time (min) | generations/s |",
              "|---|---|---:|---:|---:|---:|"]  # fmt: skip
     for net, h in product(("pd", "i"), HIDDEN_TYPES):
-        path = RUNS / f"{net}_{h}" / "log.csv"
-        if not path.exists():
-            continue
-        with path.open() as f:
-            last = list(csv.DictReader(f))[-1]
-        g, sec = int(last["generation"]), float(last["elapsed_s"])
-        size = ControllerFile.load(net_file(net, h)).spec.size
-        lines.append(f"| {net.upper()} | {HIDDEN_NAMES[h]} | {size:,} | {g:,} | "
-                     f"{sec / 60:.1f} | {g / sec:.1f} |")  # fmt: skip
-    lines.append("\nOne seed (0) per net. Wall times include the other jobs that shared the "
+        for d in run_dirs(net, h):
+            with (d / "log.csv").open() as f:
+                last = list(csv.DictReader(f))[-1]
+            g, sec = int(last["generation"]), float(last["elapsed_s"])
+            cf = ControllerFile.load(d / f"snn_{net}_{h}.json")
+            seed = cf.provenance["seed"]
+            lines.append(f"| {net.upper()} | {HIDDEN_NAMES[h]} (seed {seed}) | {cf.spec.size:,} "
+                         f"| {g:,} | {sec / 60:.1f} | {g / sec:.1f} |")  # fmt: skip
+    lines.append("\nSeed 0 for every net; seeds 1-2 for the defaults. Wall times include the other jobs that shared the "
                  "machine (tests, other training runs), so generations/s are lower bounds.")
     return "\n".join(lines)
 
@@ -220,6 +250,7 @@ def main(argv=None) -> int:
     plot_i(i_data, i_outs, IMG / "i_test.png")
     parts += ["## PD nets (Table II)", "", pd_table, "", "![PD step](img/pd_step.png)", ""]
     parts += ["## Integral nets", "", i_table, "", "![integral nets](img/i_test.png)", ""]
+    parts += ["## Seeds (defaults)", "", seed_table(), ""]
     pairs, best = pair_table(seeds)
     parts += ["## Choosing the pair for snn_full", "", pairs, "",
               f"Best pair by these runs: PD {HIDDEN_NAMES[best[0]]}, "

@@ -18,4 +18,16 @@ for h in lif iwta rlif riwta; do run pd $h 10000; done
 for h in lif iwta rlif riwta; do run i $h 10000; done
 run pd lif 30000
 run i iwta 30000
-echo ALL DONE
+
+# Extra seeds for the defaults (the paper trained 30 seeds per type and kept the best by
+# test loss; here 3 seeds at the equal budget). make_training_report.py ships the best.
+for s in 1 2; do
+  for nh in "pd lif" "i iwta"; do
+    set -- $nh
+    out=runs/ship/$1_$2_s$s R=
+    [ -f $out/checkpoint.npz ] && R=--resume
+    $B train --net $1 --hidden $2 --generations 10000 --seed $s --data runs/data/$1 --out $out \
+      --quiet --checkpoint-every 1000 --test-every 100 $R
+  done
+done
+echo SEEDS DONE

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -29,6 +30,7 @@ from test_onboard import write_net  # noqa: E402
 from blimp_snn_ros.common import COMMAND_QOS, SENSOR_QOS, SETPOINT_QOS  # noqa: E402
 
 BIN = Path(sys.executable).parent
+ROOT = Path(__file__).resolve().parent.parent
 _ids = itertools.count()
 pytestmark = pytest.mark.slow
 
@@ -156,19 +158,32 @@ def _mcap_is_finalised(path: Path) -> bool:
     return data.startswith(magic) and data.endswith(magic) and len(data) > 1000
 
 
-def test_blimp_snn_sim_prints_the_table_and_writes_mcap_and_png(tmp_path):
-    r = subprocess.run(
+def _sim(out, *extra, env=None):
+    return subprocess.run(
         [str(BIN / "blimp-snn"), "sim", "--steps", "0.5,1.0", "--hold", "15", "--speed", "10",
-         "--out", str(tmp_path), "--domain-id", str(domain())],
-        capture_output=True, text=True, timeout=120,
+         "--out", str(out), "--domain-id", str(domain()), *extra],
+        capture_output=True, text=True, timeout=120, env=env,
     )  # fmt: skip
+
+
+def test_blimp_snn_sim_flies_the_shipped_snn_and_writes_mcap_and_png(tmp_path):
+    r = _sim(tmp_path)
     assert r.returncode == 0, r.stdout + r.stderr
-    assert "NOTICE: mode snn_full needs a trained controller" in r.stdout
+    assert "NOTICE" not in r.stdout
     assert "overshoot cm" in r.stdout and "0.50->1.00" in r.stdout
-    mcap, png = tmp_path / "sim_pid.mcap", tmp_path / "sim_pid.png"
+    mcap, png = tmp_path / "sim_snn_full.mcap", tmp_path / "sim_snn_full.png"
     assert f"MCAP: {mcap}" in r.stdout and f"plot: {png}" in r.stdout
     assert _mcap_is_finalised(mcap)
     assert png.read_bytes().startswith(b"\x89PNG")
+
+
+def test_blimp_snn_sim_falls_back_to_pid_with_a_notice_without_trained_nets(tmp_path):
+    params = tmp_path / "params"
+    shutil.copytree(ROOT / "params", params, ignore=shutil.ignore_patterns("snn_*.json"))
+    r = _sim(tmp_path, env={**os.environ, "BLIMP_SNN_PARAMS": str(params)})
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "NOTICE: mode snn_full needs a trained controller" in r.stdout
+    assert _mcap_is_finalised(tmp_path / "sim_pid.mcap")
 
 
 def test_blimp_snn_sim_interrupted_ends_cleanly_with_a_valid_mcap(tmp_path):
