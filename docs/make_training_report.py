@@ -121,8 +121,9 @@ def budget_table() -> str:
             seed = cf.provenance["seed"]
             lines.append(f"| {net.upper()} | {HIDDEN_NAMES[h]} (seed {seed}) | {cf.spec.size:,} "
                          f"| {g:,} | {sec / 60:.1f} | {g / sec:.1f} |")  # fmt: skip
-    lines.append("\nSeed 0 for every net; seeds 1-2 for the defaults. Wall times include the other jobs that shared the "
-                 "machine (tests, other training runs), so generations/s are lower bounds.")
+    lines.append("\nSeed 0 for every net; seeds 1-2 for the defaults. Wall times include the "
+                 "other jobs that shared the machine (tests, other training runs), so "
+                 "generations/s are lower bounds.")  # fmt: skip
     return "\n".join(lines)
 
 
