@@ -104,6 +104,11 @@ SUBCOMMANDS: dict[
         lambda p: __import__("blimp_snn_ros.analyze").analyze.add_arguments(p),
         lambda a: __import__("blimp_snn_ros.analyze").analyze.run(a),
     ),
+    "check": (  # pass/fail a run against params/scenario.yaml (blimp_snn_ros.check); compose's
+        "pass or fail a recorded run against the scenario's thresholds (--live: conduct it)",
+        lambda p: __import__("blimp_snn_ros.check").check.add_arguments(p),
+        lambda a: __import__("blimp_snn_ros.check").check.run(a),
+    ),
     "replay": (  # republish an MCAP run over ROS 2 with /clock (blimp_snn_ros.replay)
         "republish a recorded MCAP run over ROS 2 with its timing and /clock",
         lambda p: __import__("blimp_snn_ros.replay").replay.add_arguments(p),
