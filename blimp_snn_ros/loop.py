@@ -226,6 +226,10 @@ def run_loop(
         raise Interrupted
 
     old_term = signal.signal(signal.SIGTERM, on_term)
+    # Ctrl-C must end the run cleanly even when SIGINT was ignored at start-up (a
+    # background job of a non-interactive shell inherits SIG_IGN, and Python then
+    # never raises KeyboardInterrupt).
+    old_int = signal.signal(signal.SIGINT, on_term)
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node(
@@ -297,6 +301,7 @@ def run_loop(
         for f in logs.values():
             f.close()
         signal.signal(signal.SIGTERM, old_term)
+        signal.signal(signal.SIGINT, old_int)
 
     for name, p in children.items():
         if p.returncode not in (0, -signal.SIGINT):
