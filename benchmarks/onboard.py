@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from blimp_snn_core.controllers import build_controller
+from blimp_snn_core.controllers import build_controller, default_file
 from blimp_snn_core.netfile import ControllerFile
 from blimp_snn_core.spec import NetSpec
 
@@ -33,10 +33,11 @@ def latencies(ctl, errors: np.ndarray) -> np.ndarray:
     return times / 1e3  # microseconds
 
 
-def bench(steps: int = 20000) -> list[tuple[str, np.ndarray]]:
+def bench(steps: int = 20000) -> list[tuple[str, np.ndarray, str]]:
     errors = np.random.default_rng(1).normal(0, 0.4, steps)
     with tempfile.TemporaryDirectory() as tmp:
-        pd_file, i_file = _nets(Path(tmp))
+        shipped = default_file("pd"), default_file("i")
+        pd_file, i_file = shipped if all(f.exists() for f in shipped) else _nets(Path(tmp))
         ctls = {
             "pid": build_controller("pid"),
             "snn_pd": build_controller("snn_pd", pd_file=pd_file),
@@ -46,20 +47,21 @@ def bench(steps: int = 20000) -> list[tuple[str, np.ndarray]]:
     rows = []
     for name, ctl in ctls.items():
         latencies(ctl, errors[:1000])  # warm-up
-        rows.append((name, latencies(ctl, errors)))
+        rows.append((name, latencies(ctl, errors), ""))
+    rows[-1] = (*rows[-1][:2], f"PD net {pd_file.name} + integral net {i_file.name}")
     return rows
 
 
-def report(rows: list[tuple[str, np.ndarray]]) -> str:
+def report(rows: list[tuple[str, np.ndarray, str]]) -> str:
     pid_median = float(np.median(rows[0][1]))
     lines = [
         f"Onboard controller step (numpy), {len(rows[0][1])} steps; microseconds",
         f"{'mode':<10}{'median':>8}{'p99':>8}{'x pid':>8}",
     ]
-    for name, t in rows:
+    for name, t, _ in rows:
         med = float(np.median(t))
         lines.append(
             f"{name:<10}{med:>8.1f}{np.percentile(t, 99):>8.1f}{med / pid_median:>8.1f}"
         )
-    lines.append("snn_full = PD net (LIF, 40 + 40) + integral net (IWTA-LIF, 40 + 40).")
+    lines.append(f"snn_full = {rows[-1][2]}.")
     return "\n".join(lines)

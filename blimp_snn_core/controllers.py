@@ -28,10 +28,17 @@ from blimp_snn_core.resources import params_dir
 from blimp_snn_core.snn import SNN
 
 MODES: tuple[str, ...] = ("pid", "pd", "snn_pd", "pd_snn_i", "snn_full")
-DEFAULT_PD_FILE = "snn_pd_lif.json"
-"""Shipped PD net (LIF hidden layer, as in the paper)."""
+DEFAULT_PD_FILE = "snn_pd_riwta.json"
+"""Shipped PD net for ``snn_pd``/``snn_full``: R-IWTA-LIF hidden layer, not the paper's LIF.
+
+Chosen by closed-loop flights of every PD net x integral net pair on the simulated
+negatively buoyant blimp (docs/training.md, "Choosing the pair"): with our trained nets,
+R-IWTA-LIF + IWTA-LIF gave the smallest steady-state error and overshoot; the paper's
+LIF + IWTA-LIF left the blimp sinking. All eight nets ship, so any pair can be selected
+with the controller node's ``pd_file`` / ``i_file`` parameters.
+"""
 DEFAULT_I_FILE = "snn_i_iwta.json"
-"""Shipped integral net (IWTA-LIF hidden layer, as in the paper)."""
+"""Shipped integral net: IWTA-LIF hidden layer, as in the paper."""
 
 
 class SpikingController:

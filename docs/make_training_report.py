@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from blimp_snn_core import evaluation as ev
-from blimp_snn_core.controllers import build_controller
+from blimp_snn_core.controllers import DEFAULT_I_FILE, DEFAULT_PD_FILE, build_controller
 from blimp_snn_core.dataset import Dataset
 from blimp_snn_core.loss import loss, mae, pearson
 from blimp_snn_core.netfile import ControllerFile
@@ -260,14 +260,15 @@ def main(argv=None) -> int:
         for net, h in product(("pd", "i"), HIDDEN_TYPES):
             if net_file(net, h).exists():
                 shutil.copyfile(net_file(net, h), ROOT / "params" / f"snn_{net}_{h}.json")
-    pd_file, i_file = ROOT / "params" / "snn_pd_lif.json", ROOT / "params" / "snn_i_iwta.json"
     modes = ["pid", "pd", "pd_snn_i", "snn_full"]
 
-    def factory(m):
-        return lambda: build_controller(m, pd_file=pd_file, i_file=i_file)
+    def factory(m):  # the shipped defaults (blimp_snn_core.controllers.DEFAULT_*_FILE)
+        return lambda: build_controller(m)
 
     rows = ev.validate({m: factory(m) for m in modes}, seeds=seeds)
-    parts += ["## Closed-loop validation (shipped nets)", "",
+    parts += ["## Closed-loop validation (shipped defaults)", "",
+              f"`snn_full` = PD net `{DEFAULT_PD_FILE}` + integral net `{DEFAULT_I_FILE}`; "
+              f"`pd_snn_i` = reference PD + `{DEFAULT_I_FILE}`.", "",
               "Negatively buoyant blimp, 0.5 -> 1.0 -> 1.5 -> 1.0 -> 0.5 m held 70 s, "
               f"mean over seeds {list(seeds)}; figures from the true altitude.", "",
               ev.default_table(rows), "", "### On variations of the blimp", "",
