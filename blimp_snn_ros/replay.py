@@ -340,6 +340,8 @@ def run(args: argparse.Namespace) -> int:
         )
     finally:
         if node is not None:
+            if rclpy.ok():
+                node.flush()
             node.destroy_node()
         rclpy.try_shutdown()
         for s, h in old.items():

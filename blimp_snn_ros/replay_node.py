@@ -60,6 +60,18 @@ class ReplayNode(Node):
         )
         self.counts = dict.fromkeys(topics, 0)
 
+    def flush(self, timeout_s: float = 2.0) -> bool:
+        """Wait until subscribers acknowledged every reliable message (or ``timeout_s``).
+
+        Without it the last messages can be lost: a writer that is destroyed right after
+        publishing does not deliver what is still in flight.
+        """
+        from rclpy.duration import Duration
+
+        deadline = Duration(seconds=timeout_s)
+        pubs = [*self.pubs.values(), *([self.clock_pub] if self.clock_pub else [])]
+        return all(p.wait_for_all_acked(deadline) for p in pubs)
+
     def publish_item(self, item: Item) -> None:
         self.pubs[item.topic].publish(item.data)
         self.counts[item.topic] += 1

@@ -99,6 +99,9 @@ def test_replay_republishes_the_flight_with_clock_and_exits_cleanly(tmp_path):
         deadline = time.monotonic() + 30
         while p.poll() is None and time.monotonic() < deadline:
             ex.spin_once(timeout_sec=0.02)
+        settle = time.monotonic() + 5.0  # let in-flight messages land on a loaded machine
+        while len(got["cmd"]) < spec.command.size and time.monotonic() < settle:
+            ex.spin_once(timeout_sec=0.02)
         for _ in range(20):
             ex.spin_once(timeout_sec=0.01)
         out, err = p.communicate(timeout=10)
