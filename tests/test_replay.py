@@ -93,7 +93,7 @@ def test_replay_republishes_the_flight_with_clock_and_exits_cleanly(tmp_path):
     ex.add_node(node)
     procs = []
     try:
-        p = _replay(path, domain, "--rate", "4", "--delay", "1.5", "--topics", "range",
+        p = _replay(path, domain, "--rate", "4", "--delay", "4", "--topics", "range",
                     "/altitude_setpoint", "motor_command")  # fmt: skip
         procs.append(p)
         deadline = time.monotonic() + 30
