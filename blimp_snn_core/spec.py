@@ -37,6 +37,7 @@ the paper's table; "full" is the authors' code's alternative.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from types import MappingProxyType
 from typing import Literal
 
@@ -210,15 +211,19 @@ class NetSpec:
         """Number of genes (length of the flat vector)."""
         return self.blocks[-1].stop
 
-    @property
+    @cached_property
     def low(self) -> np.ndarray:
-        """Lower bound of every element of the flat vector."""
-        return np.concatenate([np.full(b.size, b.low) for b in self.blocks])
+        """Lower bound of every element of the flat vector (computed once: the spec is frozen)."""
+        lo = np.concatenate([np.full(b.size, b.low) for b in self.blocks])
+        lo.flags.writeable = False
+        return lo
 
-    @property
+    @cached_property
     def high(self) -> np.ndarray:
-        """Upper bound of every element of the flat vector."""
-        return np.concatenate([np.full(b.size, b.high) for b in self.blocks])
+        """Upper bound of every element of the flat vector (computed once)."""
+        hi = np.concatenate([np.full(b.size, b.high) for b in self.blocks])
+        hi.flags.writeable = False
+        return hi
 
     def from_genes(self, genes: np.ndarray) -> np.ndarray:
         """Map genes in [0, 1] to parameter values within bounds (any leading batch dims)."""
