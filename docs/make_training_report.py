@@ -121,9 +121,9 @@ def budget_table() -> str:
             seed = cf.provenance["seed"]
             lines.append(f"| {net.upper()} | {HIDDEN_NAMES[h]} (seed {seed}) | {cf.spec.size:,} "
                          f"| {g:,} | {sec / 60:.1f} | {g / sec:.1f} |")  # fmt: skip
-    lines.append("\nSeed 0 for every net; seeds 1-2 for the defaults. Wall times include the "
-                 "other jobs that shared the machine (tests, other training runs), so "
-                 "generations/s are lower bounds.")  # fmt: skip
+    lines.append("\nSeed 0 for every net; seeds 1-2 for the paper's pair (PD LIF, I IWTA-LIF). "
+                 "Wall times include the other jobs that shared the machine (tests, other "
+                 "training runs), so generations/s are lower bounds.")  # fmt: skip
     return "\n".join(lines)
 
 
@@ -251,7 +251,7 @@ def main(argv=None) -> int:
     plot_i(i_data, i_outs, IMG / "i_test.png")
     parts += ["## PD nets (Table II)", "", pd_table, "", "![PD step](img/pd_step.png)", ""]
     parts += ["## Integral nets", "", i_table, "", "![integral nets](img/i_test.png)", ""]
-    parts += ["## Seeds (defaults)", "", seed_table(), ""]
+    parts += ["## Seeds (the paper's pair)", "", seed_table(), ""]
     pairs, best = pair_table(seeds)
     parts += ["## Choosing the pair for snn_full", "", pairs, "",
               f"Best pair by these runs: PD {HIDDEN_NAMES[best[0]]}, "
