@@ -151,6 +151,21 @@ def moving_average(x: np.ndarray, w: int = 5) -> np.ndarray:
     return np.convolve(x, np.ones(w) / w, mode="same")
 
 
+def _finish(fig, ax, path: Path, xlabel: str, title: str) -> Path:
+    """Common labels, grid and legend of the command plots; save and close."""
+    import matplotlib.pyplot as plt
+
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("command (V)")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def plot_pd_step(data: Dataset, outs: dict[str, np.ndarray], path: Path) -> Path:
     """Paper Fig. 6 style: one step of the test set, target, P-only and each SNN."""
     import matplotlib
@@ -167,15 +182,7 @@ def plot_pd_step(data: Dataset, outs: dict[str, np.ndarray], path: Path) -> Path
     ax.plot(t, np.clip(REFERENCE_GAINS.kp * e[sl], -3.3, 3.3), "r--", lw=1.2, label="P only")
     for i, (h, u) in enumerate(outs.items()):
         ax.plot(t, moving_average(u)[sl], f"C{i}", lw=1.2, label=f"{HIDDEN_NAMES[h]} (moving avg.)")
-    ax.set_xlabel("time from the step (s)")
-    ax.set_ylabel("command (V)")
-    ax.set_title("PD nets on the test set: one step")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _finish(fig, ax, path, "time from the step (s)", "PD nets on the test set: one step")
 
 
 def plot_i(data: Dataset, outs: dict[str, np.ndarray], path: Path) -> Path:
@@ -190,15 +197,8 @@ def plot_i(data: Dataset, outs: dict[str, np.ndarray], path: Path) -> Path:
     ax.plot(t, data.test[0].target, "r-", lw=2, label="target (integral term)")
     for i, (h, u) in enumerate(outs.items()):
         ax.plot(t, moving_average(u, 9), f"C{i}", lw=1.0, label=f"{HIDDEN_NAMES[h]} (moving avg.)")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("command (V)")
-    ax.set_title("Integral nets on the test set (bias redrawn at every step)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _finish(fig, ax, path, "time (s)",
+                   "Integral nets on the test set (bias redrawn at every step)")  # fmt: skip
 
 
 def pair_table(seeds: tuple[int, ...]) -> tuple[str, tuple[str, str]]:
