@@ -297,10 +297,9 @@ def dense(spec: NetSpec, params: dict[str, np.ndarray]) -> dict[str, np.ndarray]
     }
     if spec.connectivity == "pair":
         w_h = np.zeros(lead + (nh, ne))
-        rows = np.arange(nh)
-        first = 2 * (rows // 2)
-        w_h[..., rows, first] = params["hid_w"][..., 0]
-        w_h[..., rows, first + 1] = params["hid_w"][..., 1]
+        rows, reads = np.arange(nh), pair_blocks(nh)
+        w_h[..., rows, reads[:, 0]] = params["hid_w"][..., 0]
+        w_h[..., rows, reads[:, 1]] = params["hid_w"][..., 1]
     else:
         w_h = np.array(params["hid_w"], dtype=np.float64)
     out["w_h"] = w_h
@@ -318,7 +317,11 @@ def dense(spec: NetSpec, params: dict[str, np.ndarray]) -> dict[str, np.ndarray]
     return out
 
 
-def pair_inputs(n_enc: int) -> np.ndarray:
-    """For pair connectivity: the two encoding neurons each hidden neuron reads, (n_hid, 2)."""
-    first = 2 * (np.arange(n_enc) // 2)
+def pair_blocks(n: int) -> np.ndarray:
+    """The wiring of pair connectivity, (n, 2): row k lists the two partners of neuron k.
+
+    Hidden neuron k reads encoding neurons ``2 (k // 2)`` and ``2 (k // 2) + 1``; the 2x2
+    blocks are symmetric, so row j equally lists the hidden neurons encoding neuron j feeds.
+    """
+    first = 2 * (np.arange(n) // 2)
     return np.stack([first, first + 1], axis=1)

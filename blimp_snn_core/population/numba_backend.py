@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from blimp_snn_core.spec import pair_blocks
+
 try:
     import numba
 except ImportError:  # pragma: no cover - exercised where numba is absent
@@ -123,8 +125,7 @@ def fan_out(d: dict[str, np.ndarray], connectivity: str) -> tuple[np.ndarray, np
     w_h = d["w_h"]  # (P, n_hid, n_enc)
     n_hid, n_enc = w_h.shape[-2:]
     if connectivity == "pair":
-        first = 2 * (np.arange(n_enc) // 2)
-        targets = np.stack([first, first + 1], axis=1)  # hidden 2k, 2k+1 read pair k
+        targets = pair_blocks(n_enc)  # encoder j feeds the two hidden neurons of its block
     else:
         targets = np.broadcast_to(np.arange(n_hid), (n_enc, n_hid))
     cols = np.arange(n_enc)[:, None]
