@@ -161,7 +161,13 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
         if node is not None:
             close = getattr(node, "close", None)
             if callable(close):
-                close()
+                try:
+                    close()
+                except RuntimeError:
+                    # The signal already shut the context down, so a last publish in
+                    # close() cannot go out (RCLError); anything else is a real fault.
+                    if rclpy.ok():
+                        raise
             node.destroy_node()
         rclpy.try_shutdown()
     return 0

@@ -218,11 +218,13 @@ class MotorNode(Node):
         """Shutdown: 0 V now, then the backend's off state."""
         self.command_v, self.last_command_s = 0.0, None
         self.seq.step(0.0, 0.0)
-        self._output()
         try:
-            self.backend.close()
-        except (OSError, ValueError) as exc:
-            self.get_logger().error(f"could not disable the outputs: {exc}")
+            self._output()  # the sim backend publishes: fails if the context is already down
+        finally:
+            try:
+                self.backend.close()
+            except (OSError, ValueError) as exc:
+                self.get_logger().error(f"could not disable the outputs: {exc}")
 
     def status(self):
         s = self.seq
