@@ -19,6 +19,8 @@ actuator_state     sensor_msgs/JointState       reliable, 10                  ra
 
 from __future__ import annotations
 
+import re
+import signal
 import sys
 from collections.abc import Callable
 from typing import Any
@@ -135,42 +137,108 @@ class Diagnostics:
         self.pub.publish(arr)
 
 
-def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
-    """The Jazzy main idiom for one node, with clean exits.
+class _StopFlag:
+    """SIGINT/SIGTERM recorder installed before ``rclpy.init`` (see :func:`run`)."""
 
-    SIGINT and SIGTERM end the spin (rclpy's signal handlers shut the context down) and
-    the process exits 0. A :class:`BlimpSnnError` while building the node (bad mode,
-    bad controller file, bad parameter) is printed naming the input, exit code 2.
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self.old: dict[int, Any] = {}
+
+    def install(self) -> None:
+        for s in (signal.SIGINT, signal.SIGTERM):
+            self.old[s] = signal.signal(s, self._on_signal)
+
+    def restore(self) -> None:
+        for s, h in self.old.items():
+            signal.signal(s, h if h is not None else signal.SIG_DFL)
+        self.old.clear()
+
+    def _on_signal(self, signum: int, frame: Any) -> None:
+        if self.signum is not None:
+            # A second signal: the user insists (a hung close, say). Leave by the
+            # default route; this is the only place a KeyboardInterrupt can come from.
+            raise KeyboardInterrupt
+        self.signum = signum
+
+    @property
+    def set(self) -> bool:
+        return self.signum is not None
+
+
+SPIN_POLL_S = 0.1
+"""How often the spin loop looks at the stop flag: the bound on the reaction to a signal."""
+
+
+def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
+    """The main of every node: spin until SIGINT/SIGTERM, then close while ROS is still up.
+
+    Why not ``rclpy.init(); rclpy.spin(node)``: rclpy's C signal handler chains to
+    Python's, so a KeyboardInterrupt can fire at any bytecode, including inside the
+    conversion of a message being taken (pybind11 then raises RuntimeError), while
+    rclpy's signal thread has not yet shut the context down; the node then exited 1
+    about once in 140 stops under load. And when rclpy does shut the context first, a
+    last publish in ``close()`` (the motor's 0 V) cannot go out any more.
+
+    So this main owns the signals: a Python handler that only records the signal is
+    installed before ``rclpy.init(signal_handler_options=NO)``, the executor spins in
+    slices of :data:`SPIN_POLL_S` and stops between callbacks when the flag is set, and
+    only then ``node.close()`` runs (the context is still valid, so its last messages
+    are published), the node is destroyed and ROS shut down. Exit 0 after a signal.
+
+    Exit 2 with one line on stderr for input the node cannot run with: arguments ROS
+    cannot parse (``rclpy.init``) and a :class:`BlimpSnnError` while building the node
+    (bad mode, controller file, parameter).
     """
-    rclpy.init(args=args)
-    node = None
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    stop = _StopFlag()
+    stop.install()
+    context = rclpy.Context()
     try:
-        node = make_node()
-        rclpy.spin(node)
+        rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # RCLError, RCLInvalidROSArgsError, ... (rclpy has no base)
+        stop.restore()
+        print(f"error: ROS arguments ({_ros_args(args)}): {_rcl_message(exc)}", file=sys.stderr)
+        return 2
+    node = None
+    executor = SingleThreadedExecutor(context=context)
+    code = 0
+    try:
+        node = make_node(context=context)
+        executor.add_node(node)
+        while not stop.set and context.ok():
+            executor.spin_once(timeout_sec=SPIN_POLL_S)
     except BlimpSnnError as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return 2
+        code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RuntimeError:
-        # A signal can shut the context down while a callback publishes (RCLError):
-        # that is the clean exit racing a publish, not a fault, unless ROS is still up.
-        if rclpy.ok():
-            raise
     finally:
-        if node is not None:
-            close = getattr(node, "close", None)
-            if callable(close):
-                try:
+        try:
+            if node is not None:
+                close = getattr(node, "close", None)
+                if callable(close):
                     close()
-                except RuntimeError:
-                    # The signal already shut the context down, so a last publish in
-                    # close() cannot go out (RCLError); anything else is a real fault.
-                    if rclpy.ok():
-                        raise
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+                executor.remove_node(node)
+                node.destroy_node()
+        finally:
+            executor.shutdown(timeout_sec=1.0)
+            rclpy.try_shutdown(context=context)
+            stop.restore()
+    return code
+
+
+def _ros_args(args: list[str] | None) -> str:
+    argv = sys.argv[1:] if args is None else list(args)[1:]
+    return " ".join(argv) or "(none)"
+
+
+def _rcl_message(exc: BaseException) -> str:
+    """rcl's error as one line, without its source locations (``, at /path/file.c:352``)."""
+    text = " ".join(str(exc).split())
+    text = re.sub(r",? at \S+\.c:\d+", "", text).replace("failed to initialize rcl: ", "")
+    return text.replace("Error: error not set", "").strip(" .")[:300] or type(exc).__name__
 
 
 # Added for the controller / motor / sim / setpoint nodes (names above are unchanged).

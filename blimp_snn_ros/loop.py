@@ -222,8 +222,16 @@ def run_loop(
     logs = {name: open(out / f"{name}.log", "w") for name in cmds}
     interrupted = False
 
+    stopped: list[int] = []
+
     def on_term(signum, frame):
-        raise Interrupted
+        # Only record: raising here could fire inside the conversion of a message being
+        # taken (rclpy then raises RuntimeError instead). The loops below check the flag.
+        stopped.append(signum)
+
+    def check() -> None:
+        if stopped:
+            raise Interrupted
 
     old_term = signal.signal(signal.SIGTERM, on_term)
     # Ctrl-C must end the run cleanly even when SIGINT was ignored at start-up (a
@@ -267,10 +275,13 @@ def run_loop(
             children[name] = subprocess.Popen(
                 argv, env=env, stdout=logs[name], stderr=subprocess.STDOUT
             )
-        _wait_ready(node, ex, children, record=mcap is not None)
+        _wait_ready(node, ex, children, record=mcap is not None, check=check)
         client = AsyncParameterClient(node, "sim")
         fut = client.set_parameters([Parameter("paused", value=False)])
-        ex.spin_until_future_complete(fut, timeout_sec=10.0)
+        unpause_deadline = time.monotonic() + 10.0
+        while not fut.done() and time.monotonic() < unpause_deadline:
+            ex.spin_once(timeout_sec=0.05)
+            check()
         if not fut.done():
             raise ConfigError("sim", "paused", "the simulator did not answer the unpause")
         print(f"all nodes up after {time.monotonic() - wall0:.1f} s; flying", flush=True)
@@ -279,6 +290,7 @@ def run_loop(
         deadline = t_fly + 3 * duration / speed + 60
         while now() < duration:
             ex.spin_once(timeout_sec=0.05)
+            check()
             dead = [n for n, p in children.items() if p.poll() is not None]
             if dead:
                 raise ConfigError(dead[0], None, f"node exited early; see {out / dead[0]}.log")
@@ -330,14 +342,16 @@ def run_loop(
     return 130 if interrupted else 0
 
 
-def _wait_ready(node, ex, children, *, record: bool) -> None:
-    """Until every node is up and its topics are matched (or a child died)."""
+def _wait_ready(node, ex, children, *, record: bool, check=lambda: None) -> None:
+    """Until every node is up and its topics are matched (or a child died, or ``check``
+    raises: the caller's stop flag)."""
     need_pubs = {"motor_command": 1, "actuator_state": 1, "altitude_setpoint": 1, "range": 1}
     need_subs = {"range": 2 + record, "motor_command": 2 + record, "actuator_state": 1 + record,
                  "altitude_setpoint": 2 + record}  # fmt: skip
     deadline = time.monotonic() + START_TIMEOUT_S
     while True:
         ex.spin_once(timeout_sec=0.1)
+        check()
         dead = [n for n, p in children.items() if p.poll() is not None]
         if dead:
             raise ConfigError(dead[0], None, f"node exited during start-up (code "

@@ -15,7 +15,9 @@ node advances it on the node clock, on every command (no added latency) and on a
 Safety: no command for ``watchdog_timeout_s`` (node clock) acts as a 0 V command until the
 next one arrives; a non-finite command is taken as 0 V and counted; a failed output write
 zeroes the motors (and reports ERROR); close() (shutdown, SIGINT/SIGTERM, or an exception
-escaping the executor: common.run calls it in its ``finally``) zeroes and disables them.
+escaping the executor: common.run calls it in its ``finally``, before the context goes
+down, so the sim backend's last 0 V state is published and acknowledged) zeroes and
+disables them.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from __future__ import annotations
 import math
 
 from rclpy._rclpy_pybind11 import RCLError
+from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -46,6 +49,8 @@ from blimp_snn_ros.common import (
 )
 
 BACKENDS = ("sim", "pwm")
+CLOSE_ACK_TIMEOUT_S = 1.0
+"""How long close() waits for the subscribers to acknowledge the last 0 V state."""
 
 
 class SimBackend:
@@ -64,14 +69,22 @@ class SimBackend:
         msg.header.stamp = self.node.get_clock().now().to_msg()
         try:
             self.pub.publish(msg)
-        except RCLError:  # only at shutdown: the signal handler invalidated the context first
-            pass
+        except RCLError as exc:  # the context went down under us (not by our signals)
+            self.node.get_logger().error(f"actuator_state not sent: {exc}")
 
     def zero(self) -> None:
         """Nothing to hold: the next write carries 0 V."""
 
     def close(self) -> None:
-        """The last write (0 V) stands."""
+        """The last write (0 V) stands: wait (bounded) until every subscriber has it.
+
+        A reliable publish is only queued; a process that exits at once can take its last
+        message with it, and the simulator would hold the previous thrust.
+        """
+        try:
+            self.pub.wait_for_all_acked(Duration(seconds=CLOSE_ACK_TIMEOUT_S))
+        except RCLError:
+            pass
 
 
 class MotorNode(Node):

@@ -3,8 +3,11 @@
 Subscribes ``actuator_state`` (from the ``motor`` node's ``sim`` backend: servo angle and
 applied motor voltage, already sequenced) and runs only the physics the motor node does not:
 rotor lag and thrust law, vertical dynamics, air currents, lidar
-(:meth:`Blimp.step_applied`). The last actuator state is held, as a real H-bridge holds its
-last PWM; before the first one the motors are off.
+(:meth:`Blimp.step_applied`). The last actuator state is held for at most
+``actuator_timeout_s`` of simulated time (default 0.5 s, the motor watchdog's): after that
+the motor effort is taken as 0 V, as a real ESC cuts an input that stopped arriving, so a
+motor node that died or was stopped never leaves the blimp on its last thrust. Before the
+first state the motors are off.
 
 Publishes, in simulated time:
 
@@ -88,6 +91,9 @@ class SimNode(Node):
         self.steps = 0
         self.servo_deg, self.motor_v = 0.0, 0.0
         self.bad_actuator_msgs = 0
+        self.stale_actuator_events = 0
+        self._actuator_step: int | None = None
+        self._stale_steps = max(1, round(self.actuator_timeout_s / self.step_s))
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._rebase()
 
@@ -129,6 +135,11 @@ class SimNode(Node):
         )  # fmt: skip
         self.seed: int = declare(self, "seed", 0, "Noise seed.", low=0, high=2**31 - 1,
                                  read_only=True)  # fmt: skip
+        self.actuator_timeout_s: float = declare(
+            self, "actuator_timeout_s", 0.5,
+            "An actuator_state older than this (simulated s) counts as 0 V motor effort.",
+            low=0.01, high=10.0, read_only=True,
+        )  # fmt: skip
 
     @property
     def sim_time_s(self) -> float:
@@ -167,6 +178,18 @@ class SimNode(Node):
             if abs(deg - end) < 1e-6:
                 deg = end
         self.servo_deg, self.motor_v = deg, max(0.0, motor)
+        self._actuator_step = self.steps
+
+    def _check_stale(self) -> None:
+        """Zero the held motor effort once actuator_state is older than the timeout."""
+        last = self._actuator_step
+        if last is not None and self.motor_v != 0.0 and self.steps - last > self._stale_steps:
+            self.motor_v = 0.0
+            self.stale_actuator_events += 1
+            self.get_logger().warning(
+                f"no actuator_state for {self.actuator_timeout_s:g} s (simulated); "
+                "motor effort taken as 0 V", throttle_duration_sec=2.0,
+            )  # fmt: skip
 
     def on_timer(self) -> None:
         if self.paused:
@@ -176,6 +199,7 @@ class SimNode(Node):
         wall = self._wall.now().nanoseconds * 1e-9
         due = step0 + int((wall - wall0) * self.real_time_factor / self.step_s) - self.steps
         for _ in range(min(due, MAX_CATCH_UP)):
+            self._check_stale()
             self.blimp.step_applied(self.motor_v, self.servo_deg)
             self.steps += 1
             if self.steps % self.range_every == 0:
@@ -254,6 +278,7 @@ class SimNode(Node):
             net_buoyancy_n=round(self.blimp.net_buoyancy_n, 4),
             disturbance_n=self.blimp.disturbance_n,
             bad_actuator_msgs=self.bad_actuator_msgs,
+            stale_actuator_events=self.stale_actuator_events,
         )
         if self.paused:
             return OK, "paused", values

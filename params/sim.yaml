@@ -12,3 +12,4 @@ sim:
     range_rate_hz: 50.0      # lidar rate, Hz
     initial_altitude_m: 0.5  # start at rest here, m
     seed: 0                  # sensor and air-current noise
+    actuator_timeout_s: 0.5  # actuator_state older than this (sim s) -> 0 V effort

@@ -112,7 +112,8 @@ def test_buoyancy_change_at_run_time_takes_effect(rig):
     assert not bad.successful and "helium" in bad.reason
 
 
-@pytest.mark.parametrize("rig", [{"real_time_factor": 20.0}], indirect=True)
+@pytest.mark.parametrize("rig", [{"real_time_factor": 20.0, "actuator_timeout_s": 10.0}],
+                         indirect=True)  # one state must hold for the whole 8 s climb
 def test_thrust_from_the_actuator_state_lifts_and_a_bad_message_is_ignored(rig):
     rig.act.publish(JointState(name=["servo"], position=[0.0]))  # no motor joint
     rig.act.publish(JointState(name=["servo", "motor"], position=[0.0, 0.0],
