@@ -4,15 +4,24 @@ One file holds one network (a PD net or an integral net)::
 
     {
       "format": "blimp-snn-controller",
-      "version": 1,
+      "version": 2,
       "net": "pd",                       # or "i"
       "dt": 0.1,                         # control period the net was trained for, s
       "output_unit": "V",
       "spec": {"hidden": "lif", "connectivity": "pair", "n_enc": 40, "n_hid": 40,
                "bounds": {"enc_w": [-2.0, 2.0], ...}},
+      "conventions": {"decoder": ..., "soft_reset": ..., "spike": ...,
+                      "threshold_floor": 0.05},  # how the parameters are to be run
       "parameters": {"enc_w": [...], ...},   # nested lists in the spec's shapes
       "provenance": {"dataset": ..., "generations": ..., "seed": ..., "test_loss": ...}
     }
+
+Why ``conventions`` (format 2): the same numbers are a different controller under another
+decoder form, reset rule or threshold clamp, so a file states the neuron equations it was
+trained with, and a reader that implements others refuses it instead of flying it. Format
+1 files did not say; they ran with unclamped thresholds. Loading one is an error naming
+the upgrade command (``python -m blimp_snn_core.netfile upgrade OLD NEW``), which writes
+format 2 with ``threshold_floor: null``: the same behaviour, stated.
 
 Why JSON: readable by any language and diffable in git; Python writes floats with
 ``repr`` so values round-trip exactly. Loading validates everything and raises
@@ -35,7 +44,15 @@ from blimp_snn_core.snn import SNN
 from blimp_snn_core.spec import NET_KINDS, PARAM_TABLE, NetSpec
 
 FORMAT = "blimp-snn-controller"
-VERSION = 1
+VERSION = 2
+CONVENTIONS: dict[str, str] = {
+    "decoder": "y_t = tau_dec * y_{t-1} + W_d . s_t",
+    "soft_reset": "v_t = tau_mem * v_{t-1} + i_t - s_{t-1} * theta_{t-1}",
+    "spike": "s_t = (v_t > theta_t)",
+    "threshold_clamp": "theta_t = max(threshold_floor, theta + tau_th * (theta_{t-1} - "
+    "theta) + W_th . s_enc_t); none when threshold_floor is null",
+}
+"""The equations this software runs, as the file records them (see the module docstring)."""
 
 
 @dataclass
@@ -64,7 +81,8 @@ class ControllerFile:
             "net": self.net,
             "dt": float(self.dt),
             "output_unit": "V",
-            "spec": self.spec.to_dict(),
+            "spec": {k: v for k, v in self.spec.to_dict().items() if k != "theta_floor"},
+            "conventions": {**CONVENTIONS, "threshold_floor": self.spec.theta_floor},
             "parameters": {k: v.tolist() for k, v in self.params.items()},
             "provenance": prov,
         }
@@ -115,6 +133,11 @@ def _validate(doc: Any, src: str) -> ControllerFile:
         raise fail("version", f"expected a positive integer, got {doc['version']!r}")
     if doc["version"] > VERSION:
         raise fail("version", f"{doc['version']} is newer than this software reads ({VERSION})")
+    if doc["version"] < VERSION:
+        raise fail("version", f"{doc['version']} does not record the neuron conventions "
+                   "(threshold floor, reset); upgrade it, keeping its behaviour, with "
+                   f"`python -m blimp_snn_core.netfile upgrade {src} NEW.json`")  # fmt: skip
+    floor = _conventions(doc.get("conventions"), fail)
     if doc["net"] not in NET_KINDS:
         raise fail("net", f"{doc['net']!r} is not one of {NET_KINDS}")
     dt = doc.get("dt", 0.1)
@@ -123,7 +146,7 @@ def _validate(doc: Any, src: str) -> ControllerFile:
     prov = doc.get("provenance", {})
     if not isinstance(prov, dict):
         raise fail("provenance", "must be a JSON object")
-    spec = _spec(doc["spec"], fail)
+    spec = _spec(doc["spec"], fail, floor)
     params = doc["parameters"]
     if not isinstance(params, dict):
         raise fail("parameters", "must be a JSON object of arrays")
@@ -155,7 +178,22 @@ def _validate(doc: Any, src: str) -> ControllerFile:
     return ControllerFile(doc["net"], spec, spec.flatten(arrays), float(dt), dict(prov))
 
 
-def _spec(d: Any, fail) -> NetSpec:
+def _conventions(c: Any, fail) -> float | None:
+    """Check the recorded equations are the ones run here; return the threshold floor."""
+    if not isinstance(c, dict):
+        raise fail("conventions", "missing or not a JSON object")
+    for key, ours in CONVENTIONS.items():
+        if c.get(key) != ours:
+            raise fail(f"conventions.{key}", f"{c.get(key)!r}: this software runs {ours!r}")
+    if "threshold_floor" not in c:
+        raise fail("conventions.threshold_floor", "missing (a number, or null for none)")
+    floor = c["threshold_floor"]
+    if floor is not None and not (_is_number(floor) and 0 < floor < 10):
+        raise fail("conventions.threshold_floor", f"must be in (0, 10) or null, got {floor!r}")
+    return None if floor is None else float(floor)
+
+
+def _spec(d: Any, fail, floor: float | None) -> NetSpec:
     if not isinstance(d, dict):
         raise fail("spec", "must be a JSON object")
     for key in ("hidden", "connectivity", "n_enc", "n_hid"):
@@ -172,10 +210,46 @@ def _spec(d: Any, fail) -> NetSpec:
             raise fail(f"spec.bounds.{name}", f"must be [low, high], got {lh!r}")
         clean[name] = (float(lh[0]), float(lh[1]))
     try:
-        return NetSpec(d["hidden"], d["connectivity"], d["n_enc"], d["n_hid"], clean)
+        return NetSpec(d["hidden"], d["connectivity"], d["n_enc"], d["n_hid"], clean, floor)
     except ConfigError as exc:
         raise fail(f"spec.{exc.field}" if exc.field else "spec", exc.problem) from None
 
 
 def _is_number(x: Any) -> bool:
     return isinstance(x, int | float) and not isinstance(x, bool)
+
+
+def upgrade(src: str | Path, dst: str | Path) -> Path:
+    """Rewrite a format-1 file as format 2 with the behaviour it had: no threshold floor."""
+    try:
+        doc = json.loads(Path(src).read_text(), parse_constant=_reject_constant)
+    except (OSError, ValueError) as exc:
+        raise ControllerFileError(str(src), None, f"cannot read: {exc}") from None
+    if not isinstance(doc, dict) or doc.get("version") != 1:
+        raise ControllerFileError(str(src), "version", "only format 1 files need an upgrade")
+    doc["version"] = VERSION
+    doc["conventions"] = {**CONVENTIONS, "threshold_floor": None}
+    cf = _validate(doc, str(src))
+    cf.provenance = {**cf.provenance, "upgraded_from": "format 1 (unclamped thresholds)"}
+    return cf.save(dst)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m blimp_snn_core.netfile upgrade OLD.json NEW.json``."""
+    import sys
+
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) != 3 or args[0] != "upgrade":
+        print("usage: python -m blimp_snn_core.netfile upgrade OLD.json NEW.json",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    try:
+        print(upgrade(args[1], args[2]))
+    except ControllerFileError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

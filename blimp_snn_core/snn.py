@@ -15,9 +15,10 @@ Layers, for an error input e (m):
 * hidden: :math:`i_t = \tau^{syn} i_{t-1} + W^h s^{enc}_t + W^r s^{hid}_{t-1}`; the
   recurrent input is the previous tick's hidden spikes (causality). IWTA threshold:
   :math:`\vartheta_t = \vartheta + \tau^{th}(\vartheta_{t-1} - \vartheta) + W^{th}
-  s^{enc}_t`, i.e. each incoming spike moves the threshold by :math:`W^{th}` and it
-  decays back to its base. The soft reset subtracts the threshold that was crossed
-  (:math:`\vartheta_{t-1}`). The threshold is not clamped at zero.
+  s^{enc}_t`, clamped below at the spec's ``theta_floor`` (0.05, see
+  :data:`~blimp_snn_core.spec.THETA_FLOOR`), i.e. each incoming spike moves the threshold
+  by :math:`W^{th}` and it decays back to its base. The soft reset subtracts the threshold
+  that was crossed (:math:`\vartheta_{t-1}`).
 * decoder: one leaky integrator, :math:`y_t = \tau^{dec} y_{t-1} + W^d \cdot s^{hid}_t`,
   the output (volts).
 
@@ -54,6 +55,7 @@ class SNN:
         self.tau_th = c(d["tau_th"]) if spec.adaptive else None
         self.w_th = c(d["w_th"]) if spec.adaptive else None
         self.dec_w, self.dec_tau = c(d["dec_w"]), float(d["dec_tau"])
+        self.th_floor = float(d["th_floor"])
         ne, nh = spec.n_enc, spec.n_hid
         # State and scratch buffers, allocated once.
         self.v_enc, self.s_enc = np.zeros(ne), np.zeros(ne)
@@ -105,6 +107,7 @@ class SNN:
             nt += self.hid_theta
             np.dot(self.w_th, self.s_enc, out=th)
             nt += th
+            np.maximum(nt, self.th_floor, out=nt)
             self.th_hid, self._th_new = nt, self.th_hid
         np.greater(self.v_hid, self.th_hid, out=self._b_h)
         np.copyto(self.s_hid, self._b_h)

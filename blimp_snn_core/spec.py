@@ -77,6 +77,20 @@ PARAM_TABLE: MappingProxyType[str, tuple[float, float, str]] = MappingProxyType(
     }
 )
 
+THETA_FLOOR: float = 0.05
+"""Lowest threshold any neuron may have, base or adapted (volts of membrane potential).
+
+Why a floor above 0: with theta = 0 a neuron fires whenever its decaying membrane is
+positive at all, so its spikes depend on float underflow (a PD-LIF net with one theta = 0
+differed by 0.59 V between float32 and float64); with theta < 0 (reached by IWTA
+adaptation) it fires every tick and its soft reset pushes v up, a runaway no input can
+stop. 0.05 is 0.5 % of the threshold range, far above float32 resolution of membrane
+values (~1e-7 relative) and below the smallest useful encoder current (|W^e| e at
+e = 5 cm with |W^e| >= 1). Base thresholds are bounded to [THETA_FLOOR, 10]; the adaptive
+threshold is clamped after each update, th_t = max(THETA_FLOOR, theta + tau_th (th_{t-1} -
+theta) + W^th s_t), so it provably never falls below the floor.
+"""
+
 INTEGRAL_DECODER_BOUNDS: tuple[float, float] = (0.0, 0.3)
 """Decoder decay bound for the integral net, so integration happens in the hidden layer."""
 
@@ -111,9 +125,17 @@ class NetSpec:
     bounds: MappingProxyType[str, tuple[float, float]] = field(
         default_factory=lambda: MappingProxyType({})
     )
+    theta_floor: float | None = THETA_FLOOR
+    """Threshold floor (see :data:`THETA_FLOOR`); None = the unclamped convention of
+    controller files older than format 2 (kept only to run such nets as they were)."""
 
     def __post_init__(self) -> None:
         src = "network spec"
+        if self.theta_floor is not None and not (
+            isinstance(self.theta_floor, int | float) and 0.0 < self.theta_floor < 10.0
+        ):
+            raise ConfigError(src, "theta_floor", f"must be in (0, 10) or None, got "
+                              f"{self.theta_floor!r}")  # fmt: skip
         if self.hidden not in HIDDEN_TYPES:
             raise ConfigError(src, "hidden", f"{self.hidden!r} is not one of {HIDDEN_TYPES}")
         if self.connectivity not in CONNECTIVITIES:
@@ -136,7 +158,7 @@ class NetSpec:
             lo, hi = (float(v) for v in lh)
             if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
                 raise ConfigError(src, f"bounds.{name}", f"need finite low < high, got {lh}")
-            if (lo, hi) != PARAM_TABLE[name][:2]:
+            if (lo, hi) != self._default_bounds(name):
                 overrides[name] = (lo, hi)
         # Only bounds that differ from the table are kept, so equal specs compare equal.
         object.__setattr__(self, "bounds", MappingProxyType(overrides))
@@ -180,13 +202,22 @@ class NetSpec:
         }
         return shapes[name]
 
+    def _default_bounds(self, name: str) -> tuple[float, float]:
+        """The table's bounds, thresholds raised to the floor."""
+        lo, hi = PARAM_TABLE[name][:2]
+        if name in ("enc_theta", "hid_theta") and self.theta_floor is not None:
+            lo = max(lo, self.theta_floor)
+        return (lo, hi)
+
     def _build_blocks(self) -> tuple[ParamBlock, ...]:
         blocks, start = [], 0
         for name, (lo, hi, _) in PARAM_TABLE.items():
             shape = self._shape(name)
             if shape is None:
                 continue
-            lo, hi = self.bounds.get(name, (lo, hi))
+            lo, hi = self.bounds.get(name, self._default_bounds(name))
+            if name in ("enc_theta", "hid_theta") and self.theta_floor is not None:
+                lo = max(lo, self.theta_floor)
             blocks.append(ParamBlock(name, shape, float(lo), float(hi), start))
             start += blocks[-1].size
         return tuple(blocks)
@@ -269,7 +300,13 @@ class NetSpec:
             "n_enc": self.n_enc,
             "n_hid": self.n_hid,
             "bounds": {b.name: [b.low, b.high] for b in self.blocks},
+            "theta_floor": self.theta_floor,
         }
+
+    @property
+    def floor_value(self) -> float:
+        """The clamp as a number for the kernels: -inf when there is no floor."""
+        return -np.inf if self.theta_floor is None else float(self.theta_floor)
 
 
 def dense(spec: NetSpec, params: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -279,7 +316,8 @@ def dense(spec: NetSpec, params: dict[str, np.ndarray]) -> dict[str, np.ndarray]
     encoding weights and biases (pairs expanded with the sign flip), the hidden weight
     matrix ``w_h`` of shape (..., n_hid, n_enc) (block diagonal for pair connectivity),
     and, for every hidden type, ``w_rec`` (zeros when not recurrent) and ``w_th``/
-    ``tau_th`` (zeros when not adaptive: the threshold then stays at its base exactly).
+    ``tau_th`` (zeros when not adaptive: the threshold then stays at its base exactly), and
+    ``th_floor`` (the adaptive threshold's clamp, -inf for none) per individual.
     """
     ne, nh = spec.n_enc, spec.n_hid
     lead = np.asarray(params["enc_w"]).shape[:-1]
@@ -294,6 +332,7 @@ def dense(spec: NetSpec, params: dict[str, np.ndarray]) -> dict[str, np.ndarray]
         "hid_theta": np.array(params["hid_theta"], dtype=np.float64),
         "dec_w": np.array(params["dec_w"], dtype=np.float64),
         "dec_tau": np.array(params["dec_tau_mem"], dtype=np.float64)[..., 0],
+        "th_floor": np.full(lead, spec.floor_value),
     }
     if spec.connectivity == "pair":
         w_h = np.zeros(lead + (nh, ne))

@@ -133,3 +133,67 @@ def test_save_refuses_out_of_bounds_values(tmp_path):
     with pytest.raises(ControllerFileError, match=r"parameters.enc_w"):
         cf.save(tmp_path / "x.json")
     assert not (tmp_path / "x.json").exists()
+
+
+def test_file_records_the_neuron_conventions_and_the_threshold_floor(tmp_path):
+    doc = json.loads(make().save(tmp_path / "net.json").read_text())
+    assert doc["version"] == 2
+    assert doc["conventions"]["threshold_floor"] == 0.05
+    assert "s_{t-1} * theta_{t-1}" in doc["conventions"]["soft_reset"]
+    assert "tau_dec * y_{t-1}" in doc["conventions"]["decoder"]
+
+
+def test_format_1_file_is_refused_naming_the_upgrade_command(tmp_path):
+    doc = make().to_dict()
+    doc["version"] = 1
+    del doc["conventions"]
+    old = tmp_path / "old.json"
+    old.write_text(json.dumps(doc))
+    with pytest.raises(ControllerFileError, match=r"old\.json.*version.*netfile upgrade"):
+        ControllerFile.load(old)
+
+
+def test_upgrade_keeps_a_format_1_net_behaviour_exactly_without_a_floor(tmp_path):
+    """A format-1 IWTA net whose thresholds go negative runs the same after the upgrade."""
+    from blimp_snn_core.netfile import upgrade
+
+    spec = NetSpec("iwta", "pair", 4, 4, theta_floor=None)
+    rng = np.random.default_rng(0)
+    values = spec.random(rng)
+    p = spec.unflatten(values)
+    p["hid_w_th"][:] = -1.0  # every input spike pulls the thresholds down: below 0 soon
+    p["hid_tau_th"][:] = 0.99
+    p["enc_b"][:], p["enc_theta"][:], p["hid_theta"][:] = 1.0, 0.2, 0.5  # encoders fire a lot
+    cf = ControllerFile("pd", spec, spec.flatten(p), 0.1)
+    doc = cf.to_dict()
+    doc["version"] = 1
+    del doc["conventions"]
+    old = tmp_path / "old.json"
+    old.write_text(json.dumps(doc))
+    back = ControllerFile.load(upgrade(old, tmp_path / "new.json"))
+    assert back.spec.theta_floor is None
+    e = np.sin(np.linspace(0, 20, 300))
+    a, b = cf.build(), back.build()
+    ya, yb, lowest = [], [], np.inf
+    for x in e:
+        ya.append(a.step(x))
+        yb.append(b.step(x))
+        lowest = min(lowest, b.th_hid.min())
+    assert ya == yb
+    assert lowest < 0  # the old convention really is unclamped
+
+
+@pytest.mark.parametrize(
+    "change, field",
+    [
+        (delete(["conventions"]), "conventions"),
+        (set_path(["conventions", "decoder"], "y_t = W_d . s_t"), "conventions.decoder"),
+        (delete(["conventions", "threshold_floor"]), "conventions.threshold_floor"),
+        (set_path(["conventions", "threshold_floor"], -1.0), "conventions.threshold_floor"),
+    ],
+)
+def test_missing_or_foreign_conventions_are_refused_naming_the_field(tmp_path, change, field):
+    path = tmp_path / "net.json"
+    path.write_text(json.dumps(edit(make().to_dict(), change)))
+    with pytest.raises(ControllerFileError, match=field.replace(".", r"\.")):
+        ControllerFile.load(path)

@@ -113,3 +113,45 @@ def test_reset_restores_initial_state():
     first = [net.step(e) for e in ERRORS]
     net.reset()
     assert [net.step(e) for e in ERRORS] == first
+
+
+def test_adaptive_threshold_is_clamped_at_the_floor_and_base_bounds_start_there():
+    """W^th pulls the threshold down on every input spike; it stops at theta_floor."""
+    from blimp_snn_core.spec import THETA_FLOOR
+
+    spec, p = tiny("iwta")
+    assert spec.block("hid_theta").low == THETA_FLOOR == spec.block("enc_theta").low
+    p["hid_w_th"] = np.array([[-1.0, 0.0], [0.0, -1.0]])
+    p["hid_tau_th"] = np.array([0.9, 0.9])
+    net = SNN(spec, p)
+    lowest = []
+    for _ in range(50):
+        net.step(1.0)
+        lowest.append(net.th_hid.min())
+    assert min(lowest) == THETA_FLOOR  # reached, never passed
+    unclamped = SNN(NetSpec("iwta", "pair", 2, 2, theta_floor=None), p)
+    low2 = []
+    for _ in range(50):
+        unclamped.step(1.0)
+        low2.append(unclamped.th_hid.min())
+    assert min(low2) < 0
+
+
+@pytest.mark.parametrize("backend", ["numba", "torch"])
+def test_population_backends_apply_the_same_clamp(backend):
+    from blimp_snn_core.population import simulate
+
+    spec = NetSpec("riwta", "pair", 8, 8)
+    rng = np.random.default_rng(5)
+    values = spec.random(rng, 6)
+    p = spec.unflatten(values)
+    p["hid_w_th"][:] = -np.abs(p["hid_w_th"])  # thresholds driven to the floor
+    values = spec.flatten(p)
+    errors = rng.normal(0, 0.5, (2, 200))
+    out = simulate(spec, values, errors, backend=backend).output
+    for i in range(6):
+        net = SNN(spec, spec.unflatten(values[i]))
+        for b in range(2):
+            net.reset()
+            ref = [net.step(x) for x in errors[b]]
+            np.testing.assert_allclose(out[i, b], ref, rtol=0, atol=1e-9)

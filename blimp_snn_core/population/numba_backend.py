@@ -34,7 +34,7 @@ def _kernel(
     targets, w_out,
     hid_tau_syn, hid_tau, hid_theta,
     has_rec, w_rec_t,
-    has_th, tau_th, w_th_out,
+    has_th, tau_th, w_th_out, th_floor,
     dec_w, dec_tau,
     errors, out, rec_enc, rec_hid, record,
 ):  # fmt: skip
@@ -96,6 +96,8 @@ def _kernel(
                 v_h[i] = v
                 if has_th:
                     th[i] = (th[i] - hid_theta[p, i]) * tau_th[p, i] + hid_theta[p, i] + th_in[i]
+                    if th[i] < th_floor[p]:
+                        th[i] = th_floor[p]
                 s = v > th[i]
                 s_h[i] = s
                 if s:
@@ -170,7 +172,7 @@ def simulate(
         targets, c(w_out),
         c(d["hid_tau_syn"]), c(d["hid_tau"]), c(d["hid_theta"]),
         recurrent, w_rec_t,
-        adaptive, c(d["tau_th"]), w_th_out,
+        adaptive, c(d["tau_th"]), w_th_out, c(d["th_floor"]),
         c(d["dec_w"]), c(d["dec_tau"]),
         errors, out, rec_enc, rec_hid, record,
     )  # fmt: skip

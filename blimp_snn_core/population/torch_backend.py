@@ -49,6 +49,7 @@ def run(
     w_rec_t = t["w_rec"].transpose(1, 2) if recurrent else None
     w_th_t = t["w_th"].transpose(1, 2) if adaptive else None
     tau_th = t["tau_th"][:, None]
+    th_floor = t["th_floor"][:, None, None]
     dec_w, dec_tau = t["dec_w"][:, None], t["dec_tau"][:, None]
 
     v_e = torch.zeros(n_pop, n_seq, n_enc, **kw)
@@ -72,6 +73,7 @@ def run(
         v_h = tau_mem * v_h - s_h * th + i_h
         if w_th_t is not None:
             th = (th - theta) * tau_th + theta + torch.bmm(s_e, w_th_t)
+            th = torch.maximum(th, th_floor)
         s_h = (v_h > th).to(v_h.dtype)
         y = dec_tau * y + (s_h * dec_w).sum(-1)
         out[:, :, k] = y
