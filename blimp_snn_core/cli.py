@@ -82,6 +82,34 @@ def _run_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_inspect(p: argparse.ArgumentParser) -> None:
+    p.add_argument("net", metavar="NET.json", help="controller file (a PD or an integral net)")
+    p.add_argument("--json", default=None, metavar="OUT.json", help="write the full report")
+    p.add_argument("--plot", default=None, metavar="OUT.png", help="plot held map, ramp, pulse")
+
+
+def _run_inspect(args: argparse.Namespace) -> int:
+    """Open-loop behaviour checks of one net; 0 when every required check passes, else 1."""
+    import json
+    from pathlib import Path
+
+    from blimp_snn_core.behaviour import format_report, inspect_file, plot_report
+
+    report = inspect_file(args.net)
+    print(format_report(report))
+    try:
+        if args.json:
+            Path(args.json).write_text(json.dumps(report.to_dict(), indent=1) + "\n")
+            print(f"report: {args.json}")
+        if args.plot:
+            print(f"plot: {plot_report(report, args.plot)}")
+    except OSError as exc:
+        raise ConfigError(
+            str(exc.filename or args.json), None, f"cannot write ({exc.strerror})"
+        ) from None
+    return 0 if report.passed else 1
+
+
 SUBCOMMANDS: dict[
     str,
     tuple[str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]],
@@ -98,6 +126,11 @@ SUBCOMMANDS: dict[
         "fly controllers on the blimp and its variations",
         _eval.add_validate,
         _eval.run_validate,
+    ),
+    "inspect": (
+        "open-loop behaviour checks of a net: held errors, ramp, pulse memory, spikes",
+        _add_inspect,
+        _run_inspect,
     ),
     "analyze": (  # MCAP runs -> figures, plots, open-loop re-evaluation (blimp_snn_ros.analyze)
         "step-response figures and plots of recorded MCAP runs (--evaluate: re-run a controller)",
