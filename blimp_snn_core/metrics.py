@@ -16,6 +16,12 @@ With Delta = target - start and y the altitude (true or measured, caller's choic
 
 Steps smaller than ``min_step_m`` are holds: they get steady-state figures but no rise,
 overshoot or settling, and are left out of the up/down summaries.
+
+Over a whole schedule (:func:`schedule_figures`) every setpoint is a "hold" in the sense
+of the issue's targets: the steady-state error is averaged over all of them (and the worst
+one kept), overshoot is the largest over the up and over the down steps separately (the
+paper quotes 14 cm up / 20 cm down for its PID). :func:`contact` counts the ticks spent
+at the floor or the ceiling after take-off, which a mean error would hide.
 """
 
 from __future__ import annotations
@@ -203,3 +209,95 @@ def _num(x: float, digits: int) -> str:
 
 def _over(m: float, frac: float) -> str:
     return "-" if math.isnan(m) else f"{100 * m:.1f} ({100 * frac:.0f}%)"
+
+
+@dataclass(frozen=True)
+class Contact:
+    """Ticks at the floor or the ceiling after take-off (the first tick above the floor)."""
+
+    floor_ticks: int
+    ceiling_ticks: int
+    takeoff_index: int
+    """First tick above the floor; -1 if the run never left it (then every tick counts)."""
+    first_contact_index: int
+    """First tick at a limit after take-off; -1 if none."""
+
+    @property
+    def ticks(self) -> int:
+        return self.floor_ticks + self.ceiling_ticks
+
+    @property
+    def touched(self) -> bool:
+        return self.ticks > 0
+
+
+def contact(
+    altitude: np.ndarray, floor_m: float, ceiling_m: float | None, *, tol_m: float = 1e-6
+) -> Contact:
+    """Count ticks with the true altitude within ``tol_m`` of the floor or the ceiling.
+
+    The blimp model holds h exactly at a limit, so a small tolerance finds every tick
+    there; ticks before take-off (a run that starts on the floor) are not contact, but a
+    run that never takes off spends all of it on the floor and counts every tick, so a
+    controller too weak to lift the blimp cannot pass as contact-free.
+    """
+    h = np.asarray(altitude, dtype=np.float64)
+    at_floor = h <= floor_m + tol_m
+    at_ceiling = h >= ceiling_m - tol_m if ceiling_m is not None else np.zeros(h.size, bool)
+    airborne = np.flatnonzero(~at_floor)
+    if airborne.size == 0:
+        return Contact(int(h.size), 0, -1, 0 if h.size else -1)
+    k0 = int(airborne[0])
+    fl, ce = at_floor[k0:], at_ceiling[k0:]
+    hits = np.flatnonzero(fl | ce)
+    return Contact(
+        floor_ticks=int(fl.sum()),
+        ceiling_ticks=int(ce.sum()),
+        takeoff_index=k0,
+        first_contact_index=int(k0 + hits[0]) if hits.size else -1,
+    )
+
+
+SCHEDULE_FIGURES = (
+    "ss_error_m",
+    "ss_error_worst_m",
+    "overshoot_up_m",
+    "overshoot_down_m",
+    "max_overshoot_m",
+    "settling_time_s",
+    "settling_worst_s",
+    "unsettled_steps",
+    "effort_v",
+)
+
+
+def schedule_figures(steps: list[StepMetrics]) -> dict[str, float]:
+    """The figures of a whole run that the validation targets use (NaN where none apply).
+
+    ss_error_m: mean over every setpoint of its steady-state error (holds included, since
+    a target counts each hold); ss_error_worst_m: the worst one. overshoot_up_m /
+    overshoot_down_m: the largest over the up / down steps; max_overshoot_m: the larger
+    of the two. settling_time_s / settling_worst_s: mean / largest over the steps that
+    settled; unsettled_steps: steps still outside the band at their end.
+    """
+
+    def largest(vals: list[float]) -> float:
+        vals = [v for v in vals if not math.isnan(v)]
+        return max(vals) if vals else math.nan
+
+    moves = [s for s in steps if s.direction != "hold"]
+    ss = [s.ss_error_m for s in steps]
+    up = largest([s.overshoot_m for s in moves if s.direction == "up"])
+    down = largest([s.overshoot_m for s in moves if s.direction == "down"])
+    settled = [s.settling_time_s for s in moves if not math.isnan(s.settling_time_s)]
+    return {
+        "ss_error_m": float(np.mean(ss)) if ss else math.nan,
+        "ss_error_worst_m": largest(ss),
+        "overshoot_up_m": up,
+        "overshoot_down_m": down,
+        "max_overshoot_m": largest([up, down]),
+        "settling_time_s": float(np.mean(settled)) if settled else math.nan,
+        "settling_worst_s": max(settled) if settled else math.nan,
+        "unsettled_steps": float(len(moves) - len(settled)),
+        "effort_v": float(np.mean([s.effort_v for s in steps])) if steps else math.nan,
+    }

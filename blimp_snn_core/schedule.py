@@ -1,8 +1,9 @@
 """Setpoint schedules: piecewise-constant altitude references sampled at the control period.
 
 Two kinds, both from the authors' datasets: a list of heights held for given durations
-(the paper's 0.5 / 1.0 / 1.5 m held 70 s), and a seeded random schedule (heights in
-U(0.4, 1.8) m, consecutive heights 0.3-1.0 m apart, each held U(20, 35) s).
+(the paper's 0.5 / 1.0 / 1.5 m held 70 s; the validation adds 1 m steps both ways), and a
+seeded random schedule (heights in U(0.4, 1.8) m, consecutive heights 0.3-1.0 m apart,
+each held U(20, 35) s).
 """
 
 from __future__ import annotations
@@ -17,6 +18,10 @@ from blimp_snn_core.errors import ConfigError
 PAPER_LEVELS_M = (0.5, 1.0, 1.5, 1.0, 0.5)
 """Up and down through the paper's 0.5 / 1.0 / 1.5 m setpoints."""
 PAPER_HOLD_S = 70.0
+VALIDATION_LEVELS_M = (0.5, 1.0, 1.5, 0.5, 1.5, 1.0, 0.5)
+"""The validation's schedule (issue 9): the paper's 0.5 m steps plus 1 m steps both ways,
+each level held :data:`VALIDATION_HOLD_S`."""
+VALIDATION_HOLD_S = 70.0
 
 
 @dataclass(frozen=True)

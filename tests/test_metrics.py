@@ -7,7 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from blimp_snn_core.metrics import format_table, step_metrics, summarize
+from blimp_snn_core.metrics import (
+    contact,
+    format_table,
+    schedule_figures,
+    step_metrics,
+    summarize,
+)
 
 DT = 0.1
 
@@ -89,3 +95,28 @@ def test_summary_separates_up_and_down_steps_and_table_lists_them():
     table = format_table(steps)
     assert "10.0 (20%)" in table
     assert table.count("\n") == 2 + len(steps) + 1 + len(summary) - 1
+
+
+def test_schedule_figures_take_the_mean_and_worst_hold_and_overshoot_per_direction():
+    t, ref, y, u, b = synthetic_run()
+    steps = step_metrics(t, ref, y, u, b)
+    figs = schedule_figures(steps)
+    ss = [s.ss_error_m for s in steps]
+    assert figs["ss_error_m"] == pytest.approx(np.mean(ss))
+    assert figs["ss_error_worst_m"] == pytest.approx(0.02)
+    assert figs["overshoot_up_m"] == pytest.approx(0.10)
+    assert figs["overshoot_down_m"] == pytest.approx(0.0)
+    assert figs["max_overshoot_m"] == pytest.approx(0.10)
+    assert figs["unsettled_steps"] == 0
+    assert figs["settling_worst_s"] == max(steps[1].settling_time_s, steps[2].settling_time_s)
+
+
+def test_contact_counts_ticks_at_a_limit_after_take_off_only():
+    h = np.array([0.0, 0.0, 0.2, 0.5, 0.0, 0.0, 0.3, 3.0, 3.0, 2.9])
+    c = contact(h, 0.0, 3.0)
+    assert (c.takeoff_index, c.floor_ticks, c.ceiling_ticks) == (2, 2, 2)
+    assert c.first_contact_index == 4 and c.touched and c.ticks == 4
+    clean = contact(np.array([0.0, 0.1, 0.5, 1.0]), 0.0, None)
+    assert not clean.touched and clean.first_contact_index == -1
+    grounded = contact(np.zeros(5), 0.0, 3.0)  # never took off: all of it on the floor
+    assert grounded.takeoff_index == -1 and grounded.floor_ticks == 5
