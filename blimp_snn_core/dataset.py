@@ -49,6 +49,13 @@ GAIN_SPREAD = (0.6, 1.4)
 """Semi-random tuning: each PID gain of a PD-dataset flight is the reference x U(0.6, 1.4)."""
 I_STEP_S = 50.0
 I_HEIGHTS_M = (0.4, 1.8)
+RECIPES = ("behaviour", "paper")
+"""``paper``: the paper's sources only. ``behaviour`` (default): part of them plus flights
+of randomised blimps (PD) and synthetic held-error sequences; see :func:`build`."""
+BEHAVIOUR_SYNTHETIC_FRACTION = 0.6
+"""Share of synthetic sequences in a ``behaviour`` dataset (the rest: flights)."""
+RANDOM_BLIMP = {"buoyancy_g": (-10.0, 5.0), "mass": (0.7, 1.3), "drag": (0.7, 1.3)}
+"""Ranges of the randomised blimps of ``behaviour`` PD flights (factors on the default)."""
 
 
 class DatasetError(ConfigError):
@@ -173,31 +180,53 @@ def from_errors(
     ]
 
 
+def random_blimp(rng: np.random.Generator):
+    """The default blimp with buoyancy, mass and drag drawn from :data:`RANDOM_BLIMP`."""
+    from blimp_snn_core.plants import load_blimp_params
+
+    p = load_blimp_params()
+    d = p.dynamics
+    fm = float(rng.uniform(*RANDOM_BLIMP["mass"]))
+    fd = float(rng.uniform(*RANDOM_BLIMP["drag"]))
+    dyn = dataclasses.replace(
+        d, net_buoyancy_g=float(rng.uniform(*RANDOM_BLIMP["buoyancy_g"])),
+        mass_kg=d.mass_kg * fm, added_mass_kg=d.added_mass_kg * fm,
+        drag_linear_n_per_mps=d.drag_linear_n_per_mps * fd,
+        drag_quadratic_n_per_mps2=d.drag_quadratic_n_per_mps2 * fd,
+    )  # fmt: skip
+    return dataclasses.replace(p, dynamics=dyn)
+
+
 def pd_flights(
-    count: int, duration_s: float, seed: int, gains: PIDGains = REFERENCE_GAINS
-) -> tuple[list[np.ndarray], list[dict]]:
+    count: int, duration_s: float, seed: int, gains: PIDGains = REFERENCE_GAINS,
+    *, randomised: bool = False,
+) -> tuple[list[np.ndarray], list[dict]]:  # fmt: skip
     """Error signals of simulated flights of the neutral blimp under semi-random PIDs.
 
     Each flight: gains x U(0.6, 1.4) each; start at rest at U(0.3, 1.9) m; references
     either random (heights U(0.4, 1.8) m, steps 0.3-1.0 m every 20-35 s; 70 % of flights)
     or the paper's list of heights in a random order held 70 s; lidar and air-current
-    noise seeded per flight.
+    noise seeded per flight. ``randomised``: each flight's blimp comes from
+    :func:`random_blimp` (buoyancy -10..+5 g, mass and drag x 0.7-1.3) instead of the
+    neutral one, and the list references are 0.5/1.5 m alternating (1 m steps both ways).
     """
     from blimp_snn_core.closed_loop import run_closed_loop
     from blimp_snn_core.plants import Blimp, load_blimp_params
     from blimp_snn_core.schedule import random_schedule, step_schedule
 
-    params = load_blimp_params(buoyancy="neutral")
+    neutral = load_blimp_params(buoyancy="neutral")
     errors, infos = [], []
     for k, ss in enumerate(np.random.SeedSequence(seed).spawn(count)):
         rng = np.random.default_rng(ss)
+        params = random_blimp(rng) if randomised else neutral
         f = rng.uniform(*GAIN_SPREAD, size=3)
         g = dataclasses.replace(gains, kp=gains.kp * f[0], ki=gains.ki * f[1], kd=gains.kd * f[2])
         if rng.uniform() < 0.7:
             sched = random_schedule(duration_s, int(rng.integers(2**31)), dt=gains.dt)
             kind = "random"
         else:
-            levels = rng.permutation([0.5, 1.0, 1.5]).tolist()
+            levels = ([0.5, 1.5] if rng.uniform() < 0.5 else [1.5, 0.5]) if randomised else \
+                rng.permutation([0.5, 1.0, 1.5]).tolist()
             n = int(np.ceil(duration_s / 70.0))
             levels = (levels * n)[:n]
             sched = step_schedule(levels, 70.0, dt=gains.dt)
@@ -210,7 +239,8 @@ def pd_flights(
         errors.append(res.error)
         infos.append(
             {
-                "source": "sim:blimp-neutral",
+                "source": "sim:blimp-randomised" if randomised else "sim:blimp-neutral",
+                "net_buoyancy_g": params.dynamics.net_buoyancy_g,
                 "index": k,
                 "gains_v": {"kp": g.kp, "ki": g.ki, "kd": g.kd},
                 "schedule": kind,
@@ -262,30 +292,116 @@ def i_flights(
     return errors, infos
 
 
+def held_errors(
+    kind: str, count: int, duration_s: float, seed: int, dt: float = 0.1
+) -> tuple[list[np.ndarray], list[dict]]:
+    """Synthetic error signals made of segments that ask for the behaviour itself.
+
+    Why: flights under a PID spend most of their time near e = 0 and cross large errors
+    only briefly, so a net can score well by copying plateaus and lose the sign or the
+    gain of a held error (measured on the previous nets). Each segment lasts U(lo, hi) s
+    and is one of: a held error; an error decaying to 0 (tau 1-8 s, the shape after a
+    step); a ramp to a new level; zero (the net must return to 0 for PD, hold its level
+    for I). Amplitudes are uniform in +-a_max with both signs equally likely; 1 cm
+    Gaussian noise on top, as the lidar adds.
+
+    * PD: a_max = 1 m, segments 3-15 s, so held errors up to +-1 m and the derivative of
+      decays and ramps are both in the data.
+    * I: a_max = 0.4 m (a held 0.4 m error ramps the integral to its clamp in 33 s),
+      segments 5-40 s, zero segments twice as likely, so the target ramps for tens of
+      seconds, saturates, unwinds and holds levels: a latch cannot fit it.
+    """
+    a_max, seg_s = (1.0, (3.0, 15.0)) if kind == "pd" else (0.4, (5.0, 40.0))
+    shapes = ("held", "decay", "ramp", "zero") if kind == "pd" else (
+        "held", "decay", "ramp", "zero", "zero")  # fmt: skip
+    n_total = round(duration_s / dt)
+    errors, infos = [], []
+    for k, ss in enumerate(np.random.SeedSequence(seed).spawn(count)):
+        rng = np.random.default_rng(ss)
+        e = np.empty(n_total)
+        n, level, used = 0, 0.0, []
+        while n < n_total:
+            m = min(n_total - n, max(1, round(rng.uniform(*seg_s) / dt)))
+            shape = str(rng.choice(shapes))
+            amp = float(rng.uniform(-a_max, a_max))
+            t = np.arange(m) * dt
+            if shape == "held":
+                seg = np.full(m, amp)
+            elif shape == "decay":
+                seg = amp * np.exp(-t / rng.uniform(1.0, 8.0))
+            elif shape == "ramp":
+                seg = level + (amp - level) * np.minimum(1.0, t / max(dt, t[-1] / 2 or dt))
+            else:
+                seg = np.zeros(m)
+            e[n : n + m] = seg
+            level = float(seg[-1])
+            n += m
+            used.append(shape)
+        e += rng.normal(0.0, 0.01, n_total)
+        errors.append(e)
+        infos.append({"source": f"synthetic:{kind}-held-errors", "index": k,
+                      "segments": used, "a_max_m": a_max})  # fmt: skip
+    return errors, infos
+
+
+def _sources(kind: str, count: int, duration_s: float, seed: int, gains: PIDGains,
+             recipe: str) -> tuple[list[np.ndarray], list[dict]]:  # fmt: skip
+    if recipe == "paper":
+        if kind == "pd":
+            return pd_flights(count, duration_s, seed, gains)
+        return i_flights(count, round(duration_s / I_STEP_S), seed, gains)
+    n_syn = round(count * BEHAVIOUR_SYNTHETIC_FRACTION)
+    n_fly = count - n_syn
+    fly_seed, syn_seed = (int(s.generate_state(1)[0])
+                          for s in np.random.SeedSequence(seed).spawn(2))  # fmt: skip
+    if kind == "pd":
+        fl = pd_flights(n_fly, duration_s, fly_seed, gains, randomised=True) if n_fly else ([], [])
+    else:
+        fl = i_flights(n_fly, round(duration_s / I_STEP_S), fly_seed, gains) if n_fly else ([], [])
+    sy = held_errors(kind, n_syn, duration_s, syn_seed, gains.dt) if n_syn else ([], [])
+    # Interleaved, so any prefix (a smaller --count, one drawn batch) mixes both sources.
+    order = np.random.default_rng(seed).permutation(count)
+    errs, infos = fl[0] + sy[0], fl[1] + sy[1]
+    return [errs[i] for i in order], [infos[i] for i in order]
+
+
 def build(
-    kind: str, count: int = 100, seed: int = 0, gains: PIDGains = REFERENCE_GAINS
-) -> Dataset:
+    kind: str, count: int = 100, seed: int = 0, gains: PIDGains = REFERENCE_GAINS,
+    recipe: str = "behaviour",
+) -> Dataset:  # fmt: skip
     """``count`` training sequences and one held-out test sequence, reproducible from ``seed``.
 
     Train and test come from independent child seeds, so the test set is never a
     training set with a different index.
+
+    ``recipe``: ``paper`` is the paper's data (PD: flights of the neutral blimp under
+    semi-random PIDs; I: the double integrator). ``behaviour`` (the default, what the
+    shipped nets are trained on) keeps 40 % of such sources (PD flights on randomised
+    blimps with 1 m steps both ways, see :func:`pd_flights`) and adds 60 %
+    :func:`held_errors`. The test sequence is from the same recipe.
     """
     if kind not in KINDS:
         raise ConfigError("dataset", "kind", f"{kind!r} is not one of {KINDS}")
     if count < 1:
         raise ConfigError("dataset", "count", f"must be >= 1, got {count}")
+    if recipe not in RECIPES:
+        raise ConfigError("dataset", "recipe", f"{recipe!r} is not one of {RECIPES}")
     children = np.random.SeedSequence(seed).spawn(2)
     train_seed, test_seed = (int(s.generate_state(1)[0]) for s in children)
-    if kind == "pd":
-        tr = pd_flights(count, TRAIN_S["pd"], train_seed, gains)
-        te = pd_flights(1, TEST_S["pd"], test_seed, gains)
+    tr = _sources(kind, count, TRAIN_S[kind], train_seed, gains, recipe)
+    if recipe == "paper" or kind == "i":
+        te = _sources(kind, 1, TEST_S[kind], test_seed, gains, "paper")
     else:
-        tr = i_flights(count, round(TRAIN_S["i"] / I_STEP_S), train_seed, gains)
-        te = i_flights(1, round(TEST_S["i"] / I_STEP_S), test_seed, gains)
+        te = pd_flights(1, TEST_S[kind], test_seed, gains, randomised=True)
+    if recipe == "behaviour":
+        # The test set holds both kinds: a flight and a synthetic sequence, joined.
+        sy = held_errors(kind, 1, TEST_S[kind], test_seed + 1, gains.dt)
+        te = ([np.concatenate([te[0][0], sy[0][0]])], [{"parts": [te[1][0], sy[1][0]]}])
     tg = target_gains(kind, gains)
     meta = {
         "seed": seed,
         "count": count,
+        "recipe": recipe,
         "target": {
             "controller": "PD" if kind == "pd" else "I",
             "gains_v": {"kp": tg.kp, "ki": tg.ki, "kd": tg.kd},

@@ -13,17 +13,17 @@ from blimp_snn_core.pid import REFERENCE_GAINS as G
 
 @pytest.fixture(scope="module")
 def pd_small():
-    return D.build("pd", count=3, seed=11)
+    return D.build("pd", count=3, seed=11, recipe="paper")
 
 
 @pytest.fixture(scope="module")
 def i_small():
-    return D.build("i", count=3, seed=11)
+    return D.build("i", count=3, seed=11, recipe="paper")
 
 
 def test_same_seed_same_data_other_seed_other_data(pd_small):
-    again = D.build("pd", count=3, seed=11)
-    other = D.build("pd", count=3, seed=12)
+    again = D.build("pd", count=3, seed=11, recipe="paper")
+    other = D.build("pd", count=3, seed=12, recipe="paper")
     for a, b in zip(pd_small.train + pd_small.test, again.train + again.test, strict=True):
         np.testing.assert_array_equal(a.error, b.error)
         np.testing.assert_array_equal(a.target, b.target)
@@ -121,3 +121,60 @@ def test_missing_sequence_is_refused(tmp_path, pd_small):
     (folder / "meta.json").write_text(json.dumps(meta))
     with pytest.raises(D.DatasetError, match=r"error_003: missing"):
         D.Dataset.load(folder)
+
+
+@pytest.fixture(scope="module")
+def pd_behaviour():
+    return D.build("pd", count=20, seed=3)
+
+
+@pytest.fixture(scope="module")
+def i_behaviour():
+    return D.build("i", count=20, seed=3)
+
+
+def test_behaviour_recipe_is_the_default_and_mixes_flights_and_held_errors(pd_behaviour):
+    sources = [s.info["source"] for s in pd_behaviour.train]
+    assert pd_behaviour.meta["recipe"] == "behaviour"
+    assert sources.count("synthetic:pd-held-errors") == 12  # 60 %
+    assert sources.count("sim:blimp-randomised") == 8
+    assert len(set(sources[:8])) == 2  # interleaved: a prefix of the set holds both
+
+
+def test_behaviour_pd_holds_errors_of_both_signs_up_to_a_metre(pd_behaviour):
+    e = np.concatenate([s.error for s in pd_behaviour.train
+                        if s.info["source"].startswith("synthetic")])  # fmt: skip
+    for lo, hi in ((0.7, 1.1), (-1.1, -0.7), (0.05, 0.3), (-0.3, -0.05)):
+        inside = (e > lo) & (e < hi)
+        assert inside.mean() > 0.01, (lo, hi)
+    # held: long runs of nearly constant error exist
+    d = np.abs(np.diff(e)) < 0.05
+    runs = np.diff(np.flatnonzero(np.concatenate([[True], ~d, [True]])))
+    assert runs.max() > 100  # >= 10 s held
+
+
+def test_behaviour_pd_flights_fly_randomised_blimps_with_one_metre_steps(pd_behaviour):
+    flights = [s for s in pd_behaviour.train if s.info["source"] == "sim:blimp-randomised"]
+    buoy = [s.info["net_buoyancy_g"] for s in flights]
+    assert min(buoy) < -3 and max(buoy) > 0 and all(-10 <= b <= 5 for b in buoy)
+    lists = [s for s in flights if s.info["schedule"] == "list"]
+    for s in lists:
+        assert sorted(set(s.info["levels_m"])) == [0.5, 1.5]
+
+
+def test_behaviour_i_target_ramps_for_tens_of_seconds_and_reaches_the_clamp(i_behaviour):
+    syn = [s for s in i_behaviour.train if s.info["source"].startswith("synthetic")]
+    longest, clamped = 0, 0
+    for s in syn:
+        rising = np.abs(np.diff(s.target)) > 1e-4
+        runs = np.diff(np.flatnonzero(np.concatenate([[True], ~rising, [True]])))
+        longest = max(longest, runs.max())
+        clamped += np.isclose(np.abs(s.target), G.i_clamp).any()
+    assert longest * G.dt > 20  # the integral keeps moving for > 20 s at a stretch
+    assert clamped >= 1
+    assert min(s.error.min() for s in syn) < -0.3 and max(s.error.max() for s in syn) > 0.3
+
+
+def test_unknown_recipe_is_refused():
+    with pytest.raises(D.DatasetError.__mro__[1], match="recipe"):
+        D.build("pd", count=1, recipe="magic")

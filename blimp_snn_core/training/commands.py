@@ -50,6 +50,10 @@ def add_dataset(p: argparse.ArgumentParser) -> None:
         help="from-mcap with one flight: the held-out end of it (default 0.2)",
     )  # fmt: skip
     p.add_argument("--namespace", default="", help="from-mcap: the runs' ROS namespace")
+    p.add_argument(
+        "--recipe", choices=("behaviour", "paper"), default="behaviour",
+        help="pd/i: behaviour (default: flights + held-error sequences) or the paper's data",
+    )  # fmt: skip
 
 
 def run_dataset(args: argparse.Namespace) -> int:
@@ -68,7 +72,7 @@ def run_dataset(args: argparse.Namespace) -> int:
         raise ConfigError("dataset", None, f"{args.source} builds from simulation; "
                           "recorded flights go with `dataset from-mcap RUN.mcap ...`")  # fmt: skip
     else:
-        ds = build(args.source, args.count, args.seed)
+        ds = build(args.source, args.count, args.seed, recipe=args.recipe)
     ds.save(args.out)
     n_tr = sum(s.error.size for s in ds.train)
     print(
