@@ -16,6 +16,10 @@ Crash safety: the open chunk is closed and handed to the OS once ``flush_period_
 :meth:`BagWriter.maybe_flush` (the recorder calls it every half period), so a SIGKILL loses at
 most 1.5 flush periods (0.75 s) of data; :func:`read_messages` reads such a file (no summary,
 torn last chunk) up to its last complete chunk. ``fsync=True`` also survives a power cut.
+
+Damage on reading (:func:`read_records`): a chunk with a bad CRC is skipped and the rest read
+through the summary's chunk index; :class:`ReadReport` names the lost log-time interval and
+message count, and tells a cut file from one that only lacks its summary.
 """
 
 from __future__ import annotations
@@ -27,13 +31,25 @@ import struct
 import sys
 import time
 from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
 from importlib.util import find_spec
 from pathlib import Path
 from typing import IO, Any, NamedTuple
 
 from mcap.exceptions import EndOfFile, McapError
-from mcap.reader import NonSeekingReader
-from mcap.stream_reader import CRCValidationError
+from mcap.reader import SeekingReader
+from mcap.records import (
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Message,
+    MessageIndex,
+    Schema,
+    Statistics,
+)
+from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
+from mcap.summary import Summary
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 from mcap_ros2.decoder import DecoderFactory
 
@@ -49,6 +65,7 @@ SCHEMA_ENCODING = "ros2msg"
 MESSAGE_ENCODING = "cdr"
 LIBRARY = f"blimp-snn {LIBRARY_IDENTIFIER}"
 SEPARATOR = "=" * 80
+MCAP_MAGIC = b"\x89MCAP0\r\n"
 DEFAULT_CHUNK_SIZE = 256 * 1024
 DEFAULT_FLUSH_PERIOD_S = 0.5
 COMPRESSIONS = {"none": CompressionType.NONE, "lz4": CompressionType.LZ4,
@@ -375,44 +392,287 @@ _TORN_TAIL = (EndOfFile, CRCValidationError, struct.error, UnicodeDecodeError, Z
 """What mcap's stream reader raises on a file cut short: EOF, a short read, a torn chunk."""
 
 
+@dataclass
+class LostChunk:
+    """A chunk that could not be read (bad CRC, undecodable): what the file says it held."""
+
+    offset: int
+    start_ns: int
+    end_ns: int
+    messages: int | None
+    """From the chunk's message indexes; None when the file has none for it."""
+    reason: str
+
+
+@dataclass
+class ReadReport:
+    """What a read found: messages recovered (all topics), chunks lost, a missing summary.
+
+    Filled in by :func:`read_records` / :func:`read_messages` as they go; final once the
+    iteration has ended. :meth:`describe` is the one-line warning (None for an intact file).
+    """
+
+    path: Path
+    recovered: int = 0
+    """Messages read back, on every topic (also those not asked for)."""
+    total: int | None = None
+    """Messages the file holds according to its summary statistics; None without a summary."""
+    has_summary: bool = True
+    data_complete: bool = True
+    """The data section was read to its end (DataEnd record); False for a cut file."""
+    lost: list[LostChunk] = field(default_factory=list)
+    first_ns: int | None = None
+    """Log time the recording starts at (summary statistics, else the first chunk or message)."""
+    last_ns: int | None = None
+    """Latest log time recovered."""
+    stopped_by: str | None = None
+    """Why a front-to-back read stopped early (the exception's type name)."""
+
+    @property
+    def intact(self) -> bool:
+        return self.has_summary and self.data_complete and not self.lost
+
+    @property
+    def lost_messages(self) -> int | None:
+        """Messages in the lost chunks (None if a lost chunk's count is unknown)."""
+        if self.total is not None:
+            return self.total - self.recovered
+        counts = [c.messages for c in self.lost]
+        return None if None in counts else sum(counts)  # type: ignore[arg-type]
+
+    def _t(self, ns: int) -> float:
+        return (ns - (self.first_ns or 0)) * 1e-9
+
+    def describe(self) -> str | None:
+        """The damage in one line, naming lost intervals (log times) and counts; None if none."""
+        if self.intact:
+            return None
+        parts = []
+        if self.lost:
+            spans = ", ".join(
+                f"t = {self._t(c.start_ns):.2f}-{self._t(c.end_ns):.2f} s (log time "
+                f"{c.start_ns * 1e-9:.3f}-{c.end_ns * 1e-9:.3f} s, "
+                f"{'?' if c.messages is None else c.messages} messages)"
+                for c in self.lost
+            )
+            reasons = ", ".join(sorted({c.reason for c in self.lost}))
+            lost = self.lost_messages
+            of = f" of {self.total}" if self.total is not None else ""
+            parts.append(
+                f"{len(self.lost)} corrupt chunk{'s' * (len(self.lost) > 1)} skipped ({reasons}):"
+                f" lost {spans}; {self.recovered}{of} messages recovered"
+                + (f", {lost} lost (all topics)" if lost is not None else " (all topics)")
+            )
+        if not self.data_complete:
+            reached = 0.0 if self.last_ns is None else self._t(self.last_ns)
+            parts.append(
+                "file truncated (recorder killed, or still being written): last complete chunk "
+                f"at t = {reached:.1f} s of the recording; {self.recovered} messages recovered, "
+                "anything later is lost"
+            )
+        elif not self.has_summary and not self.lost:
+            parts.append(f"summary missing, all {self.recovered} messages recovered")
+        elif not self.has_summary:
+            parts.append("summary missing")
+        return "; ".join(parts)
+
+
+def _chunk_error(exc: BaseException) -> str:
+    return "CRC mismatch" if isinstance(exc, CRCValidationError) else type(exc).__name__
+
+
+def _read_summary(f: IO[bytes], size: int) -> Summary | None:
+    """The summary through mcap's seeking reader, None when the file has no usable one.
+
+    Trusted only when the file ends in the MCAP magic (a cut file ends mid-record, and its
+    last bytes could happen to parse as a footer) and every chunk index points inside it.
+    """
+    if size < 2 * len(MCAP_MAGIC):
+        return None
+    f.seek(size - len(MCAP_MAGIC))
+    if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+        return None
+    try:
+        f.seek(0)
+        summary = SeekingReader(f).get_summary()
+    except (McapError, *_TORN_TAIL, OSError, ValueError):
+        return None
+    if summary is None or any(
+        ci.chunk_start_offset + ci.chunk_length > size for ci in summary.chunk_indexes
+    ):
+        return None
+    return summary
+
+
+def _indexed_count(f: IO[bytes], ci: ChunkIndex) -> int | None:
+    """How many messages a chunk held, from the message index records written after it."""
+    if not ci.message_index_offsets:
+        return None
+    n = 0
+    try:
+        for offset in ci.message_index_offsets.values():
+            f.seek(offset)
+            rec = next(StreamReader(f, skip_magic=True).records)
+            if not isinstance(rec, MessageIndex):
+                return None
+            n += len(rec.records)
+    except Exception:  # a damaged index: the count is unknown, the chunk is lost anyway
+        return None
+    return n
+
+
+def read_records(
+    path: str | os.PathLike[str],
+    topics: Iterable[str] | None = None,
+    *,
+    report: ReadReport | None = None,
+) -> Iterator[tuple[Schema | None, Channel, Message]]:
+    """Yield mcap's ``(schema, channel, message)`` in file order, skipping what is damaged.
+
+    A file with a summary is read chunk by chunk through its chunk indexes, so a chunk that
+    fails its CRC (or cannot be decompressed) is skipped and every later chunk still read;
+    the lost chunk's log-time span and message count (from its message indexes) go into
+    ``report``. A file without one (recorder killed, footer cut off) is read front to back
+    up to its last complete chunk, also skipping a bad chunk whose framing is intact.
+    ``report.recovered`` counts every message read, asked-for topic or not.
+    """
+    rep = report if report is not None else ReadReport(Path(path))
+    rep.path = Path(path)
+    wanted = None if topics is None else set(topics)
+    with open(path, "rb") as f:
+        size = os.fstat(f.fileno()).st_size
+        summary = _read_summary(f, size)
+        if summary is not None and summary.chunk_indexes:
+            yield from _read_indexed(f, summary, wanted, rep)
+        else:
+            rep.has_summary = summary is not None
+            f.seek(0)
+            yield from _read_linear(f, wanted, rep)
+
+
+def _take(
+    rep: ReadReport, records: Iterable[Any], schemas: dict, channels: dict, wanted: set | None
+) -> Iterator[tuple[Schema | None, Channel, Message]]:
+    for rec in records:
+        if isinstance(rec, Schema):
+            schemas[rec.id] = rec
+        elif isinstance(rec, Channel):
+            channels[rec.id] = rec
+        elif isinstance(rec, Message):
+            channel = channels.get(rec.channel_id)
+            if channel is None:
+                raise McapError(f"message on channel {rec.channel_id}, which has no record")
+            rep.recovered += 1
+            rep.last_ns = rec.log_time if rep.last_ns is None else max(rep.last_ns, rec.log_time)
+            if rep.first_ns is None:
+                rep.first_ns = rec.log_time
+            if wanted is None or channel.topic in wanted:
+                yield schemas.get(channel.schema_id), channel, rec
+
+
+def _read_indexed(
+    f: IO[bytes], summary: Summary, wanted: set | None, rep: ReadReport
+) -> Iterator[tuple[Schema | None, Channel, Message]]:
+    schemas, channels = dict(summary.schemas), dict(summary.channels)
+    stats = summary.statistics
+    if stats is not None:
+        rep.total = stats.message_count
+        rep.first_ns = stats.message_start_time
+    else:
+        rep.first_ns = min(ci.message_start_time for ci in summary.chunk_indexes)
+    for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+        try:
+            f.seek(ci.chunk_start_offset)
+            chunk = next(
+                StreamReader(f, skip_magic=True, emit_chunks=True,
+                             record_size_limit=ci.chunk_length).records
+            )  # fmt: skip
+            if not isinstance(chunk, Chunk):
+                raise McapError(f"{type(chunk).__name__} where the index has a chunk")
+            records = breakup_chunk(chunk, validate_crc=True)
+        except Exception as exc:  # any failure to read a chunk loses that chunk, not the file
+            rep.lost.append(LostChunk(ci.chunk_start_offset, ci.message_start_time,
+                                      ci.message_end_time, _indexed_count(f, ci),
+                                      _chunk_error(exc)))  # fmt: skip
+            continue
+        yield from _take(rep, records, schemas, channels, wanted)
+
+
+def _read_linear(
+    f: IO[bytes], wanted: set | None, rep: ReadReport
+) -> Iterator[tuple[Schema | None, Channel, Message]]:
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    rep.data_complete = False
+    last_lost: LostChunk | None = None
+    last_was_lost = False
+    it = StreamReader(f, emit_chunks=True).records
+    while True:
+        offset = f.tell()
+        try:
+            rec = next(it)
+        except StopIteration:
+            break
+        except (McapError, *_TORN_TAIL) as exc:
+            rep.stopped_by = type(exc).__name__
+            break
+        if isinstance(rec, Chunk):
+            if rep.first_ns is None:
+                rep.first_ns = rec.message_start_time
+            try:
+                records = breakup_chunk(rec, validate_crc=True)
+            except Exception as exc:  # lost chunk; see read_records
+                last_lost = LostChunk(offset, rec.message_start_time, rec.message_end_time, 0,
+                                      _chunk_error(exc))  # fmt: skip
+                rep.lost.append(last_lost)
+                last_was_lost = True
+                continue
+            last_was_lost = False
+            yield from _take(rep, records, schemas, channels, wanted)
+        elif isinstance(rec, MessageIndex):
+            if last_was_lost and last_lost is not None and last_lost.messages is not None:
+                last_lost.messages += len(rec.records)
+        else:
+            last_was_lost = False
+            if isinstance(rec, DataEnd):
+                rep.data_complete = True
+            elif isinstance(rec, Statistics):
+                rep.total = rec.message_count
+            else:
+                yield from _take(rep, [rec], schemas, channels, wanted)
+    if not rep.data_complete and rep.lost and rep.lost[-1] is last_lost and last_was_lost:
+        rep.lost.pop()  # the torn last chunk of a cut file: truncation, not corruption
+    elif rep.lost and rep.lost[-1].messages == 0:
+        rep.lost[-1].messages = None
+
+
 def read_messages(
     path: str | os.PathLike[str],
     topics: Iterable[str] | None = None,
     *,
     allow_truncated: bool = True,
+    report: ReadReport | None = None,
 ) -> Iterator[BagMessage]:
     """Yield ``(topic, message, log_time_ns)`` in file (= receive) order.
 
     Messages are decoded by mcap-ros2-support from the file's own schemas (attribute access
-    like the ROS message: ``m.message.header.stamp.sec``), so no ROS install is needed. The
-    file is read front to back, so a run whose recorder was killed (no summary, a torn last
-    chunk) yields everything up to its last complete chunk; with ``allow_truncated=False``
-    such a file raises :class:`BagError` after its readable messages. A message that cannot
-    be decoded raises mcap-ros2-support's error: that is a bad file, not a short one.
+    like the ROS message: ``m.message.header.stamp.sec``), so no ROS install is needed.
+    Damage is skipped as :func:`read_records` says and described in ``report``; with
+    ``allow_truncated=False`` a file that is not intact raises :class:`BagError` (after its
+    readable messages) with that description. A message that cannot be decoded raises
+    mcap-ros2-support's error: that is a bad file, not a short one.
     """
-    wanted = None if topics is None else list(topics)
+    rep = report if report is not None else ReadReport(Path(path))
     factory = DecoderFactory()
     decoders: dict[int, Callable[[bytes], Any]] = {}
-    with open(path, "rb") as f:
-        it = NonSeekingReader(f, validate_crcs=True).iter_messages(wanted, log_time_order=False)
-        while True:
-            try:
-                schema, channel, message = next(it)
-            except StopIteration:
-                return
-            except _TORN_TAIL as exc:
-                if allow_truncated:
-                    return
-                raise BagError(
-                    f"{path}: ends before its footer ({type(exc).__name__}); the recorder "
-                    "was killed or the file is still being written"
-                ) from exc
-            decode = decoders.get(channel.id)
+    for schema, channel, message in read_records(path, topics, report=rep):
+        decode = decoders.get(channel.id)
+        if decode is None:
+            decode = factory.decoder_for(channel.message_encoding, schema)
             if decode is None:
-                decode = factory.decoder_for(channel.message_encoding, schema)
-                if decode is None:
-                    raise BagError(
-                        f"{path}: {channel.topic} is not ROS 2 CDR with a ros2msg schema"
-                    )
-                decoders[channel.id] = decode
-            yield BagMessage(channel.topic, decode(message.data), message.log_time)
+                raise BagError(f"{path}: {channel.topic} is not ROS 2 CDR with a ros2msg schema")
+            decoders[channel.id] = decode
+        yield BagMessage(channel.topic, decode(message.data), message.log_time)
+    if not allow_truncated and not rep.intact:
+        what = "ends before its footer" if not rep.data_complete else "is damaged"
+        raise BagError(f"{path}: {what}: {rep.describe()}")

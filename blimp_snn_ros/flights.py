@@ -21,10 +21,12 @@ Rules, so every user gets the same numbers from the same file:
   ``/diagnostics`` status; else the set of ``controller/<term>`` topics (p+i+d: pid, p+d: pd,
   snn_pd: snn_pd, p+d+snn_i: pd_snn_i, snn_pd+snn_i: snn_full); else a mode name in the file
   name (``sim_pid.mcap``); else ``unknown``. :attr:`Flight.controller_source` says which.
-* **Damage**: a file cut short (recorder killed) or corrupted after a point is read up to
-  its last complete chunk; :attr:`Flight.damage` says so, with the time reached and the
-  number of messages recovered. A file that is not a ROS 2 MCAP at all, or lacks the
-  setpoint or any altitude, raises :class:`FlightError` naming the file and the topics.
+* **Damage**: a file cut short (recorder killed) is read up to its last complete chunk; a
+  chunk that fails its CRC is skipped and the rest read through the summary's chunk index;
+  a file that only lacks its summary is read whole. :attr:`Flight.damage` says which, with
+  the lost log-time intervals and message counts (all topics), see
+  :meth:`blimp_snn_ros.bag.ReadReport.describe`. A file that is not a ROS 2 MCAP at all,
+  or lacks the setpoint or any altitude, raises :class:`FlightError` naming the file and the topics.
 """
 
 from __future__ import annotations
@@ -231,7 +233,9 @@ def read_topics(
 ) -> tuple[dict[str, list[tuple[int, Any]]], int, str | None]:
     """Decoded messages of the wanted contract topics: ``{name: [(log_ns, msg), ...]}``.
 
-    Returns the messages, their count, and a damage note (None for an intact file).
+    Returns the messages, the number of messages recovered from the file (all topics, as
+    the damage note counts them), and the damage note (None for an intact file): see
+    :meth:`blimp_snn_ros.bag.ReadReport.describe`.
     """
     from mcap.exceptions import McapError
 
@@ -241,42 +245,20 @@ def read_topics(
     _check_header(path)
     lookup = {s: n for n in names for s in _spellings(n, namespace)}
     out: dict[str, list[tuple[int, Any]]] = {}
-    count, last_ns, first_ns = 0, None, None
-    damage = None
-    it = bag.read_messages(path, list(lookup), allow_truncated=False)
-    while True:
-        try:
-            topic, msg, log_ns = next(it)
-        except StopIteration:
-            break
-        except bag.BagError as exc:
-            if exc.__cause__ is None:  # not a torn tail: a channel we cannot decode
-                raise FlightError(str(exc)) from None
-            damage = "file truncated (recorder killed, or still being written)"
-            break
-        except McapError as exc:
-            if count == 0:
-                raise FlightError(
-                    f"{path}: unreadable MCAP ({type(exc).__name__}: {exc})"
-                ) from None
-            damage = f"file corrupt after its readable part ({type(exc).__name__})"
-            break
-        except (ValueError, IndexError, TypeError) as exc:
-            raise FlightError(
-                f"{path}: a message cannot be decoded ({type(exc).__name__}: {exc}); the file "
-                "is damaged or its schemas do not match its messages"
-            ) from None
-        out.setdefault(lookup[topic], []).append((log_ns, msg))
-        count += 1
-        first_ns = log_ns if first_ns is None else min(first_ns, log_ns)
-        last_ns = log_ns if last_ns is None else max(last_ns, log_ns)
-    if damage is not None:
-        reached = 0.0 if last_ns is None else (last_ns - (first_ns or 0)) * 1e-9
-        damage = (
-            f"{damage}: last complete chunk at t = {reached:.1f} s of the recording; "
-            f"{count} messages recovered, anything later is lost"
-        )
-    return out, count, damage
+    report = bag.ReadReport(path)
+    try:
+        for topic, msg, log_ns in bag.read_messages(path, list(lookup), report=report):
+            out.setdefault(lookup[topic], []).append((log_ns, msg))
+    except bag.BagError as exc:  # a channel we cannot decode
+        raise FlightError(str(exc)) from None
+    except McapError as exc:
+        raise FlightError(f"{path}: unreadable MCAP ({type(exc).__name__}: {exc})") from None
+    except (ValueError, IndexError, TypeError) as exc:
+        raise FlightError(
+            f"{path}: a message cannot be decoded ({type(exc).__name__}: {exc}); the file "
+            "is damaged or its schemas do not match its messages"
+        ) from None
+    return out, report.recovered, report.describe()
 
 
 # ---------------------------------------------------------------------------------------------

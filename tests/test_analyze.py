@@ -110,6 +110,51 @@ def test_truncated_file_is_analysed_up_to_its_last_chunk(tmp_path, capsys):
     assert 0 < n < load_flight(full).messages
 
 
+def _chunks(path: Path) -> list:
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        return sorted(make_reader(f).get_summary().chunk_indexes,
+                      key=lambda c: c.chunk_start_offset)  # fmt: skip
+
+
+def test_corrupt_chunk_mid_file_is_skipped_and_the_rest_analysed(tmp_path, capsys):
+    full = write_flight(tmp_path / "full.mcap", step_response(duration=40.0), flush_every=500)
+    total = load_flight(full).messages
+    chunks = _chunks(full)
+    bad = chunks[len(chunks) // 2]
+    data = bytearray(full.read_bytes())
+    data[bad.chunk_start_offset + bad.chunk_length - 20] ^= 0xFF
+    corrupt = tmp_path / "corrupt.mcap"
+    corrupt.write_bytes(bytes(data))
+    rc, out, _ = analyze(capsys, corrupt, "--json", tmp_path / "r.json")
+    assert rc == 0
+    run = json.loads((tmp_path / "r.json").read_text())["runs"][0]
+    assert run["duration_s"] > 39.0  # read on past the bad chunk, to the end
+    t0, t1 = bad.message_start_time * 1e-9, bad.message_end_time * 1e-9
+    assert f"t = {t0:.2f}-{t1:.2f} s" in run["damage"]
+    assert f"{total - 500} of {total} messages recovered, 500 lost (all topics)" in run["damage"]
+    assert run["messages"] == total - 500 and "truncated" not in out
+    assert "WARNING: 1 corrupt chunk skipped (CRC mismatch)" in out
+
+
+def test_missing_summary_with_every_message_says_all_recovered(tmp_path, capsys):
+    from mcap.records import DataEnd
+    from mcap.stream_reader import StreamReader
+
+    full = write_flight(tmp_path / "full.mcap", step_response(duration=20.0), flush_every=500)
+    with open(full, "rb") as f:
+        end = next(f.tell() for rec in StreamReader(f, emit_chunks=True).records
+                   if isinstance(rec, DataEnd))  # fmt: skip
+    cut = tmp_path / "no_summary.mcap"
+    cut.write_bytes(full.read_bytes()[:end])
+    total = load_flight(full).messages
+    rc, out, _ = analyze(capsys, cut, "--json", tmp_path / "r.json")
+    assert rc == 0
+    assert f"WARNING: summary missing, all {total} messages recovered" in out
+    assert "later is lost" not in out and "truncated" not in out
+
+
 def _write_foreign_profile(path: Path) -> Path:
     from mcap.writer import Writer
 

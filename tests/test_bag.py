@@ -277,9 +277,145 @@ def test_a_file_cut_anywhere_reads_back_a_prefix(tmp_path: Path, compression: st
     data = path.read_bytes()
     cut = tmp_path / "cut.mcap"
     seen = set()
+    data_end = _data_end(path)
     for end in range(8, len(data), 11):
         cut.write_bytes(data[:end])
-        values = [m.message.data for m in bag.read_messages(cut)]
+        values, rep = _read(cut)
         assert values == [float(i) for i in range(len(values))], end
+        assert not rep.lost and rep.recovered == len(values), end
+        if end >= data_end:  # only the summary or footer is missing
+            assert rep.describe() == "summary missing, all 40 messages recovered", end
+        else:
+            assert rep.describe().startswith("file truncated"), end
         seen.add(len(values))
     assert {0, 6, 36, 40} <= seen  # messages appear chunk by chunk, up to all of them
+
+
+# ---------------------------------------------------------------------------------------------
+# Damaged files: what is recovered and what the report says
+# ---------------------------------------------------------------------------------------------
+
+
+def _two_topic_bag(path: Path, n: int = 60, per_chunk: int = 6) -> Path:
+    """``n`` messages alternating /x and /y, one chunk per ``per_chunk`` (log time i/10 s)."""
+    clock = FakeClock()
+    with bag.BagWriter(path, clock=clock) as b:
+        for i in range(n):
+            b.write_message("/x" if i % 2 == 0 else "/y", Float64(data=float(i)), i * 100_000_000)
+            if i % per_chunk == per_chunk - 1:
+                clock.t += 1.0
+                b.maybe_flush()
+    return path
+
+
+def _chunk_indexes(path: Path) -> list:
+    with open(path, "rb") as f:
+        return sorted(make_reader(f).get_summary().chunk_indexes,
+                      key=lambda c: c.chunk_start_offset)  # fmt: skip
+
+
+def _data_end(path: Path) -> int:
+    """Offset just after the DataEnd record: where the summary section starts."""
+    from mcap.records import DataEnd
+    from mcap.stream_reader import StreamReader
+
+    with open(path, "rb") as f:
+        for rec in StreamReader(f, emit_chunks=True).records:
+            if isinstance(rec, DataEnd):
+                return f.tell()
+    raise AssertionError("no DataEnd")
+
+
+def _read(path: Path, topics=None) -> tuple[list[float], bag.ReadReport]:
+    rep = bag.ReadReport(path)
+    return [m.message.data for m in bag.read_messages(path, topics, report=rep)], rep
+
+
+def test_crc_corrupt_chunk_in_the_middle_is_skipped_and_later_chunks_read(tmp_path: Path) -> None:
+    path = _two_topic_bag(tmp_path / "x.mcap")
+    chunks = _chunk_indexes(path)
+    assert len(chunks) == 10
+    bad = chunks[4]  # messages 24..29, log times 2.4..2.9 s
+    data = bytearray(path.read_bytes())
+    data[bad.chunk_start_offset + bad.chunk_length - 10] ^= 0x5A  # inside its records
+    corrupt = tmp_path / "corrupt.mcap"
+    corrupt.write_bytes(bytes(data))
+
+    values, rep = _read(corrupt)
+    assert values == [float(i) for i in range(60) if not 24 <= i <= 29]
+    assert rep.recovered == 54 and rep.total == 60 and rep.lost_messages == 6
+    assert rep.has_summary and rep.data_complete and not rep.intact
+    [lost] = rep.lost
+    assert (lost.start_ns, lost.end_ns, lost.messages, lost.reason) == (
+        2_400_000_000, 2_900_000_000, 6, "CRC mismatch")
+    text = rep.describe()
+    assert "1 corrupt chunk skipped (CRC mismatch)" in text
+    assert "t = 2.40-2.90 s" in text and "log time 2.400-2.900 s" in text
+    assert "54 of 60 messages recovered, 6 lost (all topics)" in text
+    assert "truncated" not in text
+    with pytest.raises(bag.BagError, match="is damaged: 1 corrupt chunk"):
+        list(bag.read_messages(corrupt, allow_truncated=False))
+
+    # Counts cover every topic, also when only one is asked for.
+    x_only, rep = _read(corrupt, ["/x"])
+    assert x_only == [float(i) for i in range(0, 60, 2) if not 24 <= i <= 29]
+    assert rep.recovered == 54 and rep.lost[0].messages == 6
+
+
+def test_two_corrupt_chunks_are_each_named(tmp_path: Path) -> None:
+    path = _two_topic_bag(tmp_path / "x.mcap")
+    chunks = _chunk_indexes(path)
+    data = bytearray(path.read_bytes())
+    for c in (chunks[1], chunks[7]):
+        data[c.chunk_start_offset + c.chunk_length - 10] ^= 0xFF
+    path.write_bytes(bytes(data))
+    values, rep = _read(path)
+    assert len(values) == 48 and [c.start_ns for c in rep.lost] == [600_000_000, 4_200_000_000]
+    assert "2 corrupt chunks skipped" in rep.describe()
+
+
+@pytest.mark.parametrize("where", ["data_end", "in_summary", "footer_half"])
+def test_missing_summary_with_every_message_intact_says_so(tmp_path: Path, where: str) -> None:
+    path = _two_topic_bag(tmp_path / "x.mcap")
+    data = path.read_bytes()
+    end = {"data_end": _data_end(path), "in_summary": (_data_end(path) + len(data)) // 2,
+           "footer_half": len(data) - 20}[where]  # fmt: skip
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[:end])
+    values, rep = _read(cut)
+    assert values == [float(i) for i in range(60)]
+    assert not rep.has_summary and rep.data_complete and not rep.lost
+    assert rep.describe() == "summary missing, all 60 messages recovered"
+    with pytest.raises(bag.BagError, match="summary missing, all 60"):
+        list(bag.read_messages(cut, allow_truncated=False))
+
+
+@pytest.mark.parametrize("fraction", [0.05, 0.3, 0.6, 0.95])
+def test_truncated_file_names_the_time_reached_and_the_count(tmp_path: Path, fraction) -> None:
+    path = _two_topic_bag(tmp_path / "x.mcap")
+    chunks = _chunk_indexes(path)
+    end = round(_data_end(path) * fraction)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[:end])
+    values, rep = _read(cut)
+    whole = sum(c.chunk_start_offset + c.chunk_length <= end for c in chunks)
+    assert values == [float(i) for i in range(6 * whole)]  # whole chunks only
+    assert not rep.data_complete and not rep.lost and rep.recovered == 6 * whole
+    assert rep.describe() == (
+        "file truncated (recorder killed, or still being written): last complete chunk at "
+        f"t = {max(6 * whole - 1, 0) * 0.1:.1f} s of the recording; {6 * whole} messages "
+        "recovered, anything later is lost"
+    )
+
+
+def test_corrupt_chunk_in_a_file_without_summary_is_skipped_too(tmp_path: Path) -> None:
+    """Front to back, a chunk whose framing is intact but whose CRC fails is stepped over."""
+    path = _two_topic_bag(tmp_path / "x.mcap")
+    bad = _chunk_indexes(path)[2]
+    data = bytearray(path.read_bytes()[: _data_end(path)])
+    data[bad.chunk_start_offset + bad.chunk_length - 10] ^= 0x5A
+    path.write_bytes(bytes(data))
+    values, rep = _read(path)
+    assert values == [float(i) for i in range(60) if not 12 <= i <= 17]
+    assert rep.lost[0].messages == 6 and rep.data_complete and not rep.has_summary
+    assert "1 corrupt chunk skipped" in rep.describe() and "summary missing" in rep.describe()
