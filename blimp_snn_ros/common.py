@@ -27,7 +27,12 @@ from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+)
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (
@@ -186,8 +191,9 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     are published), the node is destroyed and ROS shut down. Exit 0 after a signal.
 
     Exit 2 with one line on stderr for input the node cannot run with: arguments ROS
-    cannot parse (``rclpy.init``) and a :class:`BlimpSnnError` while building the node
-    (bad mode, controller file, parameter).
+    cannot parse (``rclpy.init``), a :class:`BlimpSnnError` while building the node
+    (bad mode, controller file, parameter), and a params file or ``-p`` value of the wrong
+    type for a declared parameter (:func:`check_param_args`), which rcl would drop silently.
     """
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
@@ -206,6 +212,7 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     code = 0
     try:
         node = make_node(context=context)
+        check_param_args(node, sys.argv if args is None else list(args))
         executor.add_node(node)
         while not stop.set and context.ok():
             executor.spin_once(timeout_sec=SPIN_POLL_S)
@@ -227,6 +234,158 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
             rclpy.try_shutdown(context=context)
             stop.restore()
     return code
+
+
+_VALUE_FLAGS = frozenset(
+    "-r --remap -e --enclave --log-level --log-config-file --log-file-name".split()
+)
+"""ROS arguments (other than parameters) that take a value: skipped when reading params."""
+
+
+def param_sources(argv: list[str]) -> list[tuple[str, dict[str, dict[str, Any]]]]:
+    """Every ``--params-file`` and ``-p`` of the ROS arguments, in order.
+
+    Each is ``(source, {node key: {parameter: value}})``: the file's node sections (nested
+    namespaces joined with ``/``, nested parameter maps with ``.``), or ``/**`` for ``-p``.
+    The files have already passed rcl's parser (``rclpy.init``), so they are valid YAML.
+    """
+    import yaml
+
+    out: list[tuple[str, dict[str, dict[str, Any]]]] = []
+    in_ros, i = False, 0
+    while i < len(argv):
+        a = argv[i]
+        if a == "--ros-args":
+            in_ros = True
+        elif a == "--":
+            in_ros = False
+        elif in_ros and a == "--params-file" and i + 1 < len(argv):
+            i += 1
+            path = argv[i]
+            try:
+                with open(path, encoding="utf-8") as f:
+                    doc = yaml.safe_load(f)
+            except (OSError, yaml.YAMLError):
+                doc = None  # rcl read it; if we cannot, there is nothing to compare
+            out.append((path, _node_sections(doc)))
+        elif in_ros and a in ("-p", "--param") and i + 1 < len(argv):
+            i += 1
+            name, sep, text = argv[i].partition(":=")
+            if sep:
+                try:
+                    value = yaml.safe_load(text)
+                except yaml.YAMLError:
+                    value = text
+                out.append((f"-p {argv[i]}", {"/**": {name: value}}))
+        elif in_ros and a in _VALUE_FLAGS:
+            i += 1
+        i += 1
+    return out
+
+
+def _node_sections(doc: Any, prefix: str = "") -> dict[str, dict[str, Any]]:
+    out: dict[str, dict[str, Any]] = {}
+    if not isinstance(doc, dict):
+        return out
+    for key, val in doc.items():
+        if not isinstance(val, dict):
+            continue
+        name = f"{prefix}/{key}" if prefix else str(key)
+        if "ros__parameters" in val:
+            out.setdefault(name, {}).update(_flatten(val["ros__parameters"]))
+        out.update(_node_sections({k: v for k, v in val.items() if k != "ros__parameters"},
+                                  name))  # fmt: skip
+    return out
+
+
+def _flatten(params: Any, prefix: str = "") -> dict[str, Any]:
+    if not isinstance(params, dict):
+        return {}
+    out: dict[str, Any] = {}
+    for k, v in params.items():
+        name = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(_flatten(v, name + "."))
+        else:
+            out[name] = v
+    return out
+
+
+def _matches(key: str, fqn: str) -> bool:
+    """rcl's node-name match: ``/**`` and ``*`` wildcards, leading slash optional."""
+    pattern = re.escape(key.strip("/")).replace(r"\*\*", ".*").replace(r"\*", "[^/]*")
+    return re.fullmatch(pattern, fqn.strip("/")) is not None
+
+
+_T = ParameterType
+_TYPE_WORDS = {
+    _T.PARAMETER_BOOL: "a bool", _T.PARAMETER_INTEGER: "an integer",
+    _T.PARAMETER_DOUBLE: "a double", _T.PARAMETER_STRING: "a string",
+    _T.PARAMETER_BYTE_ARRAY: "a byte array", _T.PARAMETER_BOOL_ARRAY: "a bool list",
+    _T.PARAMETER_INTEGER_ARRAY: "an integer list", _T.PARAMETER_DOUBLE_ARRAY: "a double list",
+    _T.PARAMETER_STRING_ARRAY: "a string list",
+}  # fmt: skip
+_LISTS = {
+    _T.PARAMETER_BOOL: _T.PARAMETER_BOOL_ARRAY, _T.PARAMETER_INTEGER: _T.PARAMETER_INTEGER_ARRAY,
+    _T.PARAMETER_DOUBLE: _T.PARAMETER_DOUBLE_ARRAY, _T.PARAMETER_STRING: _T.PARAMETER_STRING_ARRAY,
+}  # fmt: skip
+"""Element type -> list type."""
+
+
+def _value_type(v: Any) -> int | None:
+    """The ParameterType rcl gives a YAML value (None: an empty list, fits any list)."""
+    if isinstance(v, bool):
+        return _T.PARAMETER_BOOL
+    if isinstance(v, int):
+        return _T.PARAMETER_INTEGER
+    if isinstance(v, float):
+        return _T.PARAMETER_DOUBLE
+    if isinstance(v, list):
+        if not v:
+            return None
+        kinds = {_value_type(x) for x in v}
+        return _LISTS.get(kinds.pop(), _T.PARAMETER_NOT_SET) if len(kinds) == 1 else 0
+    return _T.PARAMETER_STRING
+
+
+def check_param_args(node: Node, argv: list[str]) -> None:
+    """Refuse a params file or ``-p`` value whose type differs from the declared one.
+
+    rcl layers ``--params-file`` files and ``-p`` values per key, and rclpy refuses a
+    value of another type only when it is the one that wins; a wrongly typed value that
+    is shadowed (a node section over ``-p``, a later file over an earlier) is dropped
+    without a word, and the node runs with a value the user did not mean. So every value
+    aimed at this node (its name or a wildcard) is compared with the declared type.
+    Raises :class:`ConfigError` naming the file, the node and the parameter.
+    """
+    from blimp_snn_core.errors import ConfigError
+
+    fqn = node.get_fully_qualified_name()
+    for source, sections in param_sources(argv):
+        for key, params in sections.items():
+            if not _matches(key, fqn):
+                continue
+            for name, value in params.items():
+                if not node.has_parameter(name):
+                    continue
+                desc = node.describe_parameter(name)
+                want = desc.type or node.get_parameter(name).type_.value
+                if desc.dynamic_typing or not want:
+                    continue
+                got = _value_type(value)
+                if got == want or (got is None and want in _LISTS.values()):
+                    continue
+                hint = ""
+                if want == _T.PARAMETER_DOUBLE and got == _T.PARAMETER_INTEGER:
+                    hint = f" (write {float(value)!r})"
+                elif want == _T.PARAMETER_DOUBLE_ARRAY and got == _T.PARAMETER_INTEGER_ARRAY:
+                    hint = f" (write {[float(x) for x in value]!r})"
+                raise ConfigError(
+                    source, f"{key} {name}",
+                    f"{value!r} is {_TYPE_WORDS.get(got, 'a mixed list')}, but node "
+                    f"{fqn} declares {name} as {_TYPE_WORDS.get(want, 'another type')}"
+                    f"{hint}; rcl would drop it silently",
+                )  # fmt: skip
 
 
 def _ros_args(args: list[str] | None) -> str:

@@ -16,7 +16,9 @@ controller is reset before its next step (integral and network state from before
 gap describe a blimp that has since sunk; a short dropout keeps the integral that holds
 the blimp up). Every refused tick counts in the WARN diagnostic.
 
-Run-time change of ``mode``, ``pd_file``, ``i_file`` or ``gains_file``: the on-set callback
+``pd_file`` and ``i_file`` are validated whenever set (at start and at run time), also when
+the mode does not use them. Run-time change of ``mode``, ``pd_file``, ``i_file`` or
+``gains_file``: the on-set callback
 builds the new controller (an unknown mode or a bad file refuses the change with the
 error as the reason, the old controller keeps flying); the post-set callback swaps it in.
 The new controller starts from reset state. A gains file with another ``dt_s`` is refused.
@@ -33,7 +35,7 @@ from sensor_msgs.msg import Range
 from std_msgs.msg import Float64
 
 from blimp_snn_core.control import Controller
-from blimp_snn_core.controllers import MODES, build_controller
+from blimp_snn_core.controllers import MODES, build_controller, load_net
 from blimp_snn_core.errors import BlimpSnnError, ConfigError
 from blimp_snn_core.pid import load_pid_gains
 from blimp_snn_ros.common import (
@@ -60,9 +62,20 @@ CACHED = (*BUILD_PARAMS, "stale_timeout_s", "reset_after_s", "min_range_m", "max
 
 
 def make_controller(mode: str, pd_file: str, i_file: str, gains_file: str) -> Controller:
-    """The core controller for these parameter values ("" = the shipped file)."""
+    """The core controller for these parameter values ("" = the shipped file).
+
+    A ``pd_file`` / ``i_file`` that is set is checked even when ``mode`` does not use it
+    (right kind of net, trained for the loop's dt): a bad file must fail when it is given,
+    not minutes later when someone switches the mode in flight.
+    """
     gains = load_pid_gains(gains_file or None)
-    return build_controller(mode, gains=gains, pd_file=pd_file or None, i_file=i_file or None)
+    controller = build_controller(
+        mode, gains=gains, pd_file=pd_file or None, i_file=i_file or None
+    )
+    for path, kind in ((pd_file, "pd"), (i_file, "i")):
+        if path:
+            load_net(path, kind, gains.dt)
+    return controller
 
 
 class ControllerNode(Node):

@@ -32,6 +32,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from blimp_snn_core.errors import ConfigError
+from blimp_snn_core.plants import default_blimp_params
 from blimp_snn_core.plants.actuator import ServoSequencer
 from blimp_snn_ros.common import (
     ACTUATOR_TOPIC,
@@ -128,7 +129,9 @@ class MotorNode(Node):
         self.u_max_v: float = ro("u_max_v", 3.3, "Command saturation = full duty, V.",
                                  low=0.1, high=24.0)  # fmt: skip
         self.servo_reversal_time_s: float = ro(
-            "servo_reversal_time_s", 0.5, "Servo 180-degree turn; thrust waits for it, s.",
+            "servo_reversal_time_s", default_blimp_params().actuator.servo_reversal_time_s,
+            "Servo 180-degree turn; thrust waits for it, s. Default: actuator."
+            "servo_reversal_time_s of params/blimp.yaml (its one definition).",
             low=0.0, high=10.0,
         )  # fmt: skip
         self.sysfs_root: str = ro("sysfs_root", "/sys", "sysfs mount (pwm backend).")

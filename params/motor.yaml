@@ -10,7 +10,8 @@ motor:
     output_rate_hz: 50.0          # sequencer / output update rate, Hz
     deadzone_v: 0.1               # |u| below gives no thrust, V
     u_max_v: 3.3                  # saturation = 100 % duty, V
-    servo_reversal_time_s: 0.5    # servo 180-degree turn; thrust waits for it, s
+    # servo_reversal_time_s: from actuator.servo_reversal_time_s of params/blimp.yaml (the
+    # one definition); set it here or with -p servo_reversal_time_s:=0.8 for another servo
     sysfs_root: /sys
     motor_pwm_chip: 0
     motor_channels: [0, 1]        # motor A, motor B

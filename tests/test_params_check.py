@@ -1,0 +1,199 @@
+"""Params files and -p values are checked against the declared types before a node starts.
+
+rcl layers ``--params-file`` files per key and drops a shadowed value of the wrong type
+without a word, so ``stale_timeout_s: fast`` after params/controller.yaml used to fly with
+0.25 s. Also: the controller's net files are checked whenever set; the servo reversal time
+has one definition (params/blimp.yaml).
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+import yaml  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from ros_harness import DOMAIN_ID, Harness  # noqa: E402
+from test_onboard import write_net  # noqa: E402
+
+from blimp_snn_core.errors import ConfigError, ControllerFileError  # noqa: E402
+from blimp_snn_core.plants import default_blimp_params  # noqa: E402
+from blimp_snn_core.resources import param_file  # noqa: E402
+from blimp_snn_ros.common import check_param_args, param_sources  # noqa: E402
+from blimp_snn_ros.controller import ControllerNode  # noqa: E402
+from blimp_snn_ros.motor import MotorNode  # noqa: E402
+
+NODES = ("lidar", "controller", "motor", "sim", "setpoint", "recorder")
+CONTROLLER_YAML = str(param_file("controller.yaml"))
+
+
+def write(path: Path, doc: dict) -> str:
+    path.write_text(yaml.safe_dump(doc))
+    return str(path)
+
+
+def section(node: str, **params) -> dict:
+    return {node: {"ros__parameters": params}}
+
+
+def test_param_sources_reads_files_and_p_values_in_order(tmp_path):
+    nested = write(tmp_path / "n.yaml", {"ns": {"controller": {"ros__parameters": {
+        "a": {"b": 1}}}}, "/**": {"ros__parameters": {"use_sim_time": True}}})  # fmt: skip
+    argv = ["controller", "--ros-args", "-r", "__ns:=/x", "--params-file", nested,
+            "-p", "mode:=pd", "--log-level", "debug", "--", "-p", "not:=ros"]  # fmt: skip
+    assert param_sources(argv) == [
+        (nested, {"ns/controller": {"a.b": 1}, "/**": {"use_sim_time": True}}),
+        ("-p mode:=pd", {"/**": {"mode": "pd"}}),
+    ]
+
+
+@pytest.fixture
+def controller():
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN_ID)
+    node = ControllerNode(context=ctx)
+    yield node
+    node.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+
+
+def test_a_wrongly_typed_value_in_a_later_file_names_file_node_and_parameter(tmp_path, controller):
+    bad = write(tmp_path / "late.yaml", section("controller", stale_timeout_s="fast"))
+    argv = ["controller", "--ros-args", "--params-file", CONTROLLER_YAML, "--params-file", bad]
+    with pytest.raises(ConfigError) as err:
+        check_param_args(controller, argv)
+    msg = str(err.value)
+    assert msg.startswith(f"{bad}: controller stale_timeout_s: 'fast' is a string")
+    assert "declares stale_timeout_s as a double" in msg and "\n" not in msg
+
+
+@pytest.mark.parametrize(
+    "doc, source, words",
+    [
+        (section("/**", reset_after_s=True), "file", "True is a bool"),
+        (section("/controller", max_range_m=12), "file", "(write 12.0)"),
+        (section("controller", mode=["pid"]), "file", "is a string list"),
+        (None, "-p min_range_m:=low", "'low' is a string"),
+    ],
+)
+def test_wildcard_sections_and_p_values_are_checked_too(tmp_path, controller, doc, source, words):
+    if doc is None:
+        argv = ["controller", "--ros-args", "-p", source.split()[1]]
+    else:
+        source = write(tmp_path / "p.yaml", doc)
+        argv = ["controller", "--ros-args", "--params-file", source]
+    with pytest.raises(ConfigError, match=words.replace("(", r"\(").replace(")", r"\)")) as err:
+        check_param_args(controller, argv)
+    assert str(err.value).startswith(source)
+
+
+def test_good_files_other_nodes_and_undeclared_keys_pass(tmp_path, controller):
+    other = write(tmp_path / "o.yaml", {**section("motor", stale_timeout_s="fast"),
+                                        **section("controller", not_a_param="x")})  # fmt: skip
+    scenario = str(param_file("scenario.yaml"))
+    argv = ["controller", "--ros-args", "--params-file", CONTROLLER_YAML, "--params-file",
+            scenario, "--params-file", other, "-p", "stale_timeout_s:=0.3"]  # fmt: skip
+    check_param_args(controller, argv)
+
+
+def test_every_node_refuses_a_shadowed_wrongly_typed_value(tmp_path):
+    """The issue's case on every node's console script: exit 2, one line, no traceback."""
+    env = {**os.environ, "ROS_DOMAIN_ID": str(DOMAIN_ID)}
+    procs = {}
+    ns = f"/pcheck{os.getpid()}"
+    for node in NODES:
+        fqn = f"{ns}/{node}"
+        good = write(tmp_path / f"{node}_good.yaml", section(fqn, use_sim_time=False))
+        bad = write(tmp_path / f"{node}_bad.yaml", section(fqn, use_sim_time="fast"))
+        argv = [str(Path(sys.executable).parent / node), "--ros-args", "--params-file", good,
+                "--params-file", bad, "-r", f"__ns:={ns}"]  # fmt: skip
+        if node == "controller":
+            argv[2:2] = ["--params-file", CONTROLLER_YAML]
+        procs[node] = (bad, subprocess.Popen(argv, env=env, stdout=subprocess.PIPE,
+                                             stderr=subprocess.PIPE, text=True))  # fmt: skip
+    try:
+        for node, (bad, p) in procs.items():
+            out, err = p.communicate(timeout=60)
+            assert p.returncode == 2, (node, out + err)
+            ours = [ln for ln in err.splitlines() if ln.startswith("error:")]
+            assert len(ours) == 1, (node, err)
+            assert bad in ours[0] and f"{ns}/{node} use_sim_time" in ours[0], ours[0]
+            assert "Traceback" not in err
+    finally:
+        for _, p in procs.values():
+            if p.poll() is None:
+                p.kill()
+                p.communicate()
+
+
+# ---------------------------------------------------------------------------------------------
+# Controller net files: validated whenever set
+# ---------------------------------------------------------------------------------------------
+
+
+def test_a_bad_pd_file_is_refused_at_start_even_in_pid_mode(tmp_path):
+    bad = tmp_path / "garbage.json"
+    bad.write_text("{not json")
+    h = Harness()
+    try:
+        with pytest.raises(ControllerFileError, match=r"garbage\.json"):
+            h.add(ControllerNode, mode="pid", pd_file=str(bad))
+        with pytest.raises(ControllerFileError, match=r"is a 'pd' net, but this slot needs"):
+            h.add(ControllerNode, mode="pd", i_file=str(write_net(tmp_path, "pd", "lif")))
+    finally:
+        h.close()
+
+
+def test_a_bad_net_file_set_at_run_time_is_refused_whatever_the_mode(tmp_path):
+    h = Harness()
+    try:
+        node = h.add(ControllerNode, mode="pid")
+        res = node.set_parameters([Parameter("i_file", value=str(tmp_path / "absent.json"))])[0]
+        assert not res.successful and "absent.json" in res.reason and node.i_file == ""
+        good = str(write_net(tmp_path, "i", "iwta"))
+        assert node.set_parameters([Parameter("i_file", value=good)])[0].successful
+        assert node.i_file == good and node.mode == "pid"
+    finally:
+        h.close()
+
+
+# ---------------------------------------------------------------------------------------------
+# Servo reversal time: one definition
+# ---------------------------------------------------------------------------------------------
+
+
+def test_servo_reversal_time_is_defined_once_in_blimp_yaml():
+    motor = yaml.safe_load(param_file("motor.yaml").read_text())["motor"]["ros__parameters"]
+    assert "servo_reversal_time_s" not in motor
+    h = Harness()
+    try:
+        node = h.add(MotorNode)
+        blimp = default_blimp_params().actuator.servo_reversal_time_s
+        assert node.servo_reversal_time_s == blimp == node.seq.servo_reversal_time_s
+        slow = h.add(MotorNode, servo_reversal_time_s=0.8)  # -p servo_reversal_time_s:=0.8
+        assert slow.seq.servo_reversal_time_s == 0.8
+    finally:
+        h.close()
+
+
+def test_motor_default_follows_blimp_yaml(monkeypatch):
+    import dataclasses
+
+    from blimp_snn_ros import motor
+
+    base = default_blimp_params()
+    changed = dataclasses.replace(
+        base, actuator=dataclasses.replace(base.actuator, servo_reversal_time_s=0.7)
+    )
+    monkeypatch.setattr(motor, "default_blimp_params", lambda: changed)
+    h = Harness()
+    try:
+        assert h.add(MotorNode).seq.servo_reversal_time_s == 0.7
+    finally:
+        h.close()
