@@ -39,27 +39,32 @@ class Rig:
             )
         self.diags: list = []
         p.create_subscription(DiagnosticArray, "/diagnostics", self._diag, 10)
-        self.h.set_time(0.001, settle=0.3)
+        self.h.start()
 
     def _diag(self, msg: DiagnosticArray) -> None:
         self.diags += [s for s in msg.status if s.name == "controller"]
 
+    def _send(self, pub, topic: str, msg) -> None:
+        """Publish and spin until the node has handled it (no fixed window)."""
+        n = self.h.delivered(self.node, topic)
+        pub.publish(msg)
+        self.h.wait_delivered(self.node, topic, n + 1)
+
     def range(self, r: float) -> None:
-        self.range_pub.publish(Range(range=r))
-        self.h.spin(0.03)
+        self._send(self.range_pub, "range", Range(range=r))
 
     def setpoint(self, x: float) -> None:
-        self.sp_pub.publish(Float64(data=x))
-        self.h.spin(0.03)
+        self._send(self.sp_pub, "altitude_setpoint", Float64(data=x))
 
     def tick(self, r: float | None = None) -> float:
         """Optionally feed a range, advance one 0.1 s tick, return the last command."""
         if r is not None:
             self.range(r)
         n = len(self.got["motor_command"])
-        self.h.set_time(round(self.h.t + 0.1, 6), settle=0.0)
-        assert self.h.spin(2.0, until=lambda: len(self.got["motor_command"]) > n)
-        self.h.spin(0.03)  # the error and term messages follow the command
+        # set_time runs the tick and waits until its reliable messages (command, error,
+        # terms) are acknowledged and handled by the probe.
+        self.h.set_time(round(self.h.t + 0.1, 6))
+        self.h.spin_until(lambda: len(self.got["motor_command"]) > n, "the tick's command")
         return self.got["motor_command"][-1]
 
     def close(self) -> None:

@@ -27,15 +27,18 @@ class Rig:
         self.cmd = self.h.probe.create_publisher(Float64, "motor_command", COMMAND_QOS)
         self.states: list[tuple[float, float, float]] = []  # (t, servo deg, motor V)
         self.h.probe.create_subscription(JointState, "actuator_state", self._state, COMMAND_QOS)
-        self.h.set_time(0.001, settle=0.3)
+        self.h.start()
 
     def _state(self, m: JointState) -> None:
         t = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
         self.states.append((t, math.degrees(m.position[0]), m.effort[1]))
 
     def command(self, u: float) -> None:
+        """Publish ``u``; spin until the node has handled it and its state is back."""
+        n = self.h.delivered(self.node, "motor_command")
         self.cmd.publish(Float64(data=u))
-        self.h.spin(0.05)
+        self.h.wait_delivered(self.node, "motor_command", n + 1)
+        self.h.settle()  # the actuator_state it published (reliable) reaches the probe
 
     def hold(self, u: float, seconds: float) -> None:
         """Send ``u`` every 0.1 s (the controller's rate) for ``seconds`` of sim time."""
@@ -109,8 +112,10 @@ def test_non_finite_command_is_taken_as_zero(rig):
 
 def test_close_zeroes_thrust(rig):
     rig.hold(2.0, 0.2)
+    assert rig.motor_v == pytest.approx(2.0)
+    n = len(rig.states)
     rig.node.close()
-    rig.h.spin(0.2)
+    rig.h.spin_until(lambda: len(rig.states) > n, "the state close() publishes")
     assert rig.motor_v == 0.0
 
 
