@@ -14,6 +14,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+import closed_loop
 import onboard
 import population
 
@@ -24,6 +25,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=1150, help="time steps (default 1150)")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--quick", action="store_true", help="pair connectivity only, 3 repeats")
+    ap.add_argument("--blimps", type=int, default=8, help="closed loop: blimps each (default 8)")
+    ap.add_argument("--ticks", type=int, default=3000, help="closed loop: ticks (default 3000)")
     args = ap.parse_args(argv)
     conns = ("pair",) if args.quick else ("pair", "full")
     repeats = 3 if args.quick else args.repeats
@@ -34,6 +37,10 @@ def main(argv: list[str] | None = None) -> int:
     print()
     rows = population.bench(args.pop, args.steps, repeats=repeats, connectivities=conns)
     print(population.report(rows, args.pop, args.steps))
+    print()
+    cl = closed_loop.bench(args.pop, args.blimps, args.ticks, repeats=repeats)
+    open_loop = {r["net"].split("/")[0]: r["numba"] for r in rows if r["net"].endswith("/pair")}
+    print(closed_loop.report(cl, args.pop, args.blimps, args.ticks, open_loop))
     return 0
 
 
