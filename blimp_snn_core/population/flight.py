@@ -527,6 +527,8 @@ class FlightResult:
     """Measured altitude y_k the controller saw, (P, K, T), m."""
     command: np.ndarray | None = None
     """Command u_k, (P, K, T), V."""
+    assign: np.ndarray | None = None
+    """Flight row each job flew, (P, K)."""
 
     def feature(self, name: str) -> np.ndarray:
         """One ingredient, (P, K)."""
@@ -676,5 +678,5 @@ def fly(
         fast_thrust, record, rec_h, rec_y, rec_u, feats,
     )  # fmt: skip
     if record:
-        return FlightResult(feats, rec_h, rec_y, rec_u)
-    return FlightResult(feats)
+        return FlightResult(feats, rec_h, rec_y, rec_u, assign)
+    return FlightResult(feats, assign=assign)
