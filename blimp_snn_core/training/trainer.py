@@ -1,6 +1,6 @@
 """Evolve one SNN with CMA-ES to mimic the target controller (paper section II-C).
 
-Template method, after EvoTorch: :meth:`Trainer.step` does the bookkeeping (pick the
+Template method, after EvoTorch: :meth:`Session.step` does the bookkeeping (pick the
 generation's training set, count, test, log, checkpoint) around one ``searcher.step()``,
 which reads like the paper (sample, evaluate, rank, update mean, step size, covariance).
 
@@ -99,24 +99,31 @@ class TrainConfig:
         return d
 
 
-class Trainer:
-    """One CMA-ES training session writing into ``out`` (checkpoint, log, controller, plot)."""
+class Session:
+    """CMA-ES bookkeeping around ``searcher.step()``: the template both trainers share.
 
-    def __init__(self, cfg: TrainConfig, data: Dataset, out: str | Path) -> None:
-        if data.kind != cfg.net:
-            raise ConfigError("dataset", "kind", f"is {data.kind!r}, training a {cfg.net!r} net")
+    A subclass supplies the problem through four hooks: :meth:`next_case` (draw the
+    generation's training case from ``self.pick``; its id goes to the log),
+    :meth:`case_loss` (losses of clipped genes on that case), :meth:`test_loss` (on the
+    held-out cases) and :meth:`controllers` (the files to write for given genes). The
+    rest, testing on the ``test_every`` grid, the best-so-far, the log, checkpoints, exact
+    resume and the stop on SIGINT/SIGTERM, is here once.
+    """
+
+    def __init__(self, cfg: Any, out: str | Path, dim: int, center: np.ndarray | None,
+                 stdev: float) -> None:  # fmt: skip
+        """``center`` None: uniform in [0, 1] from the seed's first stream (the paper's)."""
         torch.set_num_threads(1)
-        self.cfg, self.data, self.out = cfg, data, Path(out)
+        self.cfg, self.out = cfg, Path(out)
         self.out.mkdir(parents=True, exist_ok=True)
-        self.spec = cfg.spec()
-        dim = self.spec.size
         s_init, s_pick, s_cma = np.random.SeedSequence(cfg.seed).spawn(3)
-        center = np.random.default_rng(s_init).uniform(0.0, 1.0, dim)
+        if center is None:
+            center = np.random.default_rng(s_init).uniform(0.0, 1.0, dim)
         self.pick = np.random.default_rng(s_pick)
         self.separable = cfg.separable(dim)
         self.searcher = make_searcher(
             self._fitness, dim,
-            seed=int(s_cma.generate_state(1)[0]), center=center, stdev=0.1,
+            seed=int(s_cma.generate_state(1)[0]), center=center, stdev=stdev,
             popsize=cfg.popsize, separable=self.separable, resample=cfg.bounds == "resample",
         )  # fmt: skip
         self.generation = 0
@@ -124,31 +131,32 @@ class Trainer:
         self.best_genes = np.clip(center, 0.0, 1.0)
         self.best_generation = 0
         self.rows: list[dict[str, Any]] = []
-        self._train = data.train[0]
         self._stop = False
         self._t0 = time.perf_counter()
         self._elapsed0 = 0.0
 
+    # -- hooks ------------------------------------------------------------------------
+    def next_case(self) -> int:
+        raise NotImplementedError
+
+    def case_loss(self, genes: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def test_loss(self, genes: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def controllers(self, genes: np.ndarray) -> dict[str, ControllerFile]:
+        """File name -> controller file for ``genes`` (called for the best genes)."""
+        raise NotImplementedError
+
     # -- evaluation -------------------------------------------------------------------
     def _fitness(self, genes: np.ndarray) -> np.ndarray:
         x, pen = clip_penalty(genes, self.cfg.penalty)
-        return self.evaluate(x, self._train.error, self._train.target) + pen
-
-    def evaluate(self, genes: np.ndarray, error: np.ndarray, target: np.ndarray) -> np.ndarray:
-        """Loss (paper eq. 5) of each row of genes run open loop on one error signal."""
-        values = self.spec.from_genes(np.atleast_2d(genes))
-        out = simulate(self.spec, values, error[None, :], backend=self.cfg.backend).output
-        return loss(out[:, 0, :], target)
-
-    def test_loss(self, genes: np.ndarray) -> np.ndarray:
-        """Mean loss over the held-out test sequences."""
-        seqs = self.data.test
-        return np.mean([self.evaluate(genes, s.error, s.target) for s in seqs], axis=0)
+        return self.case_loss(x) + pen
 
     # -- one generation ---------------------------------------------------------------
     def step(self) -> dict[str, Any]:
-        k = int(self.pick.integers(len(self.data.train)))
-        self._train = self.data.train[k]
+        k = self.next_case()
         self.searcher.step()
         self.generation += 1
         evals = self.searcher.population.evals[:, 0].numpy()
@@ -260,8 +268,54 @@ class Trainer:
             w.writerows(self.rows)
         tmp.replace(self.out / "log.csv")
 
+    def write_outputs(self) -> dict[str, Path]:
+        paths = {name: cf.save(self.out / name)
+                 for name, cf in self.controllers(self.best_genes).items()}  # fmt: skip
+        self._write_log()
+        paths["log"] = self.out / "log.csv"
+        paths["curve"] = plot_curve(self.rows, self.out / "curve.png",
+                                    title=", ".join(sorted(n for n in paths if n != "log")))
+        return paths
+
+
+class Trainer(Session):
+    """Imitation (paper section II-C): one net run open loop against the target."""
+
+    def __init__(self, cfg: TrainConfig, data: Dataset, out: str | Path) -> None:
+        if data.kind != cfg.net:
+            raise ConfigError("dataset", "kind", f"is {data.kind!r}, training a {cfg.net!r} net")
+        self.data = data
+        self.spec = cfg.spec()
+        self._train = data.train[0]
+        super().__init__(cfg, out, self.spec.size, None, 0.1)
+
+    def next_case(self) -> int:
+        k = int(self.pick.integers(len(self.data.train)))
+        self._train = self.data.train[k]
+        return k
+
+    def case_loss(self, genes: np.ndarray) -> np.ndarray:
+        return self.evaluate(genes, self._train.error, self._train.target)
+
+    def evaluate(self, genes: np.ndarray, error: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """Loss (paper eq. 5) of each row of genes run open loop on one error signal."""
+        values = self.spec.from_genes(np.atleast_2d(genes))
+        out = simulate(self.spec, values, error[None, :], backend=self.cfg.backend).output
+        return loss(out[:, 0, :], target)
+
+    def test_loss(self, genes: np.ndarray) -> np.ndarray:
+        """Mean loss over the held-out test sequences."""
+        seqs = self.data.test
+        return np.mean([self.evaluate(genes, s.error, s.target) for s in seqs], axis=0)
+
+    def controllers(self, genes: np.ndarray) -> dict[str, ControllerFile]:
+        return {f"snn_{self.cfg.net}_{self.cfg.hidden}.json": self._controller(genes)}
+
     def controller(self) -> ControllerFile:
         """The best controller so far (by test loss) with its provenance."""
+        return self._controller(self.best_genes)
+
+    def _controller(self, genes: np.ndarray) -> ControllerFile:
         d = self.data
         prov = {
             "dataset": {"kind": d.kind, "seed": d.meta.get("seed"), "count": len(d.train),
@@ -276,15 +330,7 @@ class Trainer:
                           "bounds": self.cfg.bounds, "stdev_init": 0.1},
             "config": dataclasses.asdict(self.cfg),
         }  # fmt: skip
-        return ControllerFile(d.kind, self.spec, self.spec.from_genes(self.best_genes), d.dt, prov)
-
-    def write_outputs(self) -> dict[str, Path]:
-        name = f"snn_{self.cfg.net}_{self.cfg.hidden}.json"
-        paths = {"controller": self.controller().save(self.out / name)}
-        self._write_log()
-        paths["log"] = self.out / "log.csv"
-        paths["curve"] = plot_curve(self.rows, self.out / "curve.png", title=name)
-        return paths
+        return ControllerFile(d.kind, self.spec, self.spec.from_genes(genes), d.dt, prov)
 
 
 def _read_log(path: Path) -> list[dict[str, Any]]:
