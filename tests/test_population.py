@@ -62,3 +62,19 @@ def test_wrong_parameter_width_is_refused():
         simulate(spec, np.zeros((2, spec.size + 1)), np.zeros((1, 10)))
     with pytest.raises(ValueError, match="backend"):
         simulate(spec, spec.random(np.random.default_rng(0), 1), np.zeros(10), backend="jax")
+
+
+@pytest.mark.parametrize("pop", [1, 8, 13])
+def test_lane_kernel_equals_per_individual_kernel_bit_for_bit(pop):
+    """The population-innermost LIF/pair kernel (default there) reproduces the scalar one."""
+    from blimp_snn_core.population import numba_backend
+
+    rng = np.random.default_rng(pop)
+    spec = NetSpec.for_net("pd", "lif", "pair")
+    values = spec.random(rng, pop)
+    errors = rng.normal(0, 0.4, (2, 300))
+    for dtype in (np.float64, np.float32):
+        lanes = numba_backend.simulate(spec, values, errors, dtype=dtype, lanes=True)[0]
+        scalar = numba_backend.simulate(spec, values, errors, dtype=dtype, lanes=False)[0]
+        assert lanes.dtype == dtype
+        np.testing.assert_array_equal(lanes, scalar)

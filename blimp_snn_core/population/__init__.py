@@ -44,17 +44,14 @@ def simulate(
     values = np.atleast_2d(np.asarray(values, dtype=np.float64))
     if values.shape[-1] != spec.size:
         raise ValueError(f"expected (P, {spec.size}) parameter values, got {values.shape}")
-    d = dense(spec, spec.unflatten(values))
-    if backend == "numba":
+    if backend == "numba":  # reads the flat values itself: no dense (P, N, N) arrays
         from blimp_snn_core.population import numba_backend
 
-        out = numba_backend.simulate(
-            d, spec.connectivity, spec.recurrent, spec.adaptive, errors,
-            dtype=dtype, record=record,
-        )  # fmt: skip
+        out = numba_backend.simulate(spec, values, errors, dtype=dtype, record=record)
     elif backend == "torch":
         from blimp_snn_core.population import torch_backend
 
+        d = dense(spec, spec.unflatten(values))
         out = torch_backend.simulate(
             d, spec.recurrent, spec.adaptive, errors, dtype=dtype, device=device, record=record
         )

@@ -1,25 +1,41 @@
 """Population simulator on the CPU: a numba-compiled time loop, parallel over individuals.
 
-Each (individual, sequence) pair runs as one independent job in a ``prange`` loop, with
-its neuron state in thread-local arrays. The synaptic input is event-driven: only the
-columns of neurons that spiked are added (spikes are binary), through a fan-out table
-``targets[j, k]`` that lists the hidden neurons encoding neuron j feeds: its 2 pair
-partners for pair connectivity, all hidden neurons for full connectivity. The operation
-order matches :class:`blimp_snn_core.snn.SNN` term for term, so in float64 the spike
-trains are identical (sums of weights may differ in the last bit, as BLAS orders them
-differently).
+Each (individual, sequence) pair runs as one independent job in a ``prange`` loop. The
+kernel reads the flat parameter vectors itself (block offsets from the spec), so no dense
+(P, N, N) arrays are built per call, and copies its individual's parameters once into
+local arrays laid out for the loops that read them (weight matrices transposed so a
+spiking neuron's outgoing weights are one contiguous row).
+
+Why it is fast: spikes are 0.0 / 1.0 floats, so every per-neuron loop (encoding,
+membrane, threshold, spike test) is branch-free and vectorises over neurons; the dense
+sums (W^r, W^th, full W^h) are event-driven: the indices of the neurons that spiked are
+gathered first (branch-free), then only their weight rows are added, and most neurons are
+silent. The pair feed-forward input is two terms per neuron.
+
+Exactness: the operation order matches :class:`blimp_snn_core.snn.SNN` term for term.
+Each input (recurrent, feed-forward, threshold) is summed on its own before it is added to
+the decayed state, as the reference's ``np.dot`` does, so a pair-connectivity input (two
+terms, an order-free sum) is bit-identical to the reference; only the order *inside* the
+dense sums and the decoder's sum differs from BLAS's, in the last bit. In float64 the
+spike trains are identical to the reference (tests/test_population.py).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from blimp_snn_core.spec import pair_blocks
+from blimp_snn_core.spec import NetSpec
 
 try:
     import numba
 except ImportError:  # pragma: no cover - exercised where numba is absent
     numba = None
+
+# Order of the block offsets passed to the kernel (-1: the net lacks the block).
+OFFSET_NAMES: tuple[str, ...] = (
+    "enc_w", "enc_b", "enc_tau_mem", "enc_theta", "hid_w", "hid_tau_syn", "hid_tau_mem",
+    "hid_theta", "hid_w_rec", "hid_tau_th", "hid_w_th", "dec_w", "dec_tau_mem",
+)  # fmt: skip
 
 
 def _require_numba() -> None:
@@ -29,89 +45,247 @@ def _require_numba() -> None:
         )
 
 
-def _kernel(
-    enc_w, enc_b, enc_tau, enc_theta,
-    targets, w_out,
-    hid_tau_syn, hid_tau, hid_theta,
-    has_rec, w_rec_t,
-    has_th, tau_th, w_th_out, th_floor,
-    dec_w, dec_tau,
-    errors, out, rec_enc, rec_hid, record,
-):  # fmt: skip
-    """Run all jobs. Arrays are per individual (leading P axis); errors is (B, T)."""
-    n_pop, n_enc = enc_w.shape
-    n_hid = hid_tau.shape[1]
-    n_fan = targets.shape[1]
+def _kernel(values, off, n_enc, n_hid, pair, th_floor, errors, out, rec_enc, rec_hid, record):
+    """Run all jobs: ``values`` (P, size) in the output dtype, ``errors`` (B, T).
+
+    ``th_floor`` is a one-element array in that dtype (a float64 scalar would promote
+    float32 arithmetic)."""
+    n_pop = values.shape[0]
     n_seq, n_t = errors.shape
-    dt = enc_w.dtype
+    dt = values.dtype
+    one = np.ones(1, dt)[0]
+    zero = np.zeros(1, dt)[0]
+    floor = th_floor[0]
+    has_rec = off[8] >= 0
+    has_th = off[9] >= 0
+    ne, nh = n_enc, n_hid
     for job in numba.prange(n_pop * n_seq):
         p = job // n_seq
         b = job - p * n_seq
-        v_e = np.zeros(n_enc, dt)
-        s_e = np.zeros(n_enc, np.bool_)
-        i_h = np.zeros(n_hid, dt)
-        v_h = np.zeros(n_hid, dt)
-        s_h = np.zeros(n_hid, np.bool_)
-        s_h_prev = np.zeros(n_hid, np.bool_)
-        th = hid_theta[p].copy()
-        th_in = np.zeros(n_hid, dt)
-        zero = np.zeros(1, dt)[0]
+        x = values[p]
+        # Parameters of individual p, as the loops read them.
+        e_w, e_b = np.empty(ne, dt), np.empty(ne, dt)
+        e_tau, e_th = np.empty(ne, dt), np.empty(ne, dt)
+        for j in range(ne):
+            k = j // 2
+            w = x[off[0] + k]
+            e_w[j] = w if j % 2 == 0 else -w
+            e_b[j] = x[off[1] + k]
+            e_tau[j] = x[off[2] + j]
+            e_th[j] = x[off[3] + j]
+        h_tsyn, h_tau, h_th = np.empty(nh, dt), np.empty(nh, dt), np.empty(nh, dt)
+        d_w, tau_th = np.empty(nh, dt), np.zeros(nh, dt)
+        for i in range(nh):
+            h_tsyn[i] = x[off[5] + i]
+            h_tau[i] = x[off[6] + i]
+            h_th[i] = x[off[7] + i]
+            d_w[i] = x[off[11] + i]
+            if has_th:
+                tau_th[i] = x[off[9] + i]
+        d_tau = x[off[12]]
+        # Pair: hidden i reads encoders 2(i//2) (weight w0) and 2(i//2)+1 (weight w1).
+        # Full (and W^th, W^r): transposed, row j = the weights leaving neuron j.
+        w0, w1 = np.empty(nh, dt), np.empty(nh, dt)
+        ff_t = np.empty((ne if not pair else 1, nh), dt)
+        if pair:
+            for i in range(nh):
+                w0[i] = x[off[4] + 2 * i]
+                w1[i] = x[off[4] + 2 * i + 1]
+        else:
+            for i in range(nh):
+                for j in range(ne):
+                    ff_t[j, i] = x[off[4] + i * ne + j]
+        rec_t = np.empty((nh if has_rec else 1, nh), dt)
+        if has_rec:
+            for i in range(nh):
+                for j in range(nh):
+                    rec_t[j, i] = x[off[8] + i * nh + j]
+        th_t = np.empty((ne if has_th else 1, nh), dt)
+        if has_th:
+            for i in range(nh):
+                for j in range(ne):
+                    th_t[j, i] = x[off[10] + i * ne + j]
+        # State: zeros, thresholds at their base. Spikes are 0.0 / 1.0.
+        v_e, s_e = np.zeros(ne, dt), np.zeros(ne, dt)
+        i_h, v_h, s_h = np.zeros(nh, dt), np.zeros(nh, dt), np.zeros(nh, dt)
+        th = h_th.copy()
+        ff, rec, th_in = np.zeros(nh, dt), np.zeros(nh, dt), np.zeros(nh, dt)
+        idx_e = np.zeros(ne, np.int64)
+        idx_h = np.zeros(nh, np.int64)
+        n_sh = 0
         y = zero
         for t in range(n_t):
             e = errors[b, t]
-            # Encoding layer (tau_syn = 0): v = tau v - s_{t-1} theta + (w e + b).
-            for j in range(n_enc):
-                v = enc_tau[p, j] * v_e[j]
-                if s_e[j]:
-                    v -= enc_theta[p, j]
-                v += enc_w[p, j] * e + enc_b[p, j]
+            # Encoding (tau_syn = 0): v = (tau v - s_{t-1} theta) + (w e + b).
+            for j in range(ne):
+                v = e_tau[j] * v_e[j] - s_e[j] * e_th[j] + (e_w[j] * e + e_b[j])
                 v_e[j] = v
-                s_e[j] = v > enc_theta[p, j]
-            # Hidden synaptic current: decay, then recurrent (t-1) and feed-forward spikes.
-            for i in range(n_hid):
-                i_h[i] *= hid_tau_syn[p, i]
-                s_h_prev[i] = s_h[i]
+                s_e[j] = one if v > e_th[j] else zero
+            n_se = 0
+            if has_th or not pair:
+                for j in range(ne):  # indices of the encoders that spiked (branch-free)
+                    idx_e[n_se] = j
+                    n_se += s_e[j] > zero
+            # Recurrent input: the previous tick's hidden spikes, summed on its own.
             if has_rec:
-                for j in range(n_hid):
-                    if s_h_prev[j]:
-                        for i in range(n_hid):
-                            i_h[i] += w_rec_t[p, j, i]
+                for i in range(nh):
+                    rec[i] = zero
+                for q in range(n_sh):
+                    row = idx_h[q]
+                    for i in range(nh):
+                        rec[i] += rec_t[row, i]
+            # Feed-forward input, summed on its own.
+            if pair:
+                for k in range(nh // 2):
+                    sa, sb = s_e[2 * k], s_e[2 * k + 1]
+                    i0, i1 = 2 * k, 2 * k + 1
+                    ff[i0] = w0[i0] * sa + w1[i0] * sb
+                    ff[i1] = w0[i1] * sa + w1[i1] * sb
+            else:
+                for i in range(nh):
+                    ff[i] = zero
+                for q in range(n_se):
+                    row = idx_e[q]
+                    for i in range(nh):
+                        ff[i] += ff_t[row, i]
             if has_th:
-                for i in range(n_hid):
-                    th_in[i] = 0.0
-            for j in range(n_enc):
-                if s_e[j]:
-                    for k in range(n_fan):
-                        i_h[targets[j, k]] += w_out[p, j, k]
-                    if has_th:
-                        for i in range(n_hid):
-                            th_in[i] += w_th_out[p, j, i]
-            # Membrane with soft reset by the threshold crossed at t-1, then new threshold.
+                for i in range(nh):
+                    th_in[i] = zero
+                for q in range(n_se):
+                    row = idx_e[q]
+                    for i in range(nh):
+                        th_in[i] += th_t[row, i]
+            # Current, membrane (soft reset by the threshold crossed at t-1), threshold.
+            if has_rec:
+                for i in range(nh):
+                    i_h[i] = h_tsyn[i] * i_h[i] + rec[i] + ff[i]
+            else:
+                for i in range(nh):
+                    i_h[i] = h_tsyn[i] * i_h[i] + ff[i]
+            for i in range(nh):
+                v_h[i] = h_tau[i] * v_h[i] - s_h[i] * th[i] + i_h[i]
+            if has_th:
+                for i in range(nh):
+                    nt = (th[i] - h_th[i]) * tau_th[i] + h_th[i] + th_in[i]
+                    th[i] = nt if nt > floor else floor
             acc = zero
-            for i in range(n_hid):
-                v = hid_tau[p, i] * v_h[i]
-                if s_h_prev[i]:
-                    v -= th[i]
-                v += i_h[i]
-                v_h[i] = v
-                if has_th:
-                    th[i] = (th[i] - hid_theta[p, i]) * tau_th[p, i] + hid_theta[p, i] + th_in[i]
-                    if th[i] < th_floor[p]:
-                        th[i] = th_floor[p]
-                s = v > th[i]
+            n_sh = 0
+            for i in range(nh):
+                s = one if v_h[i] > th[i] else zero
                 s_h[i] = s
-                if s:
-                    acc += dec_w[p, i]
-            y = dec_tau[p] * y + acc
+                acc += d_w[i] * s
+                idx_h[n_sh] = i
+                n_sh += s > zero
+            y = d_tau * y + acc
             out[p, b, t] = y
             if record:
-                for j in range(n_enc):
-                    rec_enc[p, b, t, j] = s_e[j]
-                for i in range(n_hid):
-                    rec_hid[p, b, t, i] = s_h[i]
+                for j in range(ne):
+                    rec_enc[p, b, t, j] = s_e[j] > zero
+                for i in range(nh):
+                    rec_hid[p, b, t, i] = s_h[i] > zero
+
+
+LANES = 8
+"""Individuals per job in the lane kernel (the SIMD axis): 2 AVX2 vectors of float64."""
+
+
+def _kernel_lanes(values_t, off, n_enc, errors, out, n_pop):
+    """LIF with pair connectivity, ``LANES`` individuals per job along the innermost axis.
+
+    ``values_t`` is (n_blocks, size, LANES): parameters with the population innermost
+    (structure of arrays). Each layer's state is one flat array of n * LANES values,
+    neurons ordered evens first, then odds (a pair's two hidden neurons read the same two
+    encoders, 2k and 2k+1), so every update, the pair input included, is one long
+    elementwise loop that vectorises across individuals, and the decoder's per-individual
+    sum runs in eight register accumulators over the products d_w * s stored by the
+    vectorised loop (no sum across a vector). Each lane does the
+    scalar kernel's operations in the same order, the decoder's included, so the results
+    equal :func:`_kernel`'s bit for bit. (W^r and W^th are dense sums: there the
+    event-driven per-individual kernel is cheaper than dense lanes.)
+    """
+    n_blk = values_t.shape[0]
+    n_seq, n_t = errors.shape
+    dt = values_t.dtype
+    one = np.ones(1, dt)[0]
+    zero = np.zeros(1, dt)[0]
+    n = n_enc  # pair: n_hid == n_enc
+    half = n // 2
+    L = 8  # == LANES (a literal, so the decoder's accumulators unroll)
+    m_all, m_half = n * L, half * L
+    for job in numba.prange(n_blk * n_seq):
+        blk = job // n_seq
+        b = job - blk * n_seq
+        x = values_t[blk]
+        e_w, e_b = np.empty(m_all, dt), np.empty(m_all, dt)
+        e_tau, e_th = np.empty(m_all, dt), np.empty(m_all, dt)
+        h_tsyn, h_tau, h_th = np.empty(m_all, dt), np.empty(m_all, dt), np.empty(m_all, dt)
+        d_w, w0, w1 = np.empty(m_all, dt), np.empty(m_all, dt), np.empty(m_all, dt)
+        for j in range(n):
+            k, par = j // 2, j % 2
+            row = (par * half + k) * L  # flat position of neuron j
+            for q in range(L):
+                w = x[off[0] + k, q]
+                e_w[row + q] = w if par == 0 else -w
+                e_b[row + q] = x[off[1] + k, q]
+                e_tau[row + q] = x[off[2] + j, q]
+                e_th[row + q] = x[off[3] + j, q]
+                h_tsyn[row + q] = x[off[5] + j, q]
+                h_tau[row + q] = x[off[6] + j, q]
+                h_th[row + q] = x[off[7] + j, q]
+                d_w[row + q] = x[off[11] + j, q]
+                w0[row + q] = x[off[4] + 2 * j, q]
+                w1[row + q] = x[off[4] + 2 * j + 1, q]
+        d_tau = np.empty(L, dt)
+        for q in range(L):
+            d_tau[q] = x[off[12], q]
+        v_e, s_e = np.zeros(m_all, dt), np.zeros(m_all, dt)
+        i_h, v_h, s_h = np.zeros(m_all, dt), np.zeros(m_all, dt), np.zeros(m_all, dt)
+        ff, ds = np.zeros(m_all, dt), np.zeros(m_all, dt)
+        y = np.zeros(L, dt)
+        n_here = min(L, n_pop - blk * L)
+        for t in range(n_t):
+            e = errors[b, t]
+            for f in range(m_all):
+                v = e_tau[f] * v_e[f] - s_e[f] * e_th[f] + (e_w[f] * e + e_b[f])
+                v_e[f] = v
+                s_e[f] = one if v > e_th[f] else zero
+            for f in range(m_half):  # pair input: encoders 2k (evens) and 2k+1 (odds)
+                sa, sb = s_e[f], s_e[m_half + f]
+                ff[f] = w0[f] * sa + w1[f] * sb
+                ff[m_half + f] = w0[m_half + f] * sa + w1[m_half + f] * sb
+            for f in range(m_all):
+                cur = h_tsyn[f] * i_h[f] + ff[f]
+                i_h[f] = cur
+                v = h_tau[f] * v_h[f] - s_h[f] * h_th[f] + cur
+                v_h[f] = v
+                s = one if v > h_th[f] else zero
+                s_h[f] = s
+                ds[f] = d_w[f] * s
+            a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = zero
+            for i in range(n):  # decoder: neuron order 0, 1, 2, ... as the scalar kernel
+                r = ((i % 2) * half + i // 2) * L
+                a0 += ds[r]
+                a1 += ds[r + 1]
+                a2 += ds[r + 2]
+                a3 += ds[r + 3]
+                a4 += ds[r + 4]
+                a5 += ds[r + 5]
+                a6 += ds[r + 6]
+                a7 += ds[r + 7]
+            y[0] = d_tau[0] * y[0] + a0
+            y[1] = d_tau[1] * y[1] + a1
+            y[2] = d_tau[2] * y[2] + a2
+            y[3] = d_tau[3] * y[3] + a3
+            y[4] = d_tau[4] * y[4] + a4
+            y[5] = d_tau[5] * y[5] + a5
+            y[6] = d_tau[6] * y[6] + a6
+            y[7] = d_tau[7] * y[7] + a7
+            for q in range(n_here):
+                out[blk * L + q, b, t] = y[q]
 
 
 _compiled = None
+_compiled_lanes = None
 
 
 def _get_kernel():
@@ -122,58 +296,63 @@ def _get_kernel():
     return _compiled
 
 
-def fan_out(d: dict[str, np.ndarray], connectivity: str) -> tuple[np.ndarray, np.ndarray]:
-    """Fan-out table (n_enc, K) of hidden targets and the weights (P, n_enc, K) on them."""
-    w_h = d["w_h"]  # (P, n_hid, n_enc)
-    n_hid, n_enc = w_h.shape[-2:]
-    if connectivity == "pair":
-        targets = pair_blocks(n_enc)  # encoder j feeds the two hidden neurons of its block
-    else:
-        targets = np.broadcast_to(np.arange(n_hid), (n_enc, n_hid))
-    cols = np.arange(n_enc)[:, None]
-    w_out = w_h[:, targets, cols]  # w_out[p, j, k] = w_h[p, targets[j, k], j]
-    return np.ascontiguousarray(targets, dtype=np.int64), w_out
+def _get_lane_kernel():
+    global _compiled_lanes
+    _require_numba()
+    if _compiled_lanes is None:
+        _compiled_lanes = numba.njit(parallel=True, cache=True, nogil=True)(_kernel_lanes)
+    return _compiled_lanes
+
+
+def to_lanes(values: np.ndarray, lanes: int = LANES) -> np.ndarray:
+    """(P, size) -> (ceil(P / lanes), size, lanes); padding lanes repeat the last individual
+    (valid parameters: no NaN or subnormal slow paths), their outputs are dropped."""
+    n_pop = values.shape[0]
+    n_blk = -(-n_pop // lanes)
+    pad = np.concatenate([values, np.repeat(values[-1:], n_blk * lanes - n_pop, axis=0)])
+    return np.ascontiguousarray(pad.reshape(n_blk, lanes, -1).transpose(0, 2, 1))
+
+
+def offsets(spec: NetSpec) -> np.ndarray:
+    """Start of each parameter block in the flat vector, in :data:`OFFSET_NAMES` order."""
+    have = {b.name: b.start for b in spec.blocks}
+    return np.array([have.get(n, -1) for n in OFFSET_NAMES], dtype=np.int64)
 
 
 def simulate(
-    d: dict[str, np.ndarray],
-    connectivity: str,
-    recurrent: bool,
-    adaptive: bool,
+    spec: NetSpec,
+    values: np.ndarray,
     errors: np.ndarray,
     *,
     dtype: type = np.float64,
     record: bool = False,
+    lanes: bool | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
-    """Run P networks (dense arrays with a leading P axis) on B error sequences of T steps.
+    """Run P networks (flat parameter values, (P, spec.size)) on B sequences of T steps.
 
-    Returns the outputs (P, B, T) and, when ``record``, the encoding and hidden spike
+    ``lanes`` picks the population-innermost kernel (default: for LIF/pair when not
+    recording; its outputs equal the per-individual kernel's bit for bit). Returns the outputs (P, B, T) and, when ``record``, the encoding and hidden spike
     trains (P, B, T, n_enc) and (P, B, T, n_hid) as booleans.
     """
-    kernel = _get_kernel()
-
-    def c(a: np.ndarray) -> np.ndarray:
-        return np.ascontiguousarray(a, dtype=dtype)
-
-    targets, w_out = fan_out(d, connectivity)
-    n_pop, n_enc = d["enc_w"].shape
-    n_hid = d["hid_tau"].shape[1]
-    errors = c(np.atleast_2d(errors))
+    values = np.ascontiguousarray(np.atleast_2d(values), dtype=dtype)
+    errors = np.ascontiguousarray(np.atleast_2d(errors), dtype=dtype)
+    n_pop = values.shape[0]
     n_seq, n_t = errors.shape
+    ne, nh = spec.n_enc, spec.n_hid
     out = np.empty((n_pop, n_seq, n_t), dtype=dtype)
-    shp_e = (n_pop, n_seq, n_t, n_enc) if record else (1, 1, 1, 1)
-    shp_h = (n_pop, n_seq, n_t, n_hid) if record else (1, 1, 1, 1)
+    shp_e = (n_pop, n_seq, n_t, ne) if record else (1, 1, 1, 1)
+    shp_h = (n_pop, n_seq, n_t, nh) if record else (1, 1, 1, 1)
     rec_enc, rec_hid = np.zeros(shp_e, np.bool_), np.zeros(shp_h, np.bool_)
-    empty3 = np.zeros((n_pop, 1, 1), dtype=dtype)
-    w_rec_t = c(np.swapaxes(d["w_rec"], 1, 2)) if recurrent else empty3
-    w_th_out = c(np.swapaxes(d["w_th"], 1, 2)) if adaptive else empty3
-    kernel(
-        c(d["enc_w"]), c(d["enc_b"]), c(d["enc_tau"]), c(d["enc_theta"]),
-        targets, c(w_out),
-        c(d["hid_tau_syn"]), c(d["hid_tau"]), c(d["hid_theta"]),
-        recurrent, w_rec_t,
-        adaptive, c(d["tau_th"]), w_th_out, c(d["th_floor"]),
-        c(d["dec_w"]), c(d["dec_tau"]),
+    if lanes is None:
+        lanes = not record and spec.hidden == "lif" and spec.connectivity == "pair"
+    if lanes:
+        _get_lane_kernel()(
+            to_lanes(values), offsets(spec), ne, errors, out, n_pop
+        )
+        return out, None, None
+    _get_kernel()(
+        values, offsets(spec), ne, nh, spec.connectivity == "pair",
+        np.full(1, spec.floor_value, dtype=dtype),
         errors, out, rec_enc, rec_hid, record,
     )  # fmt: skip
     if record:
