@@ -331,8 +331,9 @@ def simulate(
     """Run P networks (flat parameter values, (P, spec.size)) on B sequences of T steps.
 
     ``lanes`` picks the population-innermost kernel (default: for LIF/pair when not
-    recording; its outputs equal the per-individual kernel's bit for bit). Returns the outputs (P, B, T) and, when ``record``, the encoding and hidden spike
-    trains (P, B, T, n_enc) and (P, B, T, n_hid) as booleans.
+    recording; its outputs equal the per-individual kernel's bit for bit). Returns the
+    outputs (P, B, T) and, when ``record``, the encoding and hidden spike trains
+    (P, B, T, n_enc) and (P, B, T, n_hid) as booleans.
     """
     values = np.ascontiguousarray(np.atleast_2d(values), dtype=dtype)
     errors = np.ascontiguousarray(np.atleast_2d(errors), dtype=dtype)
