@@ -10,21 +10,24 @@ with the controller of a :mod:`blimp_snn_core.controllers` mode (``snn_pd``,
 ``pd_snn_i``, ``snn_full``, and the classic ``pid`` / ``pd`` as baselines) and the blimp
 of :mod:`blimp_snn_core.plants.blimp` (sequencer, rotor, semi-implicit Euler substeps,
 floor and ceiling, air current, lidar). Every (individual, blimp) job runs in one
-``numba.prange`` iteration with its state in thread-local arrays; the SNN step is the
-event-driven one of :mod:`~blimp_snn_core.population.numba_backend`.
+``numba.prange`` iteration with its state in thread-local arrays; the SNN step is
+event-driven like :mod:`~blimp_snn_core.population.numba_backend` (only the weight
+columns of neurons that spiked are added) and applies the spec's threshold floor.
 
 Why the noise is drawn in numpy and passed in: the kernel then reproduces
-``run_closed_loop(controller, Blimp(params, seed=s), schedule)`` exactly, tick for tick
-(in float64 up to the last bits of BLAS sums), because :func:`prepare_flights` pops the
-same numbers from the same :class:`numpy.random.SeedSequence` streams as ``Blimp`` and
-``Lidar`` do: a fresh ``Blimp`` resets once when built and once more when the loop starts.
+``run_closed_loop(controller, Blimp(params, seed=s), schedule)`` tick for tick, because
+:func:`prepare_flights` pops the same numbers from the same
+:class:`numpy.random.SeedSequence` streams as ``Blimp`` and ``Lidar`` do (a fresh
+``Blimp`` resets once when built and once more when the loop starts). In float64 the
+SNN modes agree to ~1e-14 (BLAS orders its dense sums differently); the PID and PD
+modes with ``fast_thrust=False`` are bit-identical.
 
 Usage::
 
     flights = prepare_flights([params_a, params_b], seeds=[0, 1], references=schedule)
     res = fly("snn_full", flights, pd=(pd_spec, pd_values), i=(i_spec, i_values))
-    res.altitude          # (P, K, T) true altitude, m
-    res.features[..., FEATURES.index("abs_err")]   # (P, K) sum |ref - h|, m
+    res.altitude                # (P, K, T) true altitude, m
+    res.feature("abs_err")      # (P, K) sum over ticks of |ref - h|, m
 """
 
 from __future__ import annotations
