@@ -135,7 +135,14 @@ class Session:
         self._t0 = time.perf_counter()
         self._elapsed0 = 0.0
 
+    loss_label = "loss: MAE (V) + 1 - rho"
+    """The y label of the training curve."""
+
     # -- hooks ------------------------------------------------------------------------
+    def identity(self) -> dict[str, Any]:
+        """What a resumed run must share with the run it continues."""
+        return self.cfg.identity()
+
     def next_case(self) -> int:
         raise NotImplementedError
 
@@ -222,7 +229,7 @@ class Session:
         """Write the full state atomically; the CSV log is rewritten to match it."""
         st = get_state(self.searcher)
         meta = {
-            "config": self.cfg.identity(),
+            "config": self.identity(),
             "generation": self.generation,
             "best_test": self.best_test,
             "best_generation": self.best_generation,
@@ -246,8 +253,8 @@ class Session:
         except (OSError, ValueError) as exc:
             raise ConfigError(str(path), None, f"unreadable checkpoint: {exc}") from None
         meta = json.loads(str(st.pop("meta")))
-        if meta["config"] != self.cfg.identity():
-            diff = sorted(k for k in meta["config"] if meta["config"][k] != self.cfg.identity()[k])
+        if meta["config"] != self.identity():
+            diff = sorted(k for k in meta["config"] if meta["config"][k] != self.identity()[k])
             field = diff[0] if diff else None
             raise ConfigError(str(path), field, "differs from this run's config")
         self.best_genes = st.pop("best_genes")
@@ -273,7 +280,7 @@ class Session:
                  for name, cf in self.controllers(self.best_genes).items()}  # fmt: skip
         self._write_log()
         paths["log"] = self.out / "log.csv"
-        paths["curve"] = plot_curve(self.rows, self.out / "curve.png",
+        paths["curve"] = plot_curve(self.rows, self.out / "curve.png", ylabel=self.loss_label,
                                     title=", ".join(sorted(n for n in paths if n != "log")))
         return paths
 
@@ -346,7 +353,8 @@ def _read_log(path: Path) -> list[dict[str, Any]]:
     return rows
 
 
-def plot_curve(rows: list[dict[str, Any]], path: Path, title: str = "") -> Path:
+def plot_curve(rows: list[dict[str, Any]], path: Path, title: str = "",
+               ylabel: str = Session.loss_label) -> Path:  # fmt: skip
     """Training curve: per-generation best train loss (and its running median), test loss."""
     import matplotlib
 
@@ -368,7 +376,7 @@ def plot_curve(rows: list[dict[str, Any]], path: Path, title: str = "") -> Path:
             ax.plot(gt, [r["test_mean"] for r in tested], "C0.-", ms=3, label="test, mean")
             ax.plot(gt, [r["best_test"] for r in tested], "C3-", lw=1.5, label="test, best so far")
     ax.set_xlabel("generation")
-    ax.set_ylabel("loss: MAE (V) + 1 - rho")
+    ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)

@@ -1,0 +1,94 @@
+"""Closed-loop evolution: warm start, improvement, exact resume, files that fly."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+pytest.importorskip("numba")
+pytest.importorskip("evotorch")
+
+from blimp_snn_core.controllers import build_controller  # noqa: E402
+from blimp_snn_core.errors import ConfigError  # noqa: E402
+from blimp_snn_core.netfile import ControllerFile  # noqa: E402
+from blimp_snn_core.spec import NetSpec  # noqa: E402
+from blimp_snn_core.training.evolve import ClosedLoopTrainer, EvolveConfig  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def starts(tmp_path_factory):
+    d = tmp_path_factory.mktemp("starts")
+    rng = np.random.default_rng(0)
+    files = {}
+    for kind, hidden in (("pd", "lif"), ("i", "iwta")):
+        spec = NetSpec.for_net(kind, hidden, n=6)
+        files[kind] = str(ControllerFile(kind, spec, spec.random(rng)).save(d / f"{kind}.json"))
+    return files
+
+
+def cfg(starts, **kw) -> EvolveConfig:
+    base = dict(mode="snn_full", pd_file=starts["pd"], i_file=starts["i"], generations=6,
+                popsize=6, blimps=2, flight_s=20.0, test_flights=2, test_every=2,
+                checkpoint_every=2, seed=4)  # fmt: skip
+    return EvolveConfig(**{**base, **kw})
+
+
+def test_start_is_the_warm_start_and_the_genome_joins_both_nets(starts, tmp_path):
+    tr = ClosedLoopTrainer(cfg(starts), tmp_path / "run")
+    pd, i = ControllerFile.load(starts["pd"]), ControllerFile.load(starts["i"])
+    assert tr.searcher.m.numel() == pd.spec.size + i.spec.size
+    nets = tr.nets(tr.searcher.m.numpy())
+    np.testing.assert_allclose(nets["pd"][1][0], pd.values, atol=1e-12)
+    np.testing.assert_allclose(nets["i"][1][0], i.values, atol=1e-12)
+
+
+def test_run_writes_both_nets_that_fly_and_record_their_origin(starts, tmp_path):
+    from blimp_snn_core.training.fitness import evaluate
+
+    tr = ClosedLoopTrainer(cfg(starts), tmp_path / "run")
+    assert tr.run(progress=False)
+    paths = tr.write_outputs()
+    pd = ControllerFile.load(paths["snn_pd_lif.json"])
+    i = ControllerFile.load(paths["snn_i_iwta.json"])
+    assert pd.provenance["method"].startswith("closed-loop evolution")
+    assert pd.provenance["start"]["file"] == starts["pd"]
+    tested = [r["test_mean"] for r in tr.rows if r["test_mean"] != ""]
+    assert pd.provenance["test_cost_m"] == tr.best_test <= min(tested)
+    # the files hold the kept genome: flying them on the test set gives its test cost
+    cost = evaluate("snn_full", tr.test_set, pd=(pd.spec, pd.values[None]),
+                    i=(i.spec, i.values[None]))  # fmt: skip
+    assert cost[0] == pytest.approx(tr.best_test, abs=1e-12)
+    ctl = build_controller("snn_full", pd_file=paths["snn_pd_lif.json"],
+                           i_file=paths["snn_i_iwta.json"])  # fmt: skip
+    assert set(ctl.terms) == {"snn_pd", "snn_i"}
+
+
+def test_interrupted_then_resumed_equals_uninterrupted(starts, tmp_path):
+    c = cfg(starts)
+    straight = ClosedLoopTrainer(c, tmp_path / "straight")
+    straight.run(progress=False)
+    first = ClosedLoopTrainer(dataclasses.replace(c, generations=4), tmp_path / "resumed")
+    first.run(progress=False)
+    second = ClosedLoopTrainer(c, tmp_path / "resumed")
+    second.resume()
+    second.run(progress=False)
+    np.testing.assert_array_equal(second.best_genes, straight.best_genes)
+    np.testing.assert_array_equal(second.searcher.m.numpy(), straight.searcher.m.numpy())
+    assert [r["train_best"] for r in second.rows] == [r["train_best"] for r in straight.rows]
+
+
+def test_resume_refuses_other_start_nets(starts, tmp_path):
+    ClosedLoopTrainer(cfg(starts, generations=2), tmp_path / "run").run(progress=False)
+    other = cfg(starts, pd_file=starts["pd"], i_file=starts["pd"].replace("pd.json", "i.json"))
+    tr = ClosedLoopTrainer(dataclasses.replace(other, seed=5), tmp_path / "run")
+    with pytest.raises(ConfigError, match="seed"):
+        tr.resume()
+
+
+def test_missing_start_net_and_wrong_kind_are_config_errors(starts, tmp_path):
+    with pytest.raises(ConfigError, match="i_file"):
+        EvolveConfig(mode="snn_full", pd_file=starts["pd"])
+    with pytest.raises(ConfigError, match="'i' slot"):
+        ClosedLoopTrainer(cfg(starts, i_file=starts["pd"]), tmp_path / "run")
