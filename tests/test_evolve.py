@@ -10,11 +10,11 @@ import pytest
 pytest.importorskip("numba")
 pytest.importorskip("evotorch")
 
-from blimp_snn_core.controllers import build_controller  # noqa: E402
-from blimp_snn_core.errors import ConfigError  # noqa: E402
-from blimp_snn_core.netfile import ControllerFile  # noqa: E402
-from blimp_snn_core.spec import NetSpec  # noqa: E402
-from blimp_snn_core.training.evolve import ClosedLoopTrainer, EvolveConfig  # noqa: E402
+from blimp_snn_core.controllers import build_controller
+from blimp_snn_core.errors import ConfigError
+from blimp_snn_core.netfile import ControllerFile
+from blimp_snn_core.spec import NetSpec
+from blimp_snn_core.training.evolve import ClosedLoopTrainer, EvolveConfig
 
 
 @pytest.fixture(scope="module")
