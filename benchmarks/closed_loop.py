@@ -12,6 +12,7 @@ from __future__ import annotations
 import time
 from dataclasses import replace
 
+import numba
 import numpy as np
 
 from blimp_snn_core.controllers import default_file
@@ -23,14 +24,31 @@ from blimp_snn_core.schedule import random_schedule
 from blimp_snn_core.spec import HIDDEN_TYPES, NetSpec
 
 
-def _median_time(fn, repeats: int) -> float:
+def _median_time(fn, repeats: int, clock=time.perf_counter) -> float:
     fn()  # warm-up (and numba compilation)
     times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)
     return float(np.median(times))
+
+
+def _rates(fn, jobs: int, repeats: int) -> tuple[float, float]:
+    """Wall-clock rate on all threads, and CPU-time rate on one thread (per core).
+
+    The per-core figure moves little when other processes share the machine (the wall
+    figure then drops with the CPU share this process gets); twice it is what two idle
+    cores give, as the jobs are independent.
+    """
+    wall = jobs / _median_time(fn, repeats)
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        core = jobs / _median_time(fn, repeats, time.process_time)
+    finally:
+        numba.set_num_threads(threads)
+    return wall, core
 
 
 def _blimps(k: int, rng: np.random.Generator) -> list:
@@ -82,14 +100,13 @@ def bench(pop: int = 50, blimps: int = 8, ticks: int = 3000, repeats: int = 5) -
             "i": (i_cf.spec, np.repeat(i_cf.values[None], pop, 0)),
         }
         cases.append(("snn_full shipped", "", nets))
+    cases.append(("pid (plant only)", "", {"gains": [REFERENCE_GAINS] * pop}))
     rows = []
-    for label, hidden, nets in cases:
+    jobs = pop * blimps * ticks
+    for label, hidden, kw in cases:
         mode = label.split()[0]
-        t = _median_time(lambda m=mode, n=nets: fly(m, flights, record=False, **n), repeats)
-        rows.append({"case": label, "hidden": hidden, "rate": pop * blimps * ticks / t})
-    gains = [REFERENCE_GAINS] * pop
-    t = _median_time(lambda: fly("pid", flights, gains=gains, record=False), repeats)
-    rows.append({"case": "pid (plant only)", "hidden": "", "rate": pop * blimps * ticks / t})
+        wall, core = _rates(lambda m=mode, k=kw: fly(m, flights, record=False, **k), jobs, repeats)
+        rows.append({"case": label, "hidden": hidden, "rate": wall, "core": core})
     return rows
 
 
@@ -97,21 +114,21 @@ def report(
     rows: list[dict], pop: int, blimps: int, ticks: int, open_loop: dict[str, float] | None = None
 ) -> str:
     """The table; ``open_loop`` maps a hidden type to the open-loop numba figure (same run)."""
-    import numba
-
     open_loop = open_loop or {}
     lines = [
         f"Closed-loop flights, P = {pop}, K = {blimps} blimps, T = {ticks} ticks, float64, "
         f"{numba.get_num_threads()} threads; million individual-ticks/s (median)",
-        f"{'case':<22}{'closed':>9}{'open loop':>11}",
+        f"{'case':<22}{'closed':>9}{'per core':>10}{'open loop':>11}",
     ]
     for r in rows:
         ol = open_loop.get(r["hidden"])
         ol_s = f"{ol / 1e6:>11.2f}" if ol else f"{'':>11}"
-        lines.append(f"{r['case']:<22}{r['rate'] / 1e6:>9.2f}{ol_s}")
+        lines.append(f"{r['case']:<22}{r['rate'] / 1e6:>9.2f}{r['core'] / 1e6:>10.2f}{ol_s}")
     lines.append(
-        "open loop: population.py's numba figure for the same PD net (pair), this run; "
-        "closed loop adds the blimp (sequencer, rotor, 10 substeps, lidar) per tick."
+        "closed: wall clock, all threads; per core: CPU time on one thread (less load-sensitive; "
+        "x2 = two idle cores).\nopen loop: population.py's numba figure for the same PD "
+        "net (pair), this run; closed loop adds the blimp (sequencer, rotor, 10 substeps, "
+        "lidar) per tick."
     )
     return "\n".join(lines)
 
