@@ -135,6 +135,17 @@ def test_random_nets_on_blimp_variations_match_run_closed_loop(mode, hidden_pd, 
     assert max(w["altitude"], w["measured"], w["command"]) <= TOL, w
 
 
+def test_nets_of_different_sizes_and_connectivities_match():
+    # The kernel pads the two nets to a common size; each must still run at its own.
+    rng = np.random.default_rng(12)
+    small, wide = NetSpec("riwta", "pair", 20, 20), NetSpec("riwta", "full", 20, 30)
+    pd, i = (wide, wide.random(rng, 2)), (small, small.random(rng, 2))
+    params = [VARIANTS["default"], VARIANTS["neutral"]]
+    res = fly("snn_full", prepare_flights(params, [5, 6], DOWN_UP), pd=pd, i=i)
+    w = compare(res, lambda p: snn_controller("snn_full", pd, i, p), params, [5, 6], DOWN_UP, 2)
+    assert max(w["altitude"], w["measured"], w["command"]) <= TOL, w
+
+
 def test_random_nets_touch_floor_and_ceiling_and_still_match():
     # Strong random nets slam into the ceiling or sit on the floor: the contact code runs.
     n_pop = 4
