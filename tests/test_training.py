@@ -12,7 +12,13 @@ import torch
 from blimp_snn_core import dataset as D
 from blimp_snn_core.errors import ConfigError
 from blimp_snn_core.netfile import ControllerFile
-from blimp_snn_core.training.cmaes import clip_penalty, get_state, make_searcher, set_state
+from blimp_snn_core.training.cmaes import (
+    CMAES,
+    clip_penalty,
+    get_state,
+    make_searcher,
+    set_state,
+)
 from blimp_snn_core.training.trainer import TrainConfig, Trainer
 
 CFG = TrainConfig(net="pd", hidden="lif", generations=24, seed=3, test_every=8,
@@ -69,6 +75,35 @@ def test_searcher_state_round_trip_continues_bit_identically(separable):
     for _ in range(6):
         c.step()
     assert torch.equal(a.m, c.m) and torch.equal(a.C, c.C) and torch.equal(a.sigma, c.sigma)
+
+
+def test_full_covariance_update_matches_stock_evotorch():
+    """Same maths as EvoTorch's update_C (its (popsize, d, d) sum rounds differently)."""
+
+    def make():
+        return make_searcher(sphere, 40, seed=2, center=np.full(40, 0.5), stdev=0.1,
+                             popsize=16, separable=False, resample=False)  # fmt: skip
+
+    ours, stock = make(), make()
+    stock.update_C = CMAES.update_C.__get__(stock)
+    for _ in range(3):
+        ours.step()
+        stock.step()
+        torch.testing.assert_close(ours.C, stock.C, rtol=1e-10, atol=1e-13)
+        torch.testing.assert_close(ours.m, stock.m, rtol=1e-10, atol=1e-13)
+
+
+def test_rank_mu_product_over_weighted_rows_is_bit_identical():
+    """Leaving out zero-weight rows (kept in order) changes no bit of (Y^T W) Y."""
+    g = torch.Generator().manual_seed(0)
+    for pop, d in ((50, 361), (12, 30), (17, 5)):
+        ys = torch.randn(pop, d, generator=g, dtype=torch.float64)
+        w = torch.zeros(pop, dtype=torch.float64)
+        w[torch.randperm(pop, generator=g)[: pop // 2]] = torch.rand(
+            pop // 2, generator=g, dtype=torch.float64
+        )
+        keep = torch.nonzero(w).squeeze(1)
+        assert torch.equal((ys.T * w) @ ys, (ys[keep].T * w[keep]) @ ys[keep])
 
 
 def test_training_reduces_loss_and_writes_a_loadable_controller(tmp_path, data):

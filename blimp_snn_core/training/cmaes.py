@@ -7,8 +7,9 @@ bit-identical), and its state is a handful of tensors.
 
 Changes:
 
-* ``FullCMAES``: the rank-mu covariance update as one matmul instead of a
-  (popsize, d, d) temporary: same maths, 54 -> 3.7 ms per generation at d = 361.
+* ``FullCMAES``: the rank-mu covariance update as one matmul over the rows with a
+  non-zero weight instead of a (popsize, d, d) temporary, in preallocated buffers:
+  same maths (see the class), 54 -> about 2.5 ms per generation at d = 361.
 * ``ResampleCMAES`` (separable only): coordinate-wise reject-and-resample of the
   samples that leave [0, 1], the paper's bound handling. Whole-vector rejection is
   hopeless at these dimensions (all of 361 coordinates inside with sigma 0.1 near a
@@ -36,7 +37,29 @@ STATE_KEYS = ("m", "C", "A", "sigma", "p_sigma", "p_c")
 
 
 class FullCMAES(CMAES):
-    """EvoTorch CMA-ES with the rank-mu update done as a single (d, pop) @ (pop, d) product."""
+    """EvoTorch CMA-ES with a cheaper rank-mu covariance update; the same maths.
+
+    The update is ``C + c1a (pc pc^T - C) + c_mu ((Y^T W) Y - sum(w) C)``, evaluated in
+    that operation order as stock EvoTorch does, with three changes that cost nothing in
+    exactness:
+
+    * the rank-mu sum is one (d, n) @ (n, d) product, not a (popsize, d, d) temporary;
+    * only the rows with a non-zero weight enter it (without active CMA the worse half of
+      the population has weight 0, so those rows add exact zeros; the product of the
+      kept rows, in population order, is bit-identical: tested);
+    * every d x d intermediate lives in buffers allocated once and updated in place, so
+      no generation allocates (and page-faults in) megabytes of temporaries.
+    """
+
+    _buf: dict[str, torch.Tensor] | None = None
+
+    def _buffers(self, like: torch.Tensor) -> dict[str, torch.Tensor]:
+        b = self._buf
+        if b is None or b["r1"].shape != like.shape or b["r1"].dtype != like.dtype:
+            b = {k: torch.empty_like(like, memory_format=torch.contiguous_format)
+                 for k in ("r1", "rmu", "tmp")}  # fmt: skip
+            self._buf = b
+        return b
 
     def update_C(self, zs, ys, assigned_weights, h_sig):
         if self.separable:
@@ -48,11 +71,21 @@ class FullCMAES(CMAES):
                 assigned_weights,
                 d * assigned_weights / torch.norm(zs, dim=-1).pow(2.0),
             )
+        else:  # zero-weight rows add exact zeros: leave them out (order kept)
+            keep = torch.nonzero(assigned_weights).squeeze(1)
+            ys, assigned_weights = ys[keep], assigned_weights[keep]
         c1a = self.c_1 * (1 - (1 - h_sig**2) * self.c_c * (2 - self.c_c))
         weighted_pc = (self.c_1 / (c1a + 1e-23)) ** 0.5
-        rank_one = c1a * (torch.outer(weighted_pc * self.p_c, weighted_pc * self.p_c) - self.C)
-        rank_mu = self.c_mu * ((ys.T * assigned_weights) @ ys - torch.sum(self.weights) * self.C)
-        self.C = self.C + rank_one + rank_mu
+        b = self._buffers(self.C)
+        r1, rmu, tmp = b["r1"], b["rmu"], b["tmp"]
+        wpc = weighted_pc * self.p_c
+        torch.outer(wpc, wpc, out=r1)
+        r1.sub_(self.C).mul_(c1a)  # c1a * (outer - C)
+        torch.matmul(ys.T * assigned_weights, ys, out=rmu)
+        torch.mul(self.C, torch.sum(self.weights), out=tmp)
+        rmu.sub_(tmp).mul_(self.c_mu)  # c_mu * (Y^T W Y - sum(w) C)
+        # C + r1 + rmu, left to right; a fresh tensor (the old C may be referenced).
+        self.C = torch.add(self.C, r1).add_(rmu)
         return None
 
 
@@ -106,6 +139,7 @@ def make_searcher(
     problem = Problem(
         "min", evaluate, solution_length=dim, vectorized=True,
         initial_bounds=(0.0, 1.0), dtype=torch.float64, seed=seed,
+        store_solution_stats=False,  # best/worst clones cost 0.7 ms a generation; unused
     )  # fmt: skip
     cls = ResampleCMAES if resample else FullCMAES
     with warnings.catch_warnings():  # evotorch copy-constructs a tensor from a tensor here
