@@ -25,7 +25,7 @@ from blimp_snn_core.errors import ConfigError, ControllerFileError
 from blimp_snn_core.netfile import ControllerFile
 from blimp_snn_core.pid import PID, REFERENCE_GAINS, PIDGains
 from blimp_snn_core.resources import params_dir
-from blimp_snn_core.snn import SNN
+from blimp_snn_core.snn import SNN, StackedSNN
 
 MODES: tuple[str, ...] = ("pid", "pd", "snn_pd", "pd_snn_i", "snn_full")
 DEFAULT_PD_FILE = "snn_pd_riwta.json"
@@ -62,17 +62,46 @@ class SpikingController:
         return dict(self._terms)
 
 
+class StackedController:
+    """Spiking nets run as one :class:`~blimp_snn_core.snn.StackedSNN`; one term per net.
+
+    ``step`` returns the nets' sum ``(0.0 + y_0) + y_1``, the value a
+    :class:`SumController` of one :class:`SpikingController` per net would add up, bit
+    for bit, at about half the numpy calls a tick.
+    """
+
+    def __init__(self, nets: list[SNN], terms: list[str], dt: float = 0.1) -> None:
+        if len(nets) != len(terms):
+            raise ValueError("one term name per net")
+        self.net, self.term_names, self.dt = StackedSNN(nets), tuple(terms), dt
+
+    def reset(self) -> None:
+        self.net.reset()
+
+    def step(self, error: float) -> float:
+        return self.net.step(error)
+
+    @property
+    def terms(self) -> dict[str, float]:
+        return dict(zip(self.term_names, self.net.outputs, strict=True))
+
+
 class SumController:
     """Parts summed, then saturated at +-u_max; ``terms`` merges the parts' terms."""
 
     def __init__(self, parts: list[Controller], u_max: float, dt: float = 0.1) -> None:
         self.parts, self.u_max, self.dt = parts, u_max, dt
+        # One part (a stacked spiking part): call it straight, no loop over parts.
+        self._single = parts[0].step if len(parts) == 1 else None
 
     def reset(self) -> None:
         for p in self.parts:
             p.reset()
 
     def step(self, error: float) -> float:
+        if self._single is not None:
+            total = 0.0 + self._single(error)
+            return min(max(total, -self.u_max), self.u_max)
         total = 0.0
         for p in self.parts:
             total += p.step(error)
@@ -126,12 +155,15 @@ def build_controller(
         return PID(gains)
     if mode == "pd":
         return PID(gains, use_i=False)
+    if mode in ("snn_pd", "snn_full"):  # spiking nets only: one stacked part, fewer calls
+        nets, names = [load_net(pd_file, "pd", dt)], ["snn_pd"]
+        if mode == "snn_full":
+            nets.append(load_net(i_file, "i", dt))
+            names.append("snn_i")
+        return SumController([StackedController(nets, names, dt)], gains.u_max, dt)
     unsaturated = dataclasses.replace(gains, u_max=1e12)  # the sum saturates, not the parts
-    parts: list[Controller] = []
-    if mode in ("snn_pd", "snn_full"):
-        parts.append(SpikingController(load_net(pd_file, "pd", dt), "snn_pd", dt))
-    if mode == "pd_snn_i":
-        parts.append(PID(unsaturated, use_i=False))
-    if mode in ("pd_snn_i", "snn_full"):
-        parts.append(SpikingController(load_net(i_file, "i", dt), "snn_i", dt))
+    parts: list[Controller] = [
+        PID(unsaturated, use_i=False),
+        SpikingController(load_net(i_file, "i", dt), "snn_i", dt),
+    ]
     return SumController(parts, gains.u_max, dt)

@@ -114,3 +114,120 @@ class SNN:
         # Decoder: leaky integrator of the weighted hidden spikes.
         self.output = self.dec_tau * self.output + float(np.dot(self.dec_w, self.s_hid))
         return self.output
+
+
+class StackedSNN:
+    """Several SNNs advanced together in one set of state vectors: fewer numpy calls a tick.
+
+    Why: the onboard ``snn_full`` runs a PD net and an integral net each tick, and a numpy
+    call costs about as much as the arithmetic of a 40-neuron layer, so one elementwise
+    call over both nets' neurons halves the cost. Each net keeps its own matrix products
+    (``np.dot`` on contiguous views of the stacked vectors, the very operands
+    :class:`SNN` passes), and elementwise operations do not depend on what sits beside
+    an element, so every net's outputs equal its own :class:`SNN`'s bit for bit (tested).
+    A non-adaptive net inside an adaptive stack gets ``tau_th = 0``, ``W^th s = 0`` and no
+    floor, which leaves its threshold at its base exactly. The step allocates nothing.
+    """
+
+    def __init__(self, nets: list[SNN]) -> None:
+        if not nets:
+            raise ValueError("StackedSNN needs at least one net")
+        self.nets = list(nets)
+        cat = np.concatenate
+        self.enc_w = cat([n.enc_w for n in nets])
+        self.enc_b = cat([n.enc_b for n in nets])
+        self.enc_tau = cat([n.enc_tau for n in nets])
+        self.enc_theta = cat([n.enc_theta for n in nets])
+        self.hid_tau_syn = cat([n.hid_tau_syn for n in nets])
+        self.hid_tau = cat([n.hid_tau for n in nets])
+        self.hid_theta = cat([n.hid_theta for n in nets])
+        self.adaptive = any(n.w_th is not None for n in nets)
+        nh = [n.spec.n_hid for n in nets]
+        self.tau_th = cat([n.tau_th if n.tau_th is not None else np.zeros(k)
+                           for n, k in zip(nets, nh, strict=True)])  # fmt: skip
+        self.th_floor = cat([np.full(k, n.th_floor if n.w_th is not None else -np.inf)
+                             for n, k in zip(nets, nh, strict=True)])  # fmt: skip
+        ne_tot, nh_tot = self.enc_w.size, self.hid_theta.size
+        self.v_enc, self.s_enc = np.zeros(ne_tot), np.zeros(ne_tot)
+        self.i_hid, self.v_hid, self.s_hid = np.zeros(nh_tot), np.zeros(nh_tot), np.zeros(nh_tot)
+        self.th_hid = self.hid_theta.copy()
+        self._te, self._th, self._nt = np.zeros(ne_tot), np.zeros(nh_tot), np.zeros(nh_tot)
+        self._th_in = np.zeros(nh_tot)  # stays 0 where a net is not adaptive
+        self._b_e, self._b_h = np.zeros(ne_tot, bool), np.zeros(nh_tot, bool)
+        # Per-net views (made once: a slice per tick would allocate).
+        self._ff, self._rec, self._thw, self._dec = [], [], [], []
+        e0 = h0 = 0
+        for n in nets:
+            e = slice(e0, e0 + n.spec.n_enc)
+            h = slice(h0, h0 + n.spec.n_hid)
+            s_e, s_h, tmp, i_h = self.s_enc[e], self.s_hid[h], self._th[h], self.i_hid[h]
+            self._ff.append((n.w_h, s_e, tmp))
+            if n.w_rec is not None:
+                self._rec.append((n.w_rec, s_h, tmp, i_h))
+            if n.w_th is not None:
+                self._thw.append((n.w_th, s_e, self._th_in[h]))
+            self._dec.append((n.dec_w, s_h, n.dec_tau))
+            e0, h0 = e.stop, h.stop
+        self.outputs = [0.0] * len(nets)
+
+    def reset(self) -> None:
+        """Zero every state; thresholds back to their base."""
+        for a in (self.v_enc, self.s_enc, self.i_hid, self.v_hid, self.s_hid):
+            a.fill(0.0)
+        self._b_e.fill(False)
+        self._b_h.fill(False)
+        self.th_hid[:] = self.hid_theta
+        for k in range(len(self.outputs)):
+            self.outputs[k] = 0.0
+
+    def step(self, error: float) -> float:
+        """Advance every net one tick; ``outputs`` holds each net's output, returns their sum.
+
+        The sum is ``(0.0 + y_0) + y_1 + ...``, as :class:`~blimp_snn_core.controllers.
+        SumController` adds its parts.
+        """
+        te, th, dot = self._te, self._th, np.dot
+        v_e, b_e, v_h, b_h = self.v_enc, self._b_e, self.v_hid, self._b_h
+        # Encoding: v = (tau v - s theta) + (w e + b).
+        np.multiply(self.s_enc, self.enc_theta, out=te)
+        v_e *= self.enc_tau
+        v_e -= te
+        np.multiply(self.enc_w, error, out=te)
+        te += self.enc_b
+        v_e += te
+        np.greater(v_e, self.enc_theta, out=b_e)
+        np.copyto(self.s_enc, b_e)
+        # Hidden current: decay, then each net's recurrent and feed-forward products.
+        i_h = self.i_hid
+        i_h *= self.hid_tau_syn
+        for w, s, out, cur in self._rec:
+            dot(w, s, out=out)
+            cur += out
+        for w, s, out in self._ff:
+            dot(w, s, out=out)
+        i_h += th
+        # Membrane: soft reset by the threshold crossed at t-1.
+        np.multiply(self.s_hid, self.th_hid, out=th)
+        v_h *= self.hid_tau
+        v_h -= th
+        v_h += i_h
+        if self.adaptive:
+            nt = self._nt
+            np.subtract(self.th_hid, self.hid_theta, out=nt)
+            nt *= self.tau_th
+            nt += self.hid_theta
+            for w, s, out in self._thw:
+                dot(w, s, out=out)
+            nt += self._th_in
+            np.maximum(nt, self.th_floor, out=self.th_hid)
+        np.greater(v_h, self.th_hid, out=b_h)
+        np.copyto(self.s_hid, b_h)
+        total, outs, dec = 0.0, self.outputs, self._dec
+        k, n = 0, len(outs)
+        while k < n:  # (no enumerate: its objects would be the step's only allocations)
+            w, s, tau = dec[k]
+            y = tau * outs[k] + float(dot(w, s))
+            outs[k] = y
+            total += y
+            k += 1
+        return total

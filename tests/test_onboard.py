@@ -98,3 +98,56 @@ def test_reset_makes_a_run_repeatable(tmp_path):
     first = [ctl.step(e) for e in errors]
     ctl.reset()
     assert [ctl.step(e) for e in errors] == first
+
+
+@pytest.mark.parametrize("pd_hidden", ["lif", "iwta", "rlif", "riwta"])
+@pytest.mark.parametrize("i_hidden", ["lif", "iwta", "riwta"])
+@pytest.mark.parametrize("connectivity", ["pair", "full"])
+def test_stacked_nets_equal_separate_nets_bit_for_bit(pd_hidden, i_hidden, connectivity):
+    from blimp_snn_core.snn import StackedSNN
+
+    rng = np.random.default_rng(hash((pd_hidden, i_hidden, connectivity)) % 2**32)
+    specs = [NetSpec.for_net("pd", pd_hidden, connectivity), NetSpec.for_net("i", i_hidden)]
+    xs = [s.random(rng) for s in specs]
+    alone = [SNN(s, s.unflatten(x)) for s, x in zip(specs, xs, strict=True)]
+    stack = StackedSNN([SNN(s, s.unflatten(x)) for s, x in zip(specs, xs, strict=True)])
+    errors = np.repeat(rng.uniform(-1, 1, 15), 20) + rng.normal(0, 0.05, 300)
+    for _ in range(2):
+        for e in errors:
+            ys = [n.step(e) for n in alone]
+            total = stack.step(e)
+            assert stack.outputs == ys and total == (0.0 + ys[0]) + ys[1]
+            assert np.array_equal(stack.s_hid, np.concatenate([n.s_hid for n in alone]))
+        for n in alone:
+            n.reset()
+        stack.reset()
+
+
+def test_snn_full_equals_the_sum_of_one_controller_per_net(tmp_path):
+    from blimp_snn_core.controllers import SpikingController
+
+    pd_file, i_file = write_net(tmp_path, "pd", "riwta"), write_net(tmp_path, "i", "iwta")
+    fused = build_controller("snn_full", pd_file=pd_file, i_file=i_file)
+    parts = [SpikingController(ControllerFile.load(f).build(), t)
+             for f, t in ((pd_file, "snn_pd"), (i_file, "snn_i"))]  # fmt: skip
+    separate = SumController(parts, 3.3)
+    for e in np.random.default_rng(3).normal(0, 0.6, 400):
+        assert fused.step(e) == separate.step(e)
+        assert fused.terms == separate.terms
+
+
+def test_stacked_step_allocates_no_arrays(tmp_path):
+    ctl = build_controller("snn_full", pd_file=write_net(tmp_path, "pd", "riwta"),
+                           i_file=write_net(tmp_path, "i", "iwta"))  # fmt: skip
+    errors = np.random.default_rng(2).normal(0, 0.5, 500).tolist()
+    for e in errors[:10]:
+        ctl.step(e)
+    tracemalloc.start()
+    base, _ = tracemalloc.get_traced_memory()
+    tracemalloc.reset_peak()
+    for e in errors:
+        ctl.step(e)
+    cur, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    assert peak - base < 200, f"step allocated {peak - base} bytes at peak"
+    assert cur - base < 200
