@@ -11,8 +11,11 @@ pytest.importorskip("numba")
 pytest.importorskip("evotorch")
 
 from blimp_snn_core.controllers import build_controller
+from blimp_snn_core.dataset import build
 from blimp_snn_core.errors import ConfigError
+from blimp_snn_core.loss import loss
 from blimp_snn_core.netfile import ControllerFile
+from blimp_snn_core.population import simulate
 from blimp_snn_core.spec import NetSpec
 from blimp_snn_core.training.evolve import ClosedLoopTrainer, EvolveConfig
 
@@ -25,13 +28,15 @@ def starts(tmp_path_factory):
     for kind, hidden in (("pd", "lif"), ("i", "iwta")):
         spec = NetSpec.for_net(kind, hidden, n=6)
         files[kind] = str(ControllerFile(kind, spec, spec.random(rng)).save(d / f"{kind}.json"))
+        files[f"{kind}_data"] = str(build(kind, count=2, seed=1).save(d / f"{kind}_data"))
     return files
 
 
 def cfg(starts, **kw) -> EvolveConfig:
     base = dict(mode="snn_full", pd_file=starts["pd"], i_file=starts["i"], generations=6,
-                popsize=6, blimps=2, flight_s=20.0, test_flights=2, test_every=2,
-                checkpoint_every=2, seed=4)  # fmt: skip
+                popsize=6, blimps=2, flight_s=20.0, hold_s=(4.0, 8.0), test_flights=2,
+                test_every=2, checkpoint_every=2, seed=4, pd_data=starts["pd_data"],
+                i_data=starts["i_data"])  # fmt: skip
     return EvolveConfig(**{**base, **kw})
 
 
@@ -59,7 +64,13 @@ def test_run_writes_both_nets_that_fly_and_record_their_origin(starts, tmp_path)
     # the files hold the kept genome: flying them on the test set gives its test cost
     cost = evaluate("snn_full", tr.test_set, pd=(pd.spec, pd.values[None]),
                     i=(i.spec, i.values[None]))  # fmt: skip
-    assert cost[0] == pytest.approx(tr.best_test, abs=1e-12)
+    ident = sum(tr.cfg.imitation_weight * np.mean([loss(simulate(cf.spec, cf.values[None],
+                s.error[None]).output[:, 0], s.target)[0] for s in tr.data[k].test])
+                for k, cf in (("pd", pd), ("i", i)))  # fmt: skip
+    assert cost[0] + ident == pytest.approx(tr.best_test, abs=1e-9)
+    assert pd.provenance["test_loss"] == pytest.approx(
+        float(np.mean([loss(simulate(pd.spec, pd.values[None], s.error[None]).output[:, 0],
+                            s.target)[0] for s in tr.data["pd"].test])))  # fmt: skip
     ctl = build_controller("snn_full", pd_file=paths["snn_pd_lif.json"],
                            i_file=paths["snn_i_iwta.json"])  # fmt: skip
     assert set(ctl.terms) == {"snn_pd", "snn_i"}
@@ -79,6 +90,22 @@ def test_interrupted_then_resumed_equals_uninterrupted(starts, tmp_path):
     assert [r["train_best"] for r in second.rows] == [r["train_best"] for r in straight.rows]
 
 
+def test_identity_term_keeps_the_nets_what_they_are(starts, tmp_path):
+    """Weight 0 is closed loop only; with a weight the cost adds the imitation losses."""
+    genes = None
+    costs = {}
+    for w in (0.0, 1.0):
+        tr = ClosedLoopTrainer(cfg(starts, imitation_weight=w), tmp_path / f"w{w}")
+        genes = tr.searcher.m.numpy()[None] if genes is None else genes
+        costs[w] = tr.test_loss(genes)[0]
+    nets = tr.nets(genes)
+    ident = sum(np.mean([loss(simulate(*nets[k], s.error[None]).output[:, 0], s.target)[0]
+                         for s in tr.data[k].test]) for k in ("pd", "i"))  # fmt: skip
+    assert costs[1.0] - costs[0.0] == pytest.approx(ident, rel=1e-9)
+    with pytest.raises(ConfigError, match="pd_data"):
+        EvolveConfig(mode="snn_full", pd_file="a", i_file="b", i_data="x")
+
+
 def test_resume_refuses_other_start_nets(starts, tmp_path):
     ClosedLoopTrainer(cfg(starts, generations=2), tmp_path / "run").run(progress=False)
     other = cfg(starts, pd_file=starts["pd"], i_file=starts["pd"].replace("pd.json", "i.json"))
@@ -89,6 +116,6 @@ def test_resume_refuses_other_start_nets(starts, tmp_path):
 
 def test_missing_start_net_and_wrong_kind_are_config_errors(starts, tmp_path):
     with pytest.raises(ConfigError, match="i_file"):
-        EvolveConfig(mode="snn_full", pd_file=starts["pd"])
+        EvolveConfig(mode="snn_full", pd_file=starts["pd"], imitation_weight=0.0)
     with pytest.raises(ConfigError, match="'i' slot"):
         ClosedLoopTrainer(cfg(starts, i_file=starts["pd"]), tmp_path / "run")

@@ -24,9 +24,26 @@ Choices:
   SNN mode's output: the controller stays the nets.
 * *Separable covariance* (d ~ 2,400 genes for LIF + IWTA-LIF): a full one costs d^2
   memory and O(d^2) per generation for little gain this close to the start.
+* *Flights of 180 s with holds of 15-50 s*: long enough for the steady state that the
+  validation judges (the last 10 s of 70 s holds) to be part of the cost; with 15-25 s
+  holds the tail window sits inside the integrator's transient.
 * *Common random numbers*: each generation draws one set of K flights (its seed logged in
   the ``dataset`` column) that every individual flies, so rankings compare controllers,
   not luck; a fresh draw every generation keeps the search from fitting one set.
+* *The nets stay a PD and an integrator*: closed-loop cost alone does not care which net
+  does what, and a first run without this term (1,400 generations) flew better than its
+  start but turned the integral net into a negative proportional term and the PD net
+  into a switch (``blimp-snn inspect`` failed every check). So each generation also runs
+  every individual's nets open loop on one sequence of each imitation dataset
+  (``pd_data``, ``i_data``: the ``behaviour`` recipe's held, decaying and ramping errors)
+  and adds ``imitation_weight`` x (L_PD + L_I) (paper eq. 5, volts) to the closed-loop
+  cost (metres). Measured on that first run: its nets' imitation losses rose from 0.56 to
+  1.15 V (PD) and 0.88 to 2.75 V (I), a rise of 2.5 V, for a closed-loop gain of 0.9 m
+  (1.3 -> 0.41 m). At the default weight 1 m/V that trade costs 2.5 m, so it is refused,
+  while the start's own losses (1.4 m) weigh about as much as its closed-loop cost: the
+  search may give up some imitation for flying better, not the nets' nature. The test
+  cost uses the datasets' test sequences the same way, so selection sees the same
+  objective.
 * *Selection*: as in imitation, the mean and the generation's best are tested every
   ``test_every`` generations on a fixed, held-out set of ``test_flights`` flights, and the
   controller kept is the one with the lowest test cost.
@@ -39,6 +56,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import hashlib
+import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,8 +64,11 @@ from typing import Any
 
 import numpy as np
 
+from blimp_snn_core.dataset import Dataset
 from blimp_snn_core.errors import ConfigError
+from blimp_snn_core.loss import loss
 from blimp_snn_core.netfile import ControllerFile
+from blimp_snn_core.population import simulate
 from blimp_snn_core.training.fitness import FitnessWeights, evaluate, sample_flights
 from blimp_snn_core.training.trainer import FULL_COVARIANCE_MAX_DIM, Session
 
@@ -67,7 +88,8 @@ class EvolveConfig:
     generations: int = 500
     popsize: int = 50
     blimps: int = 8
-    flight_s: float = 120.0
+    flight_s: float = 180.0
+    hold_s: tuple[float, float] = (15.0, 50.0)
     test_flights: int = 16
     seed: int = 0
     stdev: float = 0.02
@@ -76,6 +98,9 @@ class EvolveConfig:
     covariance: str = "auto"
     bounds: str = "clip"
     penalty: float = 1.0
+    pd_data: str = ""
+    i_data: str = ""
+    imitation_weight: float = 1.0
 
     def __post_init__(self) -> None:
         src = "evolution config"
@@ -87,16 +112,21 @@ class EvolveConfig:
             "popsize": self.popsize >= 4,
             "blimps": self.blimps >= 1,
             "flight_s": self.flight_s >= 10.0,
+            "hold_s": 0 < self.hold_s[0] <= self.hold_s[1],
             "test_flights": self.test_flights >= 1,
             "stdev": 0 < self.stdev <= 0.5,
             "test_every": self.test_every >= 1,
             "checkpoint_every": self.checkpoint_every >= 1,
             "penalty": self.penalty >= 0,
+            "imitation_weight": self.imitation_weight >= 0,
         }
         for name, ok in checks.items():
             if not ok:
                 raise ConfigError(src, name, f"invalid value {getattr(self, name)!r}")
         for kind in EVOLVED_NETS[self.mode]:
+            if self.imitation_weight > 0 and not getattr(self, f"{kind}_data"):
+                raise ConfigError(src, f"{kind}_data", f"imitation_weight > 0 needs the {kind!r} "
+                                  "dataset folder (or imitation_weight 0)")  # fmt: skip
             if not getattr(self, f"{kind}_file"):
                 raise ConfigError(src, f"{kind}_file", f"mode {self.mode} evolves the {kind!r} "
                                   "net: give its imitation-trained file as the start")  # fmt: skip
@@ -132,8 +162,18 @@ class ClosedLoopTrainer(Session):
             at += n
         starts = [self.start[k].spec.to_genes(self.start[k].values) for k in self.kinds]
         center = np.clip(np.concatenate(starts), 0.0, 1.0)
-        self.test_set = sample_flights((cfg.seed, TEST_SEED), cfg.test_flights, cfg.flight_s)
+        self.test_set = sample_flights((cfg.seed, TEST_SEED), cfg.test_flights, cfg.flight_s,
+                                       hold_range_s=cfg.hold_s)  # fmt: skip
         self._flights = self.test_set
+        self.data: dict[str, Dataset] = {}
+        if cfg.imitation_weight > 0:
+            for kind in self.kinds:
+                ds = Dataset.load(getattr(cfg, f"{kind}_data"))
+                if ds.kind != kind:
+                    raise ConfigError(getattr(cfg, f"{kind}_data"), "kind",
+                                      f"is a {ds.kind!r} dataset, need {kind!r}")  # fmt: skip
+                self.data[kind] = ds
+        self._seqs = {k: ds.train[0] for k, ds in self.data.items()}
         super().__init__(cfg, out, at, center, cfg.stdev)
 
     def identity(self) -> dict[str, Any]:
@@ -145,12 +185,15 @@ class ClosedLoopTrainer(Session):
             h.update(np.ascontiguousarray(self.start[k].values).tobytes())
         d["start_sha256"] = h.hexdigest()
         d["weights"] = dataclasses.asdict(self.weights)
-        return d
+        return json.loads(json.dumps(d))  # as the checkpoint stores it (tuples -> lists)
 
     # -- hooks ------------------------------------------------------------------------
     def next_case(self) -> int:
         case = int(self.pick.integers(2**31))
-        self._flights = sample_flights((self.cfg.seed, case), self.cfg.blimps, self.cfg.flight_s)
+        self._flights = sample_flights((self.cfg.seed, case), self.cfg.blimps, self.cfg.flight_s,
+                                       hold_range_s=self.cfg.hold_s)  # fmt: skip
+        for k, ds in self.data.items():  # one imitation sequence per net, from the same case
+            self._seqs[k] = ds.train[case % len(ds.train)]
         return case
 
     def nets(self, genes: np.ndarray) -> dict[str, tuple[Any, np.ndarray]]:
@@ -159,16 +202,32 @@ class ClosedLoopTrainer(Session):
         return {k: (self.start[k].spec, self.start[k].spec.from_genes(g[:, self.slices[k]]))
                 for k in self.kinds}  # fmt: skip
 
-    def _cost(self, genes: np.ndarray, flights) -> np.ndarray:
+    def _cost(self, genes: np.ndarray, flights, seqs: dict[str, list]) -> np.ndarray:
         nets = self.nets(genes)
-        return evaluate(self.cfg.mode, flights, pd=nets.get("pd"), i=nets.get("i"),
+        cost = evaluate(self.cfg.mode, flights, pd=nets.get("pd"), i=nets.get("i"),
                         weights=self.weights)  # fmt: skip
+        for kind, group in seqs.items():
+            spec, values = nets[kind]
+            for s in group:
+                out = simulate(spec, values, s.error[None, :]).output[:, 0, :]
+                cost = cost + self.cfg.imitation_weight * loss(out, s.target) / len(group)
+        return cost
 
     def case_loss(self, genes: np.ndarray) -> np.ndarray:
-        return self._cost(genes, self._flights)
+        return self._cost(genes, self._flights, {k: [s] for k, s in self._seqs.items()})
 
     def test_loss(self, genes: np.ndarray) -> np.ndarray:
-        return self._cost(genes, self.test_set)
+        return self._cost(genes, self.test_set, {k: ds.test for k, ds in self.data.items()})
+
+    def imitation_losses(self, genes: np.ndarray) -> dict[str, float]:
+        """Each evolved net's imitation test loss (V), for the provenance."""
+        nets = self.nets(genes)
+        out = {}
+        for kind, ds in self.data.items():
+            spec, values = nets[kind]
+            out[kind] = float(np.mean([loss(simulate(spec, values, s.error[None, :])
+                                            .output[:, 0, :], s.target)[0] for s in ds.test]))
+        return out
 
     def controllers(self, genes: np.ndarray) -> dict[str, ControllerFile]:
         out = {}
@@ -184,7 +243,9 @@ class ClosedLoopTrainer(Session):
                 "best_generation": self.best_generation,
                 "seed": self.cfg.seed,
                 "test_cost_m": self.best_test,
-                "test_loss": self.best_test,
+                "test_loss": self.imitation_losses(genes).get(kind, float("nan")),
+                "imitation_weight": self.cfg.imitation_weight,
+                "datasets": {k: getattr(self.cfg, f"{k}_data") for k in self.data},
                 "fitness": {"definition": "blimp_snn_core.training.fitness.fitness",
                             "weights": dataclasses.asdict(self.weights),
                             "flights_per_generation": self.cfg.blimps,
@@ -211,12 +272,18 @@ def add_evolve(p: argparse.ArgumentParser) -> None:
     p.add_argument("--generations", type=int, default=500)
     p.add_argument("--popsize", type=int, default=50)
     p.add_argument("--blimps", type=int, default=8, help="randomised flights per generation")
-    p.add_argument("--flight-s", type=float, default=120.0, help="length of each flight, s")
+    p.add_argument("--flight-s", type=float, default=180.0, help="length of each flight, s")
+    p.add_argument("--hold-s", type=float, nargs=2, default=(15.0, 50.0), metavar=("MIN", "MAX"),
+                   help="setpoint hold range, s")  # fmt: skip
     p.add_argument("--test-flights", type=int, default=16)
     p.add_argument("--stdev", type=float, default=0.02, help="initial step, fraction of range")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--test-every", type=int, default=25)
     p.add_argument("--checkpoint-every", type=int, default=50)
+    p.add_argument("--pd-data", default="", help="PD imitation dataset folder (identity term)")
+    p.add_argument("--i-data", default="", help="integral imitation dataset folder")
+    p.add_argument("--imitation-weight", type=float, default=1.0,
+                   help="m of cost per V of imitation loss; 0 = closed loop only")  # fmt: skip
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz")
     p.add_argument("--quiet", action="store_true")
@@ -226,8 +293,10 @@ def run_evolve(args: argparse.Namespace) -> int:
     cfg = EvolveConfig(
         mode=args.mode, pd_file=args.pd_file, i_file=args.i_file,
         generations=args.generations, popsize=args.popsize, blimps=args.blimps,
-        flight_s=args.flight_s, test_flights=args.test_flights, seed=args.seed,
+        flight_s=args.flight_s, hold_s=tuple(args.hold_s), test_flights=args.test_flights,
+        seed=args.seed,
         stdev=args.stdev, test_every=args.test_every, checkpoint_every=args.checkpoint_every,
+        pd_data=args.pd_data, i_data=args.i_data, imitation_weight=args.imitation_weight,
     )  # fmt: skip
     tr = ClosedLoopTrainer(cfg, args.out)
     if args.resume:

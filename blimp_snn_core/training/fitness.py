@@ -158,6 +158,7 @@ def sample_flights(
     base: BlimpParams | None = None,
     dt: float = 0.1,
     tail_s: float = 10.0,
+    hold_range_s: tuple[float, float] = (15.0, 25.0),
 ) -> Flights:
     """``count`` randomised flights (blimp, schedule, noise seed), all from ``seed``.
 
@@ -166,7 +167,8 @@ def sample_flights(
     """
     rng = np.random.default_rng(np.random.SeedSequence(seed))
     blimps = sample_blimps(rng, count, ranges, base)
-    schedules = [sample_schedule(rng, duration_s, dt=dt) for _ in range(count)]
+    schedules = [sample_schedule(rng, duration_s, dt=dt, hold_range_s=hold_range_s)
+                 for _ in range(count)]  # fmt: skip
     noise_seeds = rng.integers(0, 2**63 - 1, count).tolist()
     return prepare_flights(blimps, noise_seeds, schedules, dt=dt, tail_s=tail_s)
 
