@@ -35,6 +35,9 @@ from blimp_snn_core.plants.actuator import Actuator
 from blimp_snn_core.plants.lidar import Lidar
 from blimp_snn_core.plants.params import BlimpParams, default_blimp_params
 
+AIR_NOISE_BLOCK = 1024
+"""Air-current normals drawn at a time; population/flight.py mirrors the popping order."""
+
 
 class Blimp:
     """The simulated blimp as a plant: ``reset(h0)``, ``step(u_volts) -> measured altitude``."""
@@ -92,7 +95,7 @@ class Blimp:
     def _draw(self) -> float:
         """One standard normal draw for the air current (drawn in blocks for speed)."""
         if not self._air_noise:
-            self._air_noise = self._air_rng.standard_normal(1024).tolist()
+            self._air_noise = self._air_rng.standard_normal(AIR_NOISE_BLOCK).tolist()
         return self._air_noise.pop()
 
     def _limit(self, h: float) -> float:

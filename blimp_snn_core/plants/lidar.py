@@ -16,7 +16,9 @@ import numpy as np
 
 from blimp_snn_core.plants.params import LidarParams, default_blimp_params
 
-_BLOCK = 1024  # noise samples drawn at a time (scalar draws are slow)
+NOISE_BLOCK = 1024
+"""Noise samples drawn at a time (scalar draws are slow); the batched simulator
+(population/flight.py) pops them in the same order, so it must use this constant."""
 
 
 class Lidar:
@@ -43,7 +45,7 @@ class Lidar:
         """Sense true altitude ``h_true`` now; return the reading due now (delayed by d)."""
         p = self.params
         if not self._noise:
-            self._noise = (self._rng.standard_normal(_BLOCK) * p.noise_sigma_m).tolist()
+            self._noise = (self._rng.standard_normal(NOISE_BLOCK) * p.noise_sigma_m).tolist()
         x = float(h_true) + self._noise.pop()
         if p.resolution_m > 0:
             x = p.resolution_m * round(x / p.resolution_m)

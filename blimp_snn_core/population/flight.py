@@ -39,7 +39,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from blimp_snn_core.pid import REFERENCE_GAINS, PIDGains
-from blimp_snn_core.plants.lidar import _BLOCK as _LIDAR_BLOCK
+from blimp_snn_core.plants.blimp import AIR_NOISE_BLOCK as _AIR_BLOCK
+from blimp_snn_core.plants.lidar import NOISE_BLOCK as _LIDAR_BLOCK
 from blimp_snn_core.plants.params import BlimpParams
 from blimp_snn_core.schedule import Schedule
 from blimp_snn_core.spec import NetSpec, dense, pair_blocks
@@ -49,8 +50,6 @@ try:
 except ImportError:  # pragma: no cover - exercised where numba is absent
     numba = None
 
-_AIR_BLOCK = 1024
-"""Air-current normals drawn at a time by ``Blimp._draw`` (the order they are popped in)."""
 
 MODES: tuple[str, ...] = ("pid", "pd", "snn_pd", "pd_snn_i", "snn_full")
 
