@@ -24,3 +24,21 @@ class ConfigError(BlimpSnnError):
 
 class ControllerFileError(ConfigError):
     """A trained-controller file cannot be loaded (missing, malformed, bad shape or bounds)."""
+
+
+class NoShippedNetError(ControllerFileError):
+    """A mode needs a shipped controller file (``params/snn_*.json``) and none is installed.
+
+    Its own class so that a caller that can fly without it (``blimp-snn sim`` falls back to
+    the PID) tells this case from a broken file by type, not by the message's words.
+    """
+
+
+class RecordError(BlimpSnnError):
+    """A recording (MCAP) cannot be read, written or replayed; the message names the file.
+
+    The base of :class:`~blimp_snn_core.records.bag.BagError`,
+    :class:`~blimp_snn_core.records.flights.FlightError` and
+    :class:`~blimp_snn_core.records.replay.ReplayError`, so a caller that waits for a
+    growing file catches one class and nobody re-wraps one error's text in another.
+    """

@@ -1,7 +1,8 @@
-"""blimp_snn_ros: the rclpy nodes that wrap :mod:`blimp_snn_core`.
+"""blimp_snn_ros: the rclpy layer over :mod:`blimp_snn_core`.
 
-Lidar driver, controller (mode by parameter), motor driver, simulator, setpoint and
-recorder nodes live here, each a thin node over a core object. The ROS package that
-colcon builds from this repository is also called ``blimp_snn_ros`` and installs both
-Python packages.
+``nodes/`` holds one thin Node per file (lidar driver, controller, motor driver, simulator,
+setpoint, recorder, replay); ``graph/`` conducts graphs of node processes (``blimp-snn
+sim``, ``check --live``, ``replay``); ``cli.py`` is the ``blimp-snn`` command table. The
+ROS package that colcon builds from this repository is also called ``blimp_snn_ros`` and
+installs both Python packages. docs/architecture.md has the layout and its import rules.
 """

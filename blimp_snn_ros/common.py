@@ -1,24 +1,13 @@
-"""What every blimp-snn node shares: topic names, QoS, parameter declaration, diagnostics, main.
+"""What every blimp-snn node shares: the contract's rclpy QoS, parameters, diagnostics, main.
 
-Topic contract (relative names, so a namespace or remap moves them all):
-
-================== ============================ ============================= ==========
-topic              type                         QoS                           unit
-================== ============================ ============================= ==========
-range              sensor_msgs/Range            sensor data (best effort, 5)  m
-altitude_setpoint  std_msgs/Float64             reliable, transient local, 1  m
-motor_command      std_msgs/Float64             reliable, 10                  V
-controller/error   std_msgs/Float64             reliable, 10                  m
-controller/<term>  std_msgs/Float64             reliable, 10                  V
-actuator_state     sensor_msgs/JointState       reliable, 10                  rad, V
-/diagnostics       diagnostic_msgs/DiagnosticArray  reliable, 10
-================== ============================ ============================= ==========
-
-``<term>`` is one of the controller's contributions: p, i, d, snn_pd, snn_i.
+The topic contract itself (names, types, QoS, units, endpoints) is one table in
+:mod:`blimp_snn_core.records.contract`; this module turns its QoS into rclpy profiles
+(:func:`qos`) and keeps the names the nodes use (``RANGE_TOPIC`` ...).
 """
 
 from __future__ import annotations
 
+import importlib
 import re
 import signal
 import sys
@@ -35,36 +24,57 @@ from rcl_interfaces.msg import (
 )
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import (
-    DurabilityPolicy,
-    HistoryPolicy,
-    QoSProfile,
-    ReliabilityPolicy,
-    qos_profile_sensor_data,
-)
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from blimp_snn_core.errors import BlimpSnnError
+from blimp_snn_core.records import bag, contract
 
-RANGE_TOPIC = "range"
-SETPOINT_TOPIC = "altitude_setpoint"
-COMMAND_TOPIC = "motor_command"
-ERROR_TOPIC = "controller/error"
-TERM_TOPIC = "controller/{}"
-ACTUATOR_TOPIC = "actuator_state"
-LIDAR_FRAME = "lidar_link"
+RANGE_TOPIC = contract.RANGE
+SETPOINT_TOPIC = contract.SETPOINT
+COMMAND_TOPIC = contract.COMMAND
+ERROR_TOPIC = contract.ERROR
+TERM_TOPIC = contract.term_topic("{}")
+ACTUATOR_TOPIC = contract.ACTUATOR
+LIDAR_FRAME = contract.LIDAR_FRAME
+CLOCK_TOPIC = contract.CLOCK
+SIM_ALTITUDE_TOPIC = contract.SIM_ALTITUDE
+SERVO_JOINT, MOTOR_JOINT = contract.SERVO_JOINT, contract.MOTOR_JOINT
 
-SENSOR_QOS: QoSProfile = qos_profile_sensor_data
-"""Best effort, keep last 5: a late range reading is worthless, never wait for it."""
-COMMAND_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE
-)
-SETPOINT_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
+_RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE,
+                "best_effort": ReliabilityPolicy.BEST_EFFORT}  # fmt: skip
+_DURABILITY = {"transient_local": DurabilityPolicy.TRANSIENT_LOCAL,
+               "volatile": DurabilityPolicy.VOLATILE}  # fmt: skip
+
+
+def qos(q: contract.Qos | dict[str, Any], *, depth: int | None = None) -> QoSProfile:
+    """The rclpy profile of a contract :class:`~blimp_snn_core.records.contract.Qos` (or its
+    dict), keep last ``depth`` (default: the contract's)."""
+    d = q.as_dict() if isinstance(q, contract.Qos) else q
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=int(depth or d["depth"]),
+        reliability=_RELIABILITY.get(str(d["reliability"]), ReliabilityPolicy.RELIABLE),
+        durability=_DURABILITY.get(str(d["durability"]), DurabilityPolicy.VOLATILE),
+    )  # fmt: skip
+
+
+SENSOR_QOS = qos(contract.SENSOR)
+"""Best effort, keep last 5 (rclpy's sensor-data profile): never wait for a late reading."""
+COMMAND_QOS = qos(contract.RELIABLE)
+SETPOINT_QOS = qos(contract.LATCHED)
 """Latched: a controller that starts late still gets the current setpoint."""
+
+
+def message_class(type_name: str) -> type:
+    """The installed Python class of ``pkg/msg/Type`` (any spelling), or a BagError."""
+    pkg, ns, name = bag.type_name(type_name).split("/")
+    try:
+        return getattr(importlib.import_module(f"{pkg}.{ns}"), name)
+    except (ImportError, AttributeError):
+        raise bag.BagError(
+            f"{type_name}: no Python message class installed; install {pkg} (or leave the "
+            "topic out)"
+        ) from None
+
 
 OK, WARN, ERROR, STALE = (
     DiagnosticStatus.OK,
@@ -398,14 +408,6 @@ def _rcl_message(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     text = re.sub(r",? at \S+\.c:\d+", "", text).replace("failed to initialize rcl: ", "")
     return text.replace("Error: error not set", "").strip(" .")[:300] or type(exc).__name__
-
-
-# Added for the controller / motor / sim / setpoint nodes (names above are unchanged).
-CLOCK_TOPIC = "/clock"
-SIM_ALTITUDE_TOPIC = "sim/altitude"
-"""geometry_msgs/PointStamped, reliable 10: the simulator's true altitude (point.z, m)."""
-SERVO_JOINT, MOTOR_JOINT = "servo", "motor"
-"""actuator_state joints: servo position in rad (0 up, pi down); motor effort in V (>= 0)."""
 
 
 def now_s(node: Node) -> float:

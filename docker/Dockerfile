@@ -75,8 +75,9 @@ ENV PATH=/ws/install/blimp_snn_ros/lib/blimp_snn_ros:${VIRTUAL_ENV}/bin:${PATH} 
     PYTHONUNBUFFERED=1
 # Smoke test at build time: the CLI, the onboard imports, no torch in this stage.
 RUN /entrypoint.sh blimp-snn --help > /dev/null \
-    && /entrypoint.sh python3 -c "import rclpy, mcap_ros2, blimp_snn_ros.controller, \
-blimp_snn_ros.recorder, blimp_snn_ros.sim, blimp_snn_ros.check; import importlib.util as u; \
+    && /entrypoint.sh python3 -c "import rclpy, mcap_ros2, blimp_snn_ros.nodes.controller, \
+blimp_snn_ros.nodes.recorder, blimp_snn_ros.nodes.sim, blimp_snn_ros.graph.check; \
+import importlib.util as u; \
 assert u.find_spec('torch') is None, 'torch in the onboard image'"
 ENTRYPOINT ["/entrypoint.sh"]
 CMD ["bash"]

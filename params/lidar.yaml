@@ -1,4 +1,4 @@
-# TFmini S driver (blimp_snn_ros/lidar.py). Use with:
+# TFmini S driver (blimp_snn_ros/nodes/lidar.py). Use with:
 #   lidar --ros-args --params-file params/lidar.yaml
 lidar:
   ros__parameters:

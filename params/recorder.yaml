@@ -1,10 +1,10 @@
-# MCAP recorder (blimp_snn_ros/recorder.py). Use with:
+# MCAP recorder (blimp_snn_ros/nodes/recorder.py). Use with:
 #   recorder --ros-args --params-file params/recorder.yaml
 # All parameters are read-only: restart the recorder to change them.
 recorder:
   ros__parameters:
     path: runs/run-%Y%m%d-%H%M%S.mcap   # strftime fields filled in at start; folders created
-    topics:                    # the topic contract (blimp_snn_ros/common.py)
+    topics:                    # the topic contract (blimp_snn_core/records/contract.py)
       - range
       - altitude_setpoint
       - motor_command

@@ -3,7 +3,7 @@
 #
 # It is a ROS 2 parameter file: every node service gets it as a second --params-file after
 # its own params/<node>.yaml, so the values below override the defaults there. The `check`
-# section is read by `blimp-snn check` (blimp_snn_ros/check.py), not by a node; rcl accepts it
+# section is read by `blimp-snn check` (blimp_snn_ros/graph/check.py), not by a node; rcl accepts it
 # because it is shaped like one node's parameters. The nodes of the scenario are the
 # sections other than `check`; `blimp-snn check --live` waits for every one of them.
 #

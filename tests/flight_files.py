@@ -1,7 +1,7 @@
 """Synthetic recorded flights for the analysis, replay and dataset tests (written fresh each call).
 
 :func:`step_response` is a flight whose figures are known by construction; :func:`write_flight`
-writes any flight with :class:`blimp_snn_ros.bag.BagWriter` as our recorder does (topics
+writes any flight with :class:`blimp_snn_core.records.bag.BagWriter` as our recorder does (topics
 ``/range`` ...) or as ``ros2 bag record`` does with wall-clock log times and ``/clock``.
 """
 
@@ -94,11 +94,12 @@ def write_flight(
     """
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from geometry_msgs.msg import PointStamped
+    from rclpy.serialization import serialize_message
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import Range
     from std_msgs.msg import Float64
 
-    from blimp_snn_ros.bag import BagWriter
+    from blimp_snn_core.records.bag import BagWriter
 
     pre = "/" if slash else ""
     events: list[tuple[float, int, str, object]] = []
@@ -136,7 +137,7 @@ def write_flight(
             c.clock.sec, c.clock.nanosec = divmod(round(t * 1e9), 1_000_000_000)
             events.append((t, -1, "clock", c))
     events.sort(key=lambda e: (e[0], e[1]))
-    with BagWriter(path, chunk_size=chunk_size) as bag:
+    with BagWriter(path, chunk_size=chunk_size, serialize=serialize_message) as bag:
         for k, (t, _, topic, msg) in enumerate(events):
             name = "/" + topic if topic in ("clock", "diagnostics") else pre + topic
             ns = round(t * 1e9) + (WALL_EPOCH_NS + round(t * 1e9 * 0.1) if rosbag2 else 0)

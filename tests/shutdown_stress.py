@@ -91,7 +91,8 @@ class FakeLidar:
 
 
 def commands(mode: str, mcap: Path, lidar_port: str) -> dict[str, list[str]]:
-    from blimp_snn_ros.loop import RECORDED, exe
+    from blimp_snn_core.records.contract import RECORDED
+    from blimp_snn_ros.graph.loop import exe
 
     def cmd(name: str, *params: str, sim_time: bool = True, extra: tuple[str, ...] = ()):
         out = [exe(name), "--ros-args", *extra]
@@ -119,7 +120,7 @@ def one_round(k: int, rng: random.Random, window_s: float, workdir: Path, log) -
     from sensor_msgs.msg import JointState
 
     from blimp_snn_ros.common import ACTUATOR_TOPIC, COMMAND_QOS, MOTOR_JOINT
-    from blimp_snn_ros.loop import child_env
+    from blimp_snn_ros.graph.conductor import child_env
 
     domain = 1 + (os.getpid() + k) % 100 + 100
     env = child_env(domain)

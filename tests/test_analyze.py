@@ -12,8 +12,8 @@ pytest.importorskip("rclpy")  # the synthetic files are written with rclpy's ser
 
 from flight_files import pid_flight, step_response, write_flight
 
-from blimp_snn_core.cli import main
-from blimp_snn_ros.flights import load_flight
+from blimp_snn_core.records.flights import load_flight
+from blimp_snn_ros.cli import main
 
 
 def analyze(capsys, *argv: object) -> tuple[int, str, str]:
@@ -215,7 +215,7 @@ def test_evaluate_reproduces_the_flown_pid_and_scores_another_mode(tmp_path, cap
 
 
 def test_evaluate_without_controller_error_uses_setpoint_minus_range(tmp_path):
-    from blimp_snn_ros.analyze import evaluate
+    from blimp_snn_core.records.analyze import evaluate
 
     spec = pid_flight(2)
     spec.error = None

@@ -23,7 +23,7 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState, Range
 from std_msgs.msg import Float64
 
-from blimp_snn_ros import bag
+from blimp_snn_core.records import bag
 from blimp_snn_ros.common import SENSOR_QOS, SETPOINT_QOS
 
 
@@ -78,7 +78,7 @@ def assert_same(want: object, got: object, where: str = "msg") -> None:
 
 
 def _write_contract(path: Path) -> None:
-    with bag.BagWriter(path) as b:
+    with bag.BagWriter(path, serialize=serialize_message) as b:
         for i, (topic, msg) in enumerate(CONTRACT_MESSAGES.items()):
             qos = [SETPOINT_QOS] if topic == "/altitude_setpoint" else [SENSOR_QOS]
             b.write_message(topic, msg, 1_000_000_000 + i, offered_qos=qos)
@@ -186,7 +186,7 @@ class FakeClock:
 def test_chunks_reach_the_disk_once_per_flush_period(tmp_path: Path) -> None:
     """The policy itself, on a fake clock: nothing waits in memory longer than the period."""
     path, clock = tmp_path / "x.mcap", FakeClock()
-    b = bag.BagWriter(path, flush_period_s=0.5, clock=clock)
+    b = bag.BagWriter(path, flush_period_s=0.5, clock=clock, serialize=serialize_message)
     on_disk = lambda: [m.message.data for m in bag.read_messages(path)]  # noqa: E731
     for i in range(10):  # t = 0.00 .. 0.45 s: still buffered
         clock.t = 0.05 * i
@@ -208,7 +208,7 @@ def test_chunks_reach_the_disk_once_per_flush_period(tmp_path: Path) -> None:
 
 def test_chunk_size_limit_also_closes_chunks(tmp_path: Path) -> None:
     path, clock = tmp_path / "x.mcap", FakeClock()
-    b = bag.BagWriter(path, chunk_size=4096, clock=clock)
+    b = bag.BagWriter(path, chunk_size=4096, clock=clock, serialize=serialize_message)
     for i in range(200):  # ~ 60 bytes a record: several chunks, clock never moves
         b.write_message("/x", Float64(data=float(i)), i)
     n = len(list(bag.read_messages(path)))
@@ -219,10 +219,11 @@ def test_chunk_size_limit_also_closes_chunks(tmp_path: Path) -> None:
 CHILD = textwrap.dedent(
     """
     import sys, time
+    from rclpy.serialization import serialize_message
     from std_msgs.msg import Float64
-    from blimp_snn_ros.bag import BagWriter
+    from blimp_snn_core.records.bag import BagWriter
 
-    bag = BagWriter(sys.argv[1])
+    bag = BagWriter(sys.argv[1], serialize=serialize_message)
     for i in range(100_000):
         t = time.time_ns()
         bag.write_message("/x", Float64(data=float(i)), t)
@@ -270,7 +271,8 @@ def test_sigkill_loses_at_most_about_one_second(tmp_path: Path) -> None:
 def test_a_file_cut_anywhere_reads_back_a_prefix(tmp_path: Path, compression: str) -> None:
     """Wherever a crash cuts the file, the reader returns whole chunks and never raises."""
     path, clock = tmp_path / "x.mcap", FakeClock()
-    with bag.BagWriter(path, compression=compression, clock=clock) as b:
+    with bag.BagWriter(path, compression=compression, clock=clock,
+                       serialize=serialize_message) as b:
         for i in range(40):
             clock.t = 0.1 * i  # a flush every 5 messages
             b.write_message("/x", Float64(data=float(i)), i)
@@ -299,7 +301,7 @@ def test_a_file_cut_anywhere_reads_back_a_prefix(tmp_path: Path, compression: st
 def _two_topic_bag(path: Path, n: int = 60, per_chunk: int = 6) -> Path:
     """``n`` messages alternating /x and /y, one chunk per ``per_chunk`` (log time i/10 s)."""
     clock = FakeClock()
-    with bag.BagWriter(path, clock=clock) as b:
+    with bag.BagWriter(path, clock=clock, serialize=serialize_message) as b:
         for i in range(n):
             b.write_message("/x" if i % 2 == 0 else "/y", Float64(data=float(i)), i * 100_000_000)
             if i % per_chunk == per_chunk - 1:

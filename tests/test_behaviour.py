@@ -12,13 +12,13 @@ import numpy as np
 import pytest
 
 from blimp_snn_core import behaviour as bh
-from blimp_snn_core.cli import main
 from blimp_snn_core.dataset import target_gains
 from blimp_snn_core.netfile import ControllerFile
 from blimp_snn_core.pid import PD, REFERENCE_GAINS, Integral
 from blimp_snn_core.resources import params_dir
 from blimp_snn_core.snn import SNN
 from blimp_snn_core.spec import NetSpec
+from blimp_snn_ros.cli import main
 
 KI, DT = REFERENCE_GAINS.ki, REFERENCE_GAINS.dt
 

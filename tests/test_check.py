@@ -15,10 +15,10 @@ import pytest
 import yaml
 from flight_files import FlightSpec, write_flight
 
-from blimp_snn_core.cli import main
 from blimp_snn_core.errors import ConfigError
-from blimp_snn_ros.check import cut_flight
-from blimp_snn_ros.scenario import THRESHOLDS, load_scenario
+from blimp_snn_core.records.analyze import cut_flight
+from blimp_snn_core.records.scenario import THRESHOLDS, load_scenario
+from blimp_snn_ros.cli import main
 
 pytest.importorskip("mcap_ros2")
 SHIPPED = load_scenario()
@@ -103,7 +103,7 @@ def test_a_recording_short_of_the_schedule_fails_on_coverage_and_setpoints(tmp_p
 
 
 def test_cut_flight_keeps_only_the_schedule(tmp_path):
-    from blimp_snn_ros.flights import load_flight
+    from blimp_snn_core.records.flights import load_flight
 
     f = load_flight(scenario_run(tmp_path / "long.mcap", duration=SHIPPED.duration_s + 20))
     cut = cut_flight(f, SHIPPED.duration_s)

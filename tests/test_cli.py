@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from blimp_snn_core.cli import SUBCOMMANDS, main
+from blimp_snn_ros.cli import SUBCOMMANDS, main
 
 
 def test_sim_prints_the_step_metrics_table(capsys):

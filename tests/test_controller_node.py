@@ -18,7 +18,7 @@ from test_onboard import write_net  # noqa: E402
 from blimp_snn_core.errors import ConfigError, ControllerFileError  # noqa: E402
 from blimp_snn_core.pid import PID  # noqa: E402
 from blimp_snn_ros.common import COMMAND_QOS, SENSOR_QOS, SETPOINT_QOS, WARN  # noqa: E402
-from blimp_snn_ros.controller import ControllerNode  # noqa: E402
+from blimp_snn_ros.nodes.controller import ControllerNode  # noqa: E402
 
 
 class Rig:

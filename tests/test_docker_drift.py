@@ -30,7 +30,7 @@ from compose_files import (
     service_argv,
 )
 
-from blimp_snn_core.cli import SUBCOMMANDS
+from blimp_snn_ros.cli import SUBCOMMANDS
 
 ROS_BUILTIN_PARAMS = {"use_sim_time"}
 NON_PACKAGE_COMMANDS = {"python3", "ros2", "bash", "sh"}
@@ -98,7 +98,7 @@ def compose_drift(compose: dict[str, Any], scripts: set[str]) -> list[str]:
     ids = {str(s.get("environment", {}).get("ROS_DOMAIN_ID")) for s in services.values()}
     if len(ids) != 1:
         problems.append(f"compose: services on different ROS_DOMAIN_IDs {sorted(ids)}")
-    from blimp_snn_ros.scenario import load_scenario
+    from blimp_snn_core.records.scenario import load_scenario
 
     scenario_files = {
         m["name"] for s in services for a in service_argv(compose, s)
@@ -231,9 +231,9 @@ def test_the_checker_catches_a_broken_dockerfile(tmp_path):
     broken.write_text(
         text.replace("COPY blimp_snn_core ", "COPY blimp_core ")
         .replace("blimp-snn --help", "blimp-snn helpme")
-        .replace("blimp_snn_ros.check", "blimp_snn_ros.checker")
+        .replace("blimp_snn_ros.graph.check", "blimp_snn_ros.graph.checker")
     )
     problems = dockerfile_drift(broken, entry_points())
     assert "Dockerfile: COPY source 'blimp_core' does not exist" in problems
     assert "Dockerfile: blimp-snn has no subcommand 'helpme'" in problems
-    assert "Dockerfile: imports blimp_snn_ros.checker, which does not exist" in problems
+    assert "Dockerfile: imports blimp_snn_ros.graph.checker, which does not exist" in problems

@@ -9,7 +9,6 @@ import math
 import numpy as np
 import pytest
 
-from blimp_snn_core.cli import main
 from blimp_snn_core.closed_loop import run_closed_loop
 from blimp_snn_core.controllers import build_controller
 from blimp_snn_core.evaluation import (
@@ -27,6 +26,7 @@ from blimp_snn_core.evaluation import (
 )
 from blimp_snn_core.plants import Actuator, Blimp, load_blimp_params
 from blimp_snn_core.schedule import PAPER_LEVELS_M, VALIDATION_LEVELS_M, step_schedule
+from blimp_snn_ros.cli import main
 
 
 def test_variants_change_exactly_what_they_name():

@@ -9,8 +9,8 @@ pytest.importorskip("rclpy")  # the synthetic flights are written with rclpy's s
 
 from flight_files import pid_flight, write_flight
 
-from blimp_snn_core.cli import main
 from blimp_snn_core.dataset import Dataset, targets
+from blimp_snn_ros.cli import main
 
 
 def test_flights_become_a_dataset_that_trains_without_conversion(tmp_path, capsys):

@@ -30,7 +30,7 @@ from sensor_msgs.msg import Range  # noqa: E402
 
 from blimp_snn_core.errors import ConfigError  # noqa: E402
 from blimp_snn_ros.common import ERROR, WARN  # noqa: E402
-from blimp_snn_ros.lidar import LidarNode  # noqa: E402
+from blimp_snn_ros.nodes.lidar import LidarNode  # noqa: E402
 
 DOMAIN_ID = 150 + os.getpid() % 50
 NAMESPACE = f"/lidar_test_{os.getpid()}"

@@ -13,11 +13,11 @@ from ros_harness import Harness  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 
+from blimp_snn_core.drivers import pwm  # noqa: E402
 from blimp_snn_core.errors import ConfigError  # noqa: E402
 from blimp_snn_core.plants import Actuator, Rotor, ServoSequencer, default_blimp_params  # noqa: E402
-from blimp_snn_ros import pwm  # noqa: E402
 from blimp_snn_ros.common import COMMAND_QOS  # noqa: E402
-from blimp_snn_ros.motor import MotorNode  # noqa: E402
+from blimp_snn_ros.nodes.motor import MotorNode  # noqa: E402
 
 
 class Rig:

@@ -26,8 +26,8 @@ from blimp_snn_core.errors import ConfigError, ControllerFileError  # noqa: E402
 from blimp_snn_core.plants import default_blimp_params  # noqa: E402
 from blimp_snn_core.resources import param_file  # noqa: E402
 from blimp_snn_ros.common import check_param_args, param_sources  # noqa: E402
-from blimp_snn_ros.controller import ControllerNode  # noqa: E402
-from blimp_snn_ros.motor import MotorNode  # noqa: E402
+from blimp_snn_ros.nodes.controller import ControllerNode  # noqa: E402
+from blimp_snn_ros.nodes.motor import MotorNode  # noqa: E402
 
 NODES = ("lidar", "controller", "motor", "sim", "setpoint", "recorder")
 CONTROLLER_YAML = str(param_file("controller.yaml"))
@@ -185,7 +185,7 @@ def test_servo_reversal_time_is_defined_once_in_blimp_yaml():
 def test_motor_default_follows_blimp_yaml(monkeypatch):
     import dataclasses
 
-    from blimp_snn_ros import motor
+    from blimp_snn_ros.nodes import motor
 
     base = default_blimp_params()
     changed = dataclasses.replace(

@@ -25,9 +25,9 @@ from sensor_msgs.msg import JointState, Range  # noqa: E402
 from std_msgs.msg import Float64, String  # noqa: E402
 
 from blimp_snn_core.errors import ConfigError  # noqa: E402
-from blimp_snn_ros import bag  # noqa: E402
+from blimp_snn_core.records import bag  # noqa: E402
 from blimp_snn_ros.common import COMMAND_QOS, OK, SENSOR_QOS, SETPOINT_QOS  # noqa: E402
-from blimp_snn_ros.recorder import CONTRACT, DEFAULT_PATH, Recorder  # noqa: E402
+from blimp_snn_ros.nodes.recorder import CONTRACT, DEFAULT_PATH, Recorder  # noqa: E402
 
 DOMAIN_ID = 150 + os.getpid() % 80
 RECORDER = Path(sys.executable).with_name("recorder")

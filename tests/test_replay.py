@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from blimp_snn_ros.replay import Item, events, offered_qos, play, topic_qos
+from blimp_snn_core.records.replay import Item, events, offered_qos, play, topic_qos
 
 rclpy = pytest.importorskip("rclpy")
 
@@ -64,7 +64,7 @@ def test_qos_is_the_contract_else_the_recorded_offers():
 
 def _replay(path: Path, domain: int, *extra: str) -> subprocess.Popen:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    cmd = [sys.executable, "-m", "blimp_snn_core.cli", "replay", str(path), *extra]
+    cmd = [sys.executable, "-m", "blimp_snn_ros.cli", "replay", str(path), *extra]
     return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)  # fmt: skip
 
@@ -138,7 +138,7 @@ def test_replay_republishes_the_flight_with_clock_and_exits_cleanly(tmp_path):
 
 
 def test_replay_errors_name_the_file_and_topic(tmp_path, capsys):
-    from blimp_snn_core.cli import main
+    from blimp_snn_ros.cli import main
 
     png = tmp_path / "plot.png"
     png.write_bytes(b"\x89PNG\r\n\x1a\n")

@@ -13,7 +13,7 @@ from std_msgs.msg import Float64  # noqa: E402
 from blimp_snn_core.errors import ConfigError  # noqa: E402
 from blimp_snn_core.schedule import random_schedule  # noqa: E402
 from blimp_snn_ros.common import SETPOINT_QOS  # noqa: E402
-from blimp_snn_ros.setpoint import SetpointNode, load_schedule_file  # noqa: E402
+from blimp_snn_ros.nodes.setpoint import SetpointNode, load_schedule_file  # noqa: E402
 
 
 def start(**params):

@@ -16,9 +16,9 @@ from ros_harness import DOMAIN_ID  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState, Range  # noqa: E402
 
-from blimp_snn_ros import tfmini  # noqa: E402
+from blimp_snn_core.drivers import tfmini  # noqa: E402
 from blimp_snn_ros.common import COMMAND_QOS, SENSOR_QOS  # noqa: E402
-from blimp_snn_ros.sim import SimNode  # noqa: E402
+from blimp_snn_ros.nodes.sim import SimNode  # noqa: E402
 
 
 class Rig:

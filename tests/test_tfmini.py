@@ -7,7 +7,7 @@ import struct
 
 import pytest
 
-from blimp_snn_ros.tfmini import (
+from blimp_snn_core.drivers.tfmini import (
     Command,
     Reading,
     Response,

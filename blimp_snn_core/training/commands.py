@@ -60,7 +60,7 @@ def run_dataset(args: argparse.Namespace) -> int:
     from blimp_snn_core.dataset import build
 
     if args.source == "from-mcap":
-        from blimp_snn_ros.flights import dataset_from_flights  # ROS-free: mcap readers only
+        from blimp_snn_core.records.flights import dataset_from_flights
 
         ds, notes = dataset_from_flights(
             args.runs, kind=args.kind, segment_s=args.segment,

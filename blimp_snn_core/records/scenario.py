@@ -1,38 +1,34 @@
-"""The compose test's scenario (``params/scenario.yaml``) and the live side of ``blimp-snn check``.
+"""The compose test's scenario (``params/scenario.yaml``) and the pass/fail of a run against it.
 
 One file defines the run and its pass/fail thresholds, for the containers and for the native
 test alike: it is a ROS 2 parameter file that every node gets after its own
-``params/<node>.yaml``, plus a ``check`` section that only :mod:`blimp_snn_ros.check` reads.
+``params/<node>.yaml``, plus a ``check`` section that only ``blimp-snn check`` reads.
 What is read from it: the nodes (every section but ``check``), the setpoint schedule
 (``setpoint.levels``, ``setpoint.hold_s``: the run lasts ``len(levels) * hold_s``), the speed
 (``sim.real_time_factor``, for the wall-clock timeouts), the mode the recording must show
 (``controller.mode``), and ``check``'s settling band, thresholds and timeouts.
 
-:func:`run_live` drives a run whose nodes were started elsewhere (other containers, or the
-native test's processes): it waits until every node is up and its topics are matched,
-unpauses the simulator, waits until simulated time passes the schedule's end, then waits for
-the recorder's file to cover the run. Why the check waits on the file rather than on the
-recorder exiting: in compose, ``--abort-on-container-exit`` ends the whole run when ANY
-container exits, so the recorder must keep running until the check is done; it closes a
-chunk every ``flush_period_s`` (0.5 s), and the reader takes a file without its footer up to
-its last complete chunk, so the run is readable a second after its end. When the check
-exits, compose stops the rest and the recorder finalises the file (SIGTERM).
-
-This is a small launcher of its own rather than :mod:`blimp_snn_ros.loop`'s, because that one
-starts the node processes itself; here they are started by compose (or by the test from the
-compose file), and this side only conducts.
+:func:`evaluate` judges a recorded :class:`~blimp_snn_core.records.flights.Flight`: the
+scenario's mode and setpoints, the whole schedule covered, every segment within every
+threshold, on ``analyze``'s figures of the run cut at the schedule's end. The live side
+(``check --live``: wait for the nodes, unpause, wait for the end) is the ROS graph
+conductor's (``blimp_snn_ros.graph``); it ends in :func:`wait_for_recording` here. Why the
+check waits on the file rather than on the recorder exiting: in compose,
+``--abort-on-container-exit`` ends the whole run when ANY container exits, so the recorder
+must keep running until the check is done; it closes a chunk every ``flush_period_s``
+(0.5 s), and the reader takes a file without its footer up to its last complete chunk, so
+the run is readable a second after its end.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from blimp_snn_core.errors import ConfigError
+from blimp_snn_core.errors import ConfigError, RecordError
 
 CHECK = "check"
 THRESHOLDS: dict[str, tuple[str, str]] = {
@@ -51,8 +47,6 @@ SIM_TAIL_S = 1.0
 """Simulated seconds flown past the schedule's end, so its last ticks are recorded."""
 SETTLE_S = 2.0
 """Wall seconds between "every endpoint discovered" and the unpause, for the matches."""
-STALL_S = 20.0
-"""Wall seconds without /clock advancing before the live check gives up."""
 
 
 class ScenarioError(ConfigError):
@@ -92,7 +86,7 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
     """Read and validate a scenario file (default: the shipped ``params/scenario.yaml``)."""
     import yaml
 
-    from blimp_snn_core.controllers import MODES
+    from blimp_snn_core.records.contract import MODES
     from blimp_snn_core.resources import param_file
 
     path = Path(path) if path is not None else param_file("scenario.yaml")
@@ -148,102 +142,6 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
     )  # fmt: skip
 
 
-# ---------------------------------------------------------------------------------------------
-# Live: conduct a run whose nodes run elsewhere
-# ---------------------------------------------------------------------------------------------
-
-NEED_PUBLISHERS = {"range": 1, "altitude_setpoint": 1, "motor_command": 1, "actuator_state": 1}
-NEED_SUBSCRIBERS = {"range": 2, "altitude_setpoint": 2, "motor_command": 2, "actuator_state": 2}
-"""Endpoints of a matched loop: controller and recorder read range and the setpoint; motor and
-recorder the command; sim and recorder the actuator state."""
-
-
-def run_live(
-    scenario: Scenario, mcap: Path, *, log: Callable[[str], None] = print
-) -> Any:
-    """Wait for the nodes, unpause the sim, wait for the end and the recording; the Flight.
-
-    Raises :class:`ScenarioError` when a node does not come up, leaves, or simulated time
-    stops; returns the last readable :class:`~blimp_snn_ros.flights.Flight` (it may fall
-    short of the run if the recording never caught up: the check then fails on coverage).
-    """
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.parameter import Parameter
-    from rclpy.parameter_client import AsyncParameterClient
-    from rclpy.signals import SignalHandlerOptions
-    from rosgraph_msgs.msg import Clock
-
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node("check", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    sim_time = [0.0, time.monotonic()]  # latest /clock, s; wall time it last advanced
-
-    def on_clock(msg: Clock) -> None:
-        t = msg.clock.sec + msg.clock.nanosec * 1e-9
-        if t > sim_time[0]:
-            sim_time[0], sim_time[1] = t, time.monotonic()
-
-    node.create_subscription(Clock, "/clock", on_clock, 10)
-    names = set(scenario.nodes)
-    try:
-        _wait_graph(node, ex, names, scenario.start_timeout_s)
-        log(f"all {len(names)} nodes up and matched: {', '.join(sorted(names))}; unpausing sim")
-        fut = AsyncParameterClient(node, "sim").set_parameters([Parameter("paused", value=False)])
-        ex.spin_until_future_complete(fut, timeout_sec=10.0)
-        if not fut.done() or not all(r.successful for r in fut.result().results):
-            raise ScenarioError("sim", "paused", "the simulator did not accept the unpause")
-        end = scenario.duration_s + SIM_TAIL_S
-        deadline = time.monotonic() + 3 * end / scenario.speed + scenario.finish_timeout_s
-        next_look = time.monotonic() + 2.0
-        while sim_time[0] < end:
-            ex.spin_once(timeout_sec=0.05)
-            now = time.monotonic()
-            if now - sim_time[1] > STALL_S:
-                raise ScenarioError("sim", None, f"simulated time stopped at "
-                                    f"{sim_time[0]:.1f} s of {end:g} s")  # fmt: skip
-            if now > deadline:
-                raise ScenarioError("sim", None, f"simulated time reached only {sim_time[0]:.1f}"
-                                    f" s of {end:g} s in the time allowed")  # fmt: skip
-            if now > next_look:
-                gone = names - set(node.get_node_names())
-                if gone:
-                    raise ScenarioError(sorted(gone)[0], None,
-                                        "node left the graph during the run (crashed?)")
-                next_look = now + 2.0
-        log(f"schedule ended at simulated t = {sim_time[0]:.1f} s; waiting for {mcap}")
-    finally:
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
-    return wait_for_recording(mcap, scenario.duration_s, scenario.finish_timeout_s)
-
-
-def _wait_graph(node: Any, ex: Any, names: set[str], timeout_s: float) -> None:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        ex.spin_once(timeout_sec=0.1)
-        seen = set(node.get_node_names())
-        pubs = {t: node.count_publishers(t) for t in NEED_PUBLISHERS}
-        subs = {t: node.count_subscribers(t) for t in NEED_SUBSCRIBERS}
-        if (names <= seen and all(pubs[t] >= k for t, k in NEED_PUBLISHERS.items())
-                and all(subs[t] >= k for t, k in NEED_SUBSCRIBERS.items())):  # fmt: skip
-            break
-        if time.monotonic() > deadline:
-            missing = sorted(names - seen)
-            raise ScenarioError(
-                "start-up", None,
-                f"not ready after {timeout_s:g} s: "
-                + (f"nodes missing: {', '.join(missing)}" if missing else
-                   f"topics not matched (publishers {pubs}, subscribers {subs})"),
-            )  # fmt: skip
-    end = time.monotonic() + SETTLE_S  # let the endpoints that were just discovered match
-    while time.monotonic() < end:
-        ex.spin_once(timeout_sec=0.05)
-
-
 def covered_s(flight: Any) -> float:
     """Simulated seconds of the run the flight holds (its last tick plus one period)."""
     return float(flight.t[-1]) + flight.dt
@@ -257,7 +155,7 @@ def covers(flight: Any, duration_s: float) -> bool:
 
 def wait_for_recording(mcap: Path, duration_s: float, timeout_s: float) -> Any:
     """Poll the (growing) MCAP until it covers ``duration_s``; the last readable Flight."""
-    from blimp_snn_ros.flights import FlightError, load_flight
+    from blimp_snn_core.records.flights import load_flight
 
     deadline = time.monotonic() + timeout_s
     flight, error = None, None
@@ -266,7 +164,7 @@ def wait_for_recording(mcap: Path, duration_s: float, timeout_s: float) -> Any:
             flight = load_flight(mcap)
             if covers(flight, duration_s):
                 return flight
-        except FlightError as exc:  # not there yet, or no setpoint recorded yet
+        except RecordError as exc:  # not there yet, or no setpoint recorded yet
             error = exc
         if time.monotonic() > deadline:
             if flight is not None:
@@ -274,3 +172,70 @@ def wait_for_recording(mcap: Path, duration_s: float, timeout_s: float) -> Any:
             raise ScenarioError(str(mcap), None, f"no readable recording after {timeout_s:g} s"
                                 f" ({error})")  # fmt: skip
         time.sleep(0.5)
+
+
+# ---------------------------------------------------------------------------------------------
+# Pass / fail
+# ---------------------------------------------------------------------------------------------
+
+def _fmt(value: float, unit: str) -> str:
+    return f"{value:.3f} {unit}" if unit == "m" else f"{value:.1f} {unit}"
+
+
+def _segment(s: Any) -> str:
+    return f"segment {s.index} ({s.direction} {s.start_m:.2f}->{s.target_m:.2f} m)"
+
+
+NEVER = {
+    "rise_time_s": "never reached 90 % of the step",
+    "settling_time_s": "never settled into the band (outside it at the segment's end)",
+}
+
+
+def evaluate(flight: Any, scenario: Any) -> tuple[Any, list[str], list[str]]:
+    """Score ``flight`` against ``scenario``: (RunAnalysis, failures, per-threshold lines)."""
+    from blimp_snn_core.records.analyze import analyze_flight, cut_flight
+
+    failures: list[str] = []
+    dur = scenario.duration_s
+    if not covers(flight, dur):
+        failures.append(f"coverage: the recording holds {covered_s(flight):.1f} s of the "
+                        f"scenario's {dur:g} s" + (f" ({flight.damage})" if flight.damage else ""))
+    if flight.controller != scenario.mode:
+        failures.append(f"mode: the recording flew {flight.controller!r} (from "
+                        f"{flight.controller_source}); the scenario asks for {scenario.mode!r}")
+    run = analyze_flight(cut_flight(flight, dur, scenario.levels[0]), band_m=scenario.band_m)
+    flown = [round(float(flight.reference[b]), 3) for b in run.flight.boundaries]
+    if len(flown) != len(scenario.levels) or any(
+        abs(a - b) > 1e-3 for a, b in zip(flown, scenario.levels, strict=False)
+    ):
+        failures.append(f"setpoints: the recording flew {flown} m; the scenario asks for "
+                        f"{scenario.levels} m")  # fmt: skip
+    lines = []
+    for key, limit in scenario.thresholds.items():
+        fig, unit = THRESHOLDS[key]
+        worst: tuple[float, Any] | None = None
+        for s in run.steps:
+            value = getattr(s, fig)
+            if s.direction == "hold" and fig in (*NEVER, "overshoot_m"):
+                continue
+            if math.isnan(value):
+                failures.append(f"{key}: {_segment(s)} {NEVER.get(fig, 'has no value')}"
+                                f" (limit {_fmt(limit, unit)})")  # fmt: skip
+                worst = (math.inf, s)
+                continue
+            if value > limit:
+                failures.append(f"{key}: {_segment(s)} {fig} = {_fmt(value, unit)} > "
+                                f"{_fmt(limit, unit)}")  # fmt: skip
+            if worst is None or value > worst[0]:
+                worst = (value, s)
+        if worst is None:
+            lines.append(f"  {key:<22} {_fmt(limit, unit):>9}  (no segment has this figure)")
+        else:
+            verdict = "ok" if worst[0] <= limit else "FAILED"
+            shown = "never" if math.isinf(worst[0]) else _fmt(worst[0], unit)
+            lines.append(f"  {key:<22} {_fmt(limit, unit):>9}  worst {shown:>9} in "
+                         f"{_segment(worst[1])}  {verdict}")  # fmt: skip
+    return run, failures, lines
+
+

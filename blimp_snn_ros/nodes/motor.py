@@ -10,7 +10,7 @@ node advances it on the node clock, on every command (no added latency) and on a
   estimated angle in ``position`` (rad, 0 up, pi down) and joint ``motor`` with the applied
   voltage in ``effort`` (V, >= 0). The ``sim`` node runs only the rotor physics on it, so
   the reversal wait is applied once, here.
-* ``pwm``: Linux kernel PWM and a GPIO line through sysfs (:mod:`blimp_snn_ros.pwm`).
+* ``pwm``: Linux kernel PWM and a GPIO line through sysfs (:mod:`blimp_snn_core.drivers.pwm`).
 
 Safety: no command for ``watchdog_timeout_s`` (node clock) acts as a 0 V command until the
 next one arrives; a non-finite command is taken as 0 V and counted; a failed output write
@@ -156,7 +156,7 @@ class MotorNode(Node):
                                       low=-1, high=4095)  # fmt: skip
 
     def _pwm(self):
-        from blimp_snn_ros.pwm import PwmBackend
+        from blimp_snn_core.drivers.pwm import PwmBackend
 
         if len(self.motor_channels) != 2:
             got = self.motor_channels

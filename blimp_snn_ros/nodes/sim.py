@@ -46,9 +46,9 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState, Range
 
+from blimp_snn_core.drivers import tfmini
 from blimp_snn_core.errors import BlimpSnnError, ConfigError
 from blimp_snn_core.plants import Blimp, load_blimp_params
-from blimp_snn_ros import tfmini
 from blimp_snn_ros.common import (
     ACTUATOR_TOPIC,
     CLOCK_TOPIC,

@@ -5,16 +5,11 @@ The control law is :func:`blimp_snn_core.controllers.build_controller` (modes ``
 is a timer on the node clock, so with ``use_sim_time`` it follows the simulator's /clock.
 Its period is the gains file's ``dt_s`` (0.1 s), the rate the SNN files were trained for.
 
-Input rule (never a stale command): each tick looks at the newest range reading. It is
-refused, and the tick publishes 0 V and nothing else, when there is no reading yet, when
-it arrived more than ``stale_timeout_s`` ago (on the node clock, at receipt), or when it
-is not inside ``[min_range_m, max_range_m]`` (the lidar publishes REP-117 ``-inf``, ``+inf``
-and ``NaN`` for invalid readings; none lies inside). Likewise before the first valid
-setpoint; a non-finite or out-of-range setpoint is ignored (the previous one stays). While
-refused the controller is not stepped; if the fault lasted ``reset_after_s`` or more, the
-controller is reset before its next step (integral and network state from before a long
-gap describe a blimp that has since sunk; a short dropout keeps the integral that holds
-the blimp up). Every refused tick counts in the WARN diagnostic.
+Input rule (never a stale command): :class:`blimp_snn_core.gate.InputGate`, the one
+definition offline analysis uses too. A refused tick (no range yet, a stale or invalid
+range, no valid setpoint) publishes 0 V and nothing else and does not step the controller;
+after a fault of ``reset_after_s`` or more the controller is reset before its next step.
+Every refused tick counts in the WARN diagnostic.
 
 ``pd_file`` and ``i_file`` are validated whenever set (at start and at run time), also when
 the mode does not use them. Run-time change of ``mode``, ``pd_file``, ``i_file`` or
@@ -26,8 +21,6 @@ The new controller starts from reset state. A gains file with another ``dt_s`` i
 
 from __future__ import annotations
 
-import math
-
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -37,6 +30,7 @@ from std_msgs.msg import Float64
 from blimp_snn_core.control import Controller
 from blimp_snn_core.controllers import MODES, build_controller, load_net
 from blimp_snn_core.errors import BlimpSnnError, ConfigError
+from blimp_snn_core.gate import MAX_RANGE_M, MIN_RANGE_M, RESET_AFTER_S, STALE_TIMEOUT_S, InputGate
 from blimp_snn_core.pid import load_pid_gains
 from blimp_snn_ros.common import (
     COMMAND_QOS,
@@ -58,7 +52,8 @@ from blimp_snn_ros.common import (
 )
 
 BUILD_PARAMS = ("mode", "pd_file", "i_file", "gains_file")
-CACHED = (*BUILD_PARAMS, "stale_timeout_s", "reset_after_s", "min_range_m", "max_range_m")
+GATE_PARAMS = ("stale_timeout_s", "reset_after_s", "min_range_m", "max_range_m")
+CACHED = (*BUILD_PARAMS, *GATE_PARAMS)
 
 
 def make_controller(mode: str, pd_file: str, i_file: str, gains_file: str) -> Controller:
@@ -89,12 +84,9 @@ class ControllerNode(Node):
             raise ConfigError("controller parameters", None, str(exc)) from exc
         self.controller = make_controller(self.mode, self.pd_file, self.i_file, self.gains_file)
         self._pending: Controller | None = None
-        self.range_m: float | None = None
-        self.range_rx_s = -math.inf
-        self.setpoint_m: float | None = None
+        self.gate = InputGate(**{n: getattr(self, n) for n in GATE_PARAMS},
+                              fault_since=now_s(self))  # fmt: skip
         self.command_v = 0.0
-        self.fault = "no range yet"
-        self._fault_since: float | None = now_s(self)
         self.counts = dict(ticks=0, refused_ticks=0, invalid_ranges=0, bad_setpoints=0, resets=0)
         self._window_faults: dict[str, str] = {}
         """Faults since the last diagnostic: short kind -> latest full message."""
@@ -120,32 +112,41 @@ class ControllerNode(Node):
             self, "gains_file", "", "PID gains YAML; empty = shipped params/pid.yaml."
         )
         self.stale_timeout_s: float = declare(
-            self, "stale_timeout_s", 0.25, "Older range readings give 0 V, s.", low=0.01, high=10.0
-        )
+            self, "stale_timeout_s", STALE_TIMEOUT_S, "Older range readings give 0 V, s.",
+            low=0.01, high=10.0,
+        )  # fmt: skip
         self.reset_after_s: float = declare(
-            self, "reset_after_s", 1.0, "Reset the controller after a fault this long, s.",
+            self, "reset_after_s", RESET_AFTER_S,
+            "Reset the controller after a fault this long, s.",
             low=0.0, high=600.0,
         )  # fmt: skip
         self.min_range_m: float = declare(
-            self, "min_range_m", 0.1, "Readings below are invalid, m.", low=0.0, high=100.0
+            self, "min_range_m", MIN_RANGE_M, "Readings below are invalid, m.", low=0.0, high=100.0
         )
         self.max_range_m: float = declare(
-            self, "max_range_m", 12.0, "Readings above are invalid, m.", low=0.0, high=100.0
+            self, "max_range_m", MAX_RANGE_M, "Readings above are invalid, m.", low=0.0, high=100.0
         )
         if not self.min_range_m < self.max_range_m:
             raise ConfigError("min_range_m", None, f"{self.min_range_m} must be < max_range_m")
 
-    def _valid_height(self, x: float) -> bool:
-        return math.isfinite(x) and self.min_range_m <= x <= self.max_range_m
+    @property
+    def setpoint_m(self) -> float | None:
+        return self.gate.setpoint_m
+
+    @property
+    def range_m(self) -> float | None:
+        return self.gate.range_m
+
+    @property
+    def fault(self) -> str:
+        return self.gate.fault
 
     def on_range(self, msg: Range) -> None:
-        self.range_m, self.range_rx_s = float(msg.range), now_s(self)
-        if not self._valid_height(self.range_m):
+        if not self.gate.on_range(msg.range, now_s(self)):
             self.counts["invalid_ranges"] += 1
 
     def on_setpoint(self, msg: Float64) -> None:
-        if self._valid_height(msg.data):
-            self.setpoint_m = float(msg.data)
+        if self.gate.on_setpoint(msg.data):
             return
         self.counts["bad_setpoints"] += 1
         self.get_logger().warning(
@@ -153,46 +154,23 @@ class ControllerNode(Node):
             f" keeping {self.setpoint_m}"
         )
 
-    def input_fault(self, now: float) -> str:
-        """Why this tick may not fly ("" when the inputs are usable)."""
-        if self.range_m is None:
-            return "no range yet"
-        age = now - self.range_rx_s
-        if not 0.0 <= age <= self.stale_timeout_s:
-            return f"range stale ({age:.2f} s old, limit {self.stale_timeout_s} s)"
-        if not self._valid_height(self.range_m):
-            return (
-                f"invalid range {self.range_m} m (valid: [{self.min_range_m}, "
-                f"{self.max_range_m}] m)"
-            )
-        if self.setpoint_m is None:
-            return "no setpoint yet"
-        return ""
-
     def tick(self) -> None:
         now = now_s(self)
         self.counts["ticks"] += 1
-        fault = self.input_fault(now)
-        if fault:
-            if self._fault_since is None:
-                self._fault_since = now
-            self.fault = fault
+        verdict = self.gate.tick(now)
+        if verdict.fault:
             self.counts["refused_ticks"] += 1
-            self._window_faults[" ".join(fault.split()[:2])] = fault
+            self._window_faults[" ".join(verdict.fault.split()[:2])] = verdict.fault
             self._publish(self.cmd_pub, 0.0)
             self.command_v = 0.0
-            self.get_logger().warning(f"0 V: {fault}", throttle_duration_sec=2.0)
+            self.get_logger().warning(f"0 V: {verdict.fault}", throttle_duration_sec=2.0)
             return
-        if self._fault_since is not None:
-            if now - self._fault_since >= self.reset_after_s:
-                self.controller.reset()
-                self.counts["resets"] += 1
-            self._fault_since = None
-            self.fault = ""
-        error = self.setpoint_m - self.range_m
-        self.command_v = self.controller.step(error)
+        if verdict.reset:
+            self.controller.reset()
+            self.counts["resets"] += 1
+        self.command_v = self.controller.step(verdict.error)
         self._publish(self.cmd_pub, self.command_v)
-        self._publish(self.err_pub, error)
+        self._publish(self.err_pub, verdict.error)
         for name, value in self.controller.terms.items():
             self._publish(self._term_pub(name), value)
 
@@ -236,6 +214,8 @@ class ControllerNode(Node):
         for p in params:
             if p.name in CACHED:
                 setattr(self, p.name, p.value)
+            if p.name in GATE_PARAMS:
+                setattr(self.gate, p.name, p.value)
         if self._pending is not None:
             self.controller, self._pending = self._pending, None
             self.controller.reset()

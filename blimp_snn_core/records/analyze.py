@@ -1,9 +1,11 @@
 """``blimp-snn analyze``: step-response figures of recorded runs, compared per controller.
 
 One or more MCAP files (our recorder's or ``ros2 bag record``'s) are read into
-:class:`~blimp_snn_ros.flights.Flight` series (rules in :mod:`blimp_snn_ros.flights`), cut at
-the setpoint steps and scored with :mod:`blimp_snn_core.metrics`, the same figures ``blimp-snn
-sim`` prints. Runs are grouped by controller mode (read from the recording); each group gets
+:class:`~blimp_snn_core.records.flights.Flight` series (rules in
+:mod:`blimp_snn_core.records.flights`), cut at the setpoint steps and scored with
+:mod:`blimp_snn_core.metrics` by :func:`analyze_flight`: the one scoring of a run, which
+``blimp-snn sim`` (on the MCAP it just wrote) and ``check`` use too. Runs are grouped by
+controller mode (read from the recording); each group gets
 the mean and spread (sample standard deviation, min, max) of every summary figure, and the
 plot draws the paper's Figs. 8-10: every run thin, the group mean thick, the setpoint dashed,
 the command and the controller's terms in panels below.
@@ -19,6 +21,7 @@ imports stay light, because ``blimp-snn --help`` builds this parser.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 from dataclasses import asdict, dataclass
@@ -71,7 +74,11 @@ class RunAnalysis:
 
 
 def analyze_flight(flight: Any, *, band_m: float = 0.05) -> RunAnalysis:
-    """Step metrics of one flight on its altitude source (true altitude when recorded)."""
+    """Step metrics of one flight on its altitude source (true altitude when recorded).
+
+    The one scoring of a run: ``analyze`` prints it, ``check`` judges it, and ``blimp-snn
+    sim`` prints it for the MCAP it just wrote (after :func:`cut_flight`).
+    """
     from blimp_snn_core.metrics import step_metrics, summarize
 
     steps = step_metrics(
@@ -79,6 +86,23 @@ def analyze_flight(flight: Any, *, band_m: float = 0.05) -> RunAnalysis:
         h0=flight.h0, band_m=band_m,
     )  # fmt: skip
     return RunAnalysis(flight, steps, summarize(steps))
+
+
+def cut_flight(flight: Any, duration_s: float, h0: float | None = None) -> Any:
+    """The flight up to ``duration_s`` (the schedule's end; the rest is a longer last hold).
+
+    ``h0``: the start the first segment is measured from. The check passes the scenario's
+    first setpoint, so the first segment is judged as the hold it is by design: if the
+    blimp sagged while the nodes' last topics matched, that is start-up, not tracking, and
+    the segment's steady-state figures still catch a blimp that never got there.
+    """
+    n = min(flight.t.size, max(2, round(duration_s / flight.dt)))
+    return dataclasses.replace(
+        flight, t=flight.t[:n], reference=flight.reference[:n], altitude=flight.altitude[:n],
+        command=flight.command[:n], terms={k: v[:n] for k, v in flight.terms.items()},
+        boundaries=flight.boundaries[flight.boundaries < n],
+        h0=flight.h0 if h0 is None else h0,
+    )  # fmt: skip
 
 
 def group_stats(runs: list[RunAnalysis]) -> dict[str, dict[str, dict[str, float]]]:
@@ -133,7 +157,8 @@ def format_group(mode: str, runs: list[RunAnalysis], stats: dict) -> str:
     return "\n".join(lines)
 
 
-def _describe(flight: Any) -> str:
+def describe(flight: Any) -> str:
+    """One header line per flight (source, altitude, time base, size), damage and notes."""
     dur = float(flight.t[-1] - flight.t[0])
     head = (
         f"{flight.path}: controller {flight.controller} (from {flight.controller_source}); "
@@ -319,19 +344,20 @@ def evaluate(
     """Run ``mode`` open loop on the flight's recorded error; compare (paper eq. 5, volts).
 
     The controller is stepped once per recorded tick and reset where the error has a gap of
-    :data:`RESET_AFTER_S` or more, as the controller node resets after a fault that long.
+    the controller node's ``reset_after_s`` or more, as the node resets after a fault that long
+    (:func:`blimp_snn_core.gate.reset_flags`).
     The PID target is the reference PID (params/pid.yaml) on the same error; SNN terms are
     also compared with their training targets (``dataset.targets``: PD, I).
     """
     from blimp_snn_core.controllers import build_controller
     from blimp_snn_core.dataset import targets
+    from blimp_snn_core.gate import reset_flags
     from blimp_snn_core.pid import load_pid_gains
-    from blimp_snn_ros.flights import RESET_AFTER_S
 
     gains = load_pid_gains()
     ctl = build_controller(mode, gains=gains, pd_file=pd_file, i_file=i_file)
     t, e, src = flight.error_signal()
-    gap = np.concatenate([[False], np.diff(t) >= RESET_AFTER_S])
+    gap = reset_flags(t)
     u, terms = _replay(ctl, e, gap)
     pid_u, _ = _replay(build_controller("pid", gains=gains), e, gap)
     flown, pairing = flight.command_at_ticks(t, src)
@@ -410,7 +436,7 @@ def plot_evaluation(path: Path, ev: Evaluation) -> Path:
 
 def run(args: argparse.Namespace) -> int:
     from blimp_snn_core.metrics import format_table
-    from blimp_snn_ros.flights import load_flight
+    from blimp_snn_core.records.flights import load_flight
 
     flights = [load_flight(p, namespace=args.namespace) for p in args.runs]
     if args.evaluate is not None:
@@ -419,7 +445,7 @@ def run(args: argparse.Namespace) -> int:
     groups: dict[str, list[RunAnalysis]] = {}
     for r in runs:
         groups.setdefault(r.flight.controller, []).append(r)
-        print(_describe(r.flight))
+        print(describe(r.flight))
         print(format_table(r.steps, r.summary))
         print()
     if len(runs) > 1:

@@ -1,4 +1,4 @@
-"""The ``recorder`` node: writes the run to MCAP in rosbag2's conventions (see :mod:`.bag`).
+"""The ``recorder`` node: writes the run to MCAP in rosbag2's conventions (``records.bag``).
 
 Subscriptions take the serialized bytes (``raw=True``), so nothing is deserialized or
 re-serialized on the way to disk. Each message is stamped with its receive time on the node
@@ -20,84 +20,34 @@ Parameters are read-only: restart the recorder to change them (a new file is the
 from __future__ import annotations
 
 import functools
-import importlib
 import time
 from pathlib import Path
 
 import rclpy.logging
-from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PointStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
-from rclpy.qos import (
-    DurabilityPolicy,
-    HistoryPolicy,
-    QoSProfile,
-    ReliabilityPolicy,
-)
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
-from sensor_msgs.msg import JointState, Range
-from std_msgs.msg import Float64
 
 from blimp_snn_core.errors import ConfigError
-
-from . import bag
-from .common import (
-    ACTUATOR_TOPIC,
-    COMMAND_TOPIC,
-    ERROR,
-    ERROR_TOPIC,
-    OK,
-    RANGE_TOPIC,
-    SENSOR_QOS,
-    SETPOINT_QOS,
-    SETPOINT_TOPIC,
-    SIM_ALTITUDE_TOPIC,
-    TERM_TOPIC,
-    WARN,
-    Diagnostics,
-    declare,
-    run,
-)
+from blimp_snn_core.records import bag, contract
+from blimp_snn_ros.common import ERROR as DIAG_ERROR
+from blimp_snn_ros.common import OK, WARN, Diagnostics, declare, message_class, qos, run
 
 DEFAULT_PATH = "runs/run-%Y%m%d-%H%M%S.mcap"
 RECORD_DEPTH = 100
 """Deep queues: a slow disk write or a stalled executor must not drop messages."""
 
-
-def _record_qos(reliability: ReliabilityPolicy, durability: DurabilityPolicy) -> QoSProfile:
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=RECORD_DEPTH, reliability=reliability,
-        durability=durability,
-    )
-
-
-RELIABLE_QOS = _record_qos(ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE)
 CONTRACT: dict[str, tuple[type, QoSProfile]] = {
-    # Best effort like SENSOR_QOS, so sensor-data publishers connect; deeper, so a stalled
-    # executor does not drop 100 Hz readings.
-    RANGE_TOPIC: (Range, _record_qos(SENSOR_QOS.reliability, SENSOR_QOS.durability)),
-    # Transient local like SETPOINT_QOS: the latched setpoint arrives even if published first.
-    SETPOINT_TOPIC: (Float64, _record_qos(SETPOINT_QOS.reliability, SETPOINT_QOS.durability)),
-    COMMAND_TOPIC: (Float64, RELIABLE_QOS),
-    ERROR_TOPIC: (Float64, RELIABLE_QOS),
-    **{TERM_TOPIC.format(t): (Float64, RELIABLE_QOS) for t in ("p", "i", "d", "snn_pd", "snn_i")},
-    ACTUATOR_TOPIC: (JointState, RELIABLE_QOS),
-    SIM_ALTITUDE_TOPIC: (PointStamped, RELIABLE_QOS),  # the simulator's ground truth
-    "/diagnostics": (DiagnosticArray, RELIABLE_QOS),
+    t.name: (message_class(t.type), qos(t.qos, depth=RECORD_DEPTH))
+    for t in contract.TOPICS if t.recorded
 }
-"""The topic contract of :mod:`.common`: message type and the QoS to subscribe with."""
+"""The recorded rows of the contract: message class, and the contract's QoS (best effort
+for ``range``, so sensor-data publishers connect; transient local for the latched setpoint)
+with deep queues."""
 DISCOVERY_PERIOD_S = 1.0
-
-
-def _message_class(type_name: str) -> type:
-    pkg, ns, name = bag.type_name(type_name).split("/")
-    try:
-        return getattr(importlib.import_module(f"{pkg}.{ns}"), name)
-    except (ImportError, AttributeError):
-        raise bag.BagError(f"{type_name}: no Python message class installed") from None
 
 
 def adapt_to_offers(offers: list[QoSProfile]) -> QoSProfile:
@@ -106,10 +56,11 @@ def adapt_to_offers(offers: list[QoSProfile]) -> QoSProfile:
     latched = bool(offers) and all(
         q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offers
     )
-    return _record_qos(
-        ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
-    )
+    return qos(
+        {"reliability": "reliable" if reliable else "best_effort",
+         "durability": "transient_local" if latched else "volatile"},
+        depth=RECORD_DEPTH,
+    )  # fmt: skip
 
 
 class Recorder(Node):
@@ -224,7 +175,7 @@ class Recorder(Node):
             ):
                 continue
             try:
-                cls = _message_class(types[0])
+                cls = message_class(types[0])
             except bag.BagError as exc:
                 self._skip(topic, str(exc))
                 continue
@@ -302,7 +253,7 @@ class Recorder(Node):
         for topic, reason in sorted(self.skipped.items()):
             values[f"skipped {topic}"] = reason
         if self.failure is not None:
-            return ERROR, self.failure, values
+            return DIAG_ERROR, self.failure, values
         if self.bag.closed:
             return WARN, "closed", values
         if age > 3 * self.bag.flush_period_s + 1.0:
@@ -310,7 +261,7 @@ class Recorder(Node):
         return OK, f"recording {len(counts)} topics", values
 
     def close(self) -> None:
-        """Finalise the file (summary, indexes, footer); called by :func:`common.run` on exit.
+        """Finalise the file (summary, indexes, footer); called by ``common.run`` on exit.
 
         Logs through a logger without a rosout publisher: after SIGINT the context is gone.
         """

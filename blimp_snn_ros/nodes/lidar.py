@@ -1,7 +1,7 @@
 """The ``lidar`` node: TFmini S over a serial port -> ``sensor_msgs/Range`` on ``range``.
 
 A background thread owns the port (open, configure, read, reconnect) and feeds the bytes to
-:class:`~blimp_snn_ros.tfmini.TFminiParser`; readings are stamped when their read returns
+:class:`~blimp_snn_core.drivers.tfmini.TFminiParser`; readings are stamped when their read returns
 and handed to the executor through a guard condition, so publishing, parameters and
 diagnostics all stay on the executor and parameter services answer while the port blocks.
 If the executor falls more than 200 readings (2 s at 100 Hz) behind, the oldest are dropped:
@@ -33,8 +33,8 @@ from rclpy.parameter import Parameter
 from rclpy.time import Time
 from sensor_msgs.msg import Range
 
+from blimp_snn_core.drivers import tfmini
 from blimp_snn_core.errors import ConfigError
-from blimp_snn_ros import tfmini
 from blimp_snn_ros.common import (
     ERROR,
     LIDAR_FRAME,

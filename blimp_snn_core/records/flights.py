@@ -2,7 +2,7 @@
 
 Reads our recorder's files and ``ros2 bag record`` MCAP files alike (profile ``ros2``,
 ``ros2msg`` schemas, ``cdr``; topics with or without a leading slash) through
-:func:`blimp_snn_ros.bag.read_messages`, which decodes with mcap-ros2-support: importing
+:func:`blimp_snn_core.records.bag.read_messages`, which decodes with mcap-ros2-support: importing
 this module loads no rclpy.
 
 Rules, so every user gets the same numbers from the same file:
@@ -25,7 +25,7 @@ Rules, so every user gets the same numbers from the same file:
   chunk that fails its CRC is skipped and the rest read through the summary's chunk index;
   a file that only lacks its summary is read whole. :attr:`Flight.damage` says which, with
   the lost log-time intervals and message counts (all topics), see
-  :meth:`blimp_snn_ros.bag.ReadReport.describe`. A file that is not a ROS 2 MCAP at all,
+  :meth:`blimp_snn_core.records.bag.ReadReport.describe`. A file that is not a ROS 2 MCAP at all,
   or lacks the setpoint or any altitude, raises :class:`FlightError` naming the file and the topics.
 """
 
@@ -41,19 +41,21 @@ from typing import Any
 
 import numpy as np
 
-from blimp_snn_core.errors import BlimpSnnError
+from blimp_snn_core.errors import RecordError
+from blimp_snn_core.gate import reset_pieces
+from blimp_snn_core.records import bag, contract
+from blimp_snn_core.records.contract import MODES, TERMS
 
-MODES = ("pid", "pd", "snn_pd", "pd_snn_i", "snn_full")
-TERMS = ("p", "i", "d", "snn_pd", "snn_i")
-MCAP_MAGIC = b"\x89MCAP0\r\n"
+MCAP_MAGIC = bag.MCAP_MAGIC
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 DEFAULT_DT_S = 0.1
 CLOCK_MISMATCH_S = 0.5
 
-SETPOINT, RANGE, ALTITUDE = "altitude_setpoint", "range", "sim/altitude"
-COMMAND, ERROR, CLOCK, DIAGNOSTICS = "motor_command", "controller/error", "clock", "diagnostics"
-TOPICS = (SETPOINT, RANGE, ALTITUDE, COMMAND, ERROR, CLOCK, DIAGNOSTICS,
-          *(f"controller/{t}" for t in TERMS))  # fmt: skip
+SETPOINT, RANGE, ALTITUDE = contract.SETPOINT, contract.RANGE, contract.SIM_ALTITUDE
+COMMAND, ERROR = contract.COMMAND, contract.ERROR
+CLOCK, DIAGNOSTICS = contract.CLOCK.lstrip("/"), contract.DIAGNOSTICS.lstrip("/")
+TOPICS = tuple(t.key for t in contract.TOPICS)
+"""Every contract topic, by :attr:`~.contract.Topic.key` (no leading slash)."""
 TERM_MODES = {
     frozenset("pid"): "pid",
     frozenset("pd"): "pd",
@@ -63,7 +65,7 @@ TERM_MODES = {
 }
 
 
-class FlightError(BlimpSnnError):
+class FlightError(RecordError):
     """A recording cannot be analysed; the message names the file and what is wrong."""
 
 
@@ -171,7 +173,7 @@ class Flight:
 # ---------------------------------------------------------------------------------------------
 
 
-def _check_header(path: Path) -> None:
+def check_header(path: Path) -> None:
     """Refuse what is not a ROS 2 MCAP before reading it: a clear error naming the file."""
     try:
         with open(path, "rb") as f:
@@ -235,22 +237,20 @@ def read_topics(
 
     Returns the messages, the number of messages recovered from the file (all topics, as
     the damage note counts them), and the damage note (None for an intact file): see
-    :meth:`blimp_snn_ros.bag.ReadReport.describe`.
+    :meth:`blimp_snn_core.records.bag.ReadReport.describe`. A channel that cannot be decoded
+    raises :class:`~blimp_snn_core.records.bag.BagError` (a :class:`RecordError`, like
+    :class:`FlightError`).
     """
     from mcap.exceptions import McapError
 
-    from blimp_snn_ros import bag
-
     path = Path(path)
-    _check_header(path)
+    check_header(path)
     lookup = {s: n for n in names for s in _spellings(n, namespace)}
     out: dict[str, list[tuple[int, Any]]] = {}
     report = bag.ReadReport(path)
     try:
         for topic, msg, log_ns in bag.read_messages(path, list(lookup), report=report):
             out.setdefault(lookup[topic], []).append((log_ns, msg))
-    except bag.BagError as exc:  # a channel we cannot decode
-        raise FlightError(str(exc)) from None
     except McapError as exc:
         raise FlightError(f"{path}: unreadable MCAP ({type(exc).__name__}: {exc})") from None
     except (ValueError, IndexError, TypeError) as exc:
@@ -423,21 +423,6 @@ MIN_SEGMENT_S = 20.0
 TEST_FRACTION = 0.2
 
 
-RESET_AFTER_S = 1.0
-"""The controller node's default ``reset_after_s``: after a gap this long it starts afresh."""
-
-
-def _pieces(t: np.ndarray, e: np.ndarray) -> list[tuple[float, np.ndarray]]:
-    """Split an error signal where the controller reset (gaps >= 1 s): (start, samples).
-
-    Shorter gaps (refused ticks) do not split: the controller was not stepped and kept its
-    state, so the samples on either side are consecutive controller steps.
-    """
-    cuts = np.flatnonzero(np.diff(t) >= RESET_AFTER_S) + 1
-    return [(float(tt[0]), ee) for tt, ee in zip(np.split(t, cuts), np.split(e, cuts), strict=True)
-            if ee.size]  # fmt: skip
-
-
 def dataset_from_flights(
     paths: list[str | os.PathLike[str]],
     *,
@@ -484,7 +469,7 @@ def dataset_from_flights(
             notes.append(f"{f.path}: {f.damage}")
         t, e, src = f.error_signal()
         is_test = len(flights) > 1 and k == len(flights) - 1
-        pieces = [(start, piece, targets(kind, piece)) for start, piece in _pieces(t, e)]
+        pieces = [(start, piece, targets(kind, piece)) for start, piece in reset_pieces(t, e)]
         base = {"source": f"mcap:{f.path.name}", "path": str(f.path), "error": src,
                 "controller": f.controller}  # fmt: skip
         if is_test:

@@ -53,7 +53,7 @@ from mcap.summary import Summary
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 from mcap_ros2.decoder import DecoderFactory
 
-from blimp_snn_core.errors import BlimpSnnError
+from blimp_snn_core.errors import RecordError
 
 try:  # only present when zstd chunks can be read at all
     from zstandard import ZstdError
@@ -81,7 +81,7 @@ _FIELD_TYPE = re.compile(r"(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+")
 _TYPE_NAME = re.compile(r"^([a-zA-Z]\w*)/(?:(msg|srv|action)/)?([a-zA-Z]\w*)$")
 
 
-class BagError(BlimpSnnError):
+class BagError(RecordError):
     """An MCAP file cannot be written or read; the message names the file or type and a fix."""
 
 
@@ -181,10 +181,22 @@ def type_hash(msg_type: type | str) -> str | None:
     return None
 
 
-def _policy(value: Any, enum: type) -> str:
+_POLICY_NAMES = {
+    "history": {0: "system_default", 1: "keep_last", 2: "keep_all", 3: "unknown"},
+    "reliability": {0: "system_default", 1: "reliable", 2: "best_effort", 3: "unknown",
+                    4: "best_available"},
+    "durability": {0: "system_default", 1: "transient_local", 2: "volatile", 3: "unknown",
+                   4: "best_available"},
+    "liveliness": {0: "system_default", 1: "automatic", 3: "manual_by_topic", 4: "unknown",
+                   5: "best_available"},
+}  # fmt: skip
+"""rmw's policy numbers by name, as rclpy's QoS*Policy enums spell them (lower case)."""
+
+
+def _policy(q: Any, kind: str) -> str:
     try:
-        return enum(int(value)).name.lower()
-    except ValueError:
+        return _POLICY_NAMES[kind].get(int(getattr(q, kind)), "unknown")
+    except (TypeError, ValueError):
         return "unknown"
 
 
@@ -195,26 +207,20 @@ def _duration(key: str, ns: int) -> str:
 def offered_qos_yaml(profiles: Iterable[Any]) -> str:
     """rosbag2's ``offered_qos_profiles`` YAML (metadata v9, policies by name) for rclpy QoS.
 
-    ``profiles`` are :class:`rclpy.qos.QoSProfile`, e.g. from
-    ``node.get_publishers_info_by_topic(topic)[i].qos_profile``. No profiles gives ``[]``.
+    ``profiles`` are rclpy QoS profiles (e.g. ``node.get_publishers_info_by_topic(topic)[i]
+    .qos_profile``) or anything with their attributes: policies as rmw numbers or enums,
+    durations with ``.nanoseconds``. No profiles gives ``[]``.
     """
-    from rclpy.qos import (
-        QoSDurabilityPolicy,
-        QoSHistoryPolicy,
-        QoSLivelinessPolicy,
-        QoSReliabilityPolicy,
-    )
-
     items = []
     for q in profiles:
         items.append(
-            f"- history: {_policy(q.history, QoSHistoryPolicy)}"
+            f"- history: {_policy(q, 'history')}"
             f"\n  depth: {q.depth}"
-            f"\n  reliability: {_policy(q.reliability, QoSReliabilityPolicy)}"
-            f"\n  durability: {_policy(q.durability, QoSDurabilityPolicy)}"
+            f"\n  reliability: {_policy(q, 'reliability')}"
+            f"\n  durability: {_policy(q, 'durability')}"
             + _duration("deadline", q.deadline.nanoseconds)
             + _duration("lifespan", q.lifespan.nanoseconds)
-            + f"\n  liveliness: {_policy(q.liveliness, QoSLivelinessPolicy)}"
+            + f"\n  liveliness: {_policy(q, 'liveliness')}"
             + _duration("liveliness_lease_duration", q.liveliness_lease_duration.nanoseconds)
             + f"\n  avoid_ros_namespace_conventions: "
             f"{str(q.avoid_ros_namespace_conventions).lower()}"
@@ -248,6 +254,7 @@ class BagWriter:
         fsync: bool = False,
         overwrite: bool = True,
         clock: Callable[[], float] = time.monotonic,
+        serialize: Callable[[Any], bytes] | None = None,
     ) -> None:
         if compression not in COMPRESSIONS:
             raise BagError(f"compression {compression!r}: use one of {', '.join(COMPRESSIONS)}")
@@ -284,6 +291,7 @@ class BagWriter:
         self.flush_period_s = flush_period_s
         self._fsync = fsync
         self._clock = clock
+        self._serialize = serialize
         self.last_flush = clock()
         self.closed = False
 
@@ -349,12 +357,19 @@ class BagWriter:
         self.maybe_flush()
 
     def write_message(self, topic: str, msg: Any, log_time_ns: int, **add_topic: Any) -> None:
-        """Serialize a ROS message exactly as rclpy puts it on the wire, then :meth:`write`."""
-        from rclpy.serialization import serialize_message
+        """Serialize a ROS message with the writer's ``serialize``, then :meth:`write`.
 
+        ``serialize`` is rclpy's ``serialize_message`` (the bytes rclpy puts on the wire),
+        handed in by the caller: this module stays free of rclpy.
+        """
+        if self._serialize is None:
+            raise BagError(
+                f"{self.path}: write_message needs BagWriter(serialize=...), e.g. "
+                "rclpy.serialization.serialize_message; or pass CDR bytes to write()"
+            )
         if topic not in self._channels:
             self.add_topic(topic, type(msg), **add_topic)
-        self.write(topic, serialize_message(msg), log_time_ns)
+        self.write(topic, self._serialize(msg), log_time_ns)
 
     def maybe_flush(self) -> bool:
         """Flush when ``flush_period_s`` has passed since the last flush; return whether it did."""
@@ -388,7 +403,7 @@ class BagWriter:
 # Reading
 # ---------------------------------------------------------------------------------------------
 
-_TORN_TAIL = (EndOfFile, CRCValidationError, struct.error, UnicodeDecodeError, ZstdError)
+TORN_TAIL = (EndOfFile, CRCValidationError, struct.error, UnicodeDecodeError, ZstdError)
 """What mcap's stream reader raises on a file cut short: EOF, a short read, a torn chunk."""
 
 
@@ -495,7 +510,7 @@ def _read_summary(f: IO[bytes], size: int) -> Summary | None:
     try:
         f.seek(0)
         summary = SeekingReader(f).get_summary()
-    except (McapError, *_TORN_TAIL, OSError, ValueError):
+    except (McapError, *TORN_TAIL, OSError, ValueError):
         return None
     if summary is None or any(
         ci.chunk_start_offset + ci.chunk_length > size for ci in summary.chunk_indexes
@@ -613,7 +628,7 @@ def _read_linear(
             rec = next(it)
         except StopIteration:
             break
-        except (McapError, *_TORN_TAIL) as exc:
+        except (McapError, *TORN_TAIL) as exc:
             rep.stopped_by = type(exc).__name__
             break
         if isinstance(rec, Chunk):

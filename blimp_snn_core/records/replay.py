@@ -15,8 +15,8 @@ What it publishes, and why:
   the recording's span plus one clock period): a controller's timer never sees time jump
   back. Message header stamps stay as recorded.
 
-QoS per topic: the contract's (:mod:`blimp_snn_ros.common`: ``range`` sensor data, the
-setpoint latched, the rest reliable 10) for contract topics, so our own subscribers match;
+QoS per topic: the contract's (:mod:`blimp_snn_core.records.contract`: ``range`` sensor data,
+the setpoint latched, the rest reliable 10) for contract topics, so our own subscribers match;
 for any other topic the recorded publishers' ``offered_qos_profiles`` with rosbag2's rule
 (reliable / transient local only if every recorded publisher offered it, the deepest
 history); without that metadata reliable, keep last 10.
@@ -25,38 +25,32 @@ To drive a live controller from a flight, replay only its inputs (``--topics ran
 altitude_setpoint``), or its ``motor_command`` would meet the live one. SIGINT / SIGTERM
 stop the replay between messages and exit 0.
 
-This module is import-light (the CLI builds its parser); the node is
-:mod:`blimp_snn_ros.replay_node`, loaded by :func:`run`.
+Here the ROS-free half, tested without ROS: reading (:func:`load_recording`), QoS
+(:func:`topic_qos`), timing (:func:`events`, :func:`play`). The ROS half (the ``replay``
+node and the command that conducts it) wraps these.
 """
 
 from __future__ import annotations
 
-import argparse
-import math
 import os
-import signal
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from blimp_snn_core.errors import BlimpSnnError
+from blimp_snn_core.errors import RecordError
+from blimp_snn_core.records import contract
+from blimp_snn_core.records.bag import TORN_TAIL
+from blimp_snn_core.records.flights import check_header
 
-CLOCK = "/clock"
-DEFAULT_QOS = {"reliability": "reliable", "durability": "volatile", "depth": 10}
-CONTRACT_QOS = {
-    "range": {"reliability": "best_effort", "durability": "volatile", "depth": 5},
-    "altitude_setpoint": {"reliability": "reliable", "durability": "transient_local", "depth": 1},
-}
-"""Contract topics whose QoS is not reliable 10 (see blimp_snn_ros.common)."""
-CONTRACT_RELIABLE = ("motor_command", "controller/", "actuator_state", "sim/altitude",
-                     "diagnostics")  # fmt: skip
+CLOCK = contract.CLOCK
+DEFAULT_QOS = contract.RELIABLE.as_dict()
 SLICE_S = 0.05
 """Longest sleep between stop checks: SIGINT is honoured within this."""
 
 
-class ReplayError(BlimpSnnError):
+class ReplayError(RecordError):
     """A recording cannot be replayed as asked; the message names the file or topic."""
 
 
@@ -79,29 +73,6 @@ class Recording:
     types: dict[str, str]
     qos: dict[str, dict[str, Any]]
     damage: str | None = None
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("recording", type=Path, metavar="RUN.mcap", help="recorded run")
-    p.add_argument("--rate", type=float, default=1.0, help="speed factor (2: twice as fast)")
-    p.add_argument(
-        "--topics", nargs="+", default=None, metavar="TOPIC",
-        help="replay only these (leading slash optional; default: all recorded topics)",
-    )  # fmt: skip
-    p.add_argument("--loop", action="store_true", help="start over at the end, until stopped")
-    p.add_argument("--no-clock", action="store_true", help="do not publish /clock from log time")
-    p.add_argument(
-        "--clock-period", type=float, default=0.01,
-        help="/clock interval between messages, s of recording time (default 0.01)",
-    )  # fmt: skip
-    p.add_argument(
-        "--delay", type=float, default=1.0,
-        help="wall seconds to wait for subscribers before the first message (default 1)",
-    )  # fmt: skip
-    p.add_argument(
-        "--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=[],
-        help="the rest goes to ROS (remaps, e.g. --ros-args -r /range:=/replayed/range)",
-    )  # fmt: skip
 
 
 # ---------------------------------------------------------------------------------------------
@@ -139,12 +110,9 @@ def offered_qos(text: str) -> dict[str, Any] | None:
 
 def topic_qos(topic: str, metadata: dict[str, str]) -> dict[str, Any]:
     """The QoS to publish ``topic`` with: the contract's, else the recorded offers, else 10."""
-    name = topic.lstrip("/")
-    for key, qos in CONTRACT_QOS.items():
-        if name == key or name.endswith("/" + key):
-            return dict(qos)
-    if any(name == k or name.startswith(k) or name.endswith("/" + k) for k in CONTRACT_RELIABLE):
-        return dict(DEFAULT_QOS)
+    row = contract.lookup(topic)
+    if row is not None:
+        return row.qos.as_dict()
     return offered_qos(metadata.get("offered_qos_profiles", "")) or dict(DEFAULT_QOS)
 
 
@@ -157,14 +125,8 @@ def load_recording(path: str | os.PathLike[str], topics: Iterable[str] | None = 
     from mcap.exceptions import McapError
     from mcap.reader import NonSeekingReader
 
-    from blimp_snn_ros.bag import _TORN_TAIL
-    from blimp_snn_ros.flights import FlightError, _check_header
-
     path = Path(path)
-    try:
-        _check_header(path)
-    except FlightError as exc:
-        raise ReplayError(str(exc)) from None
+    check_header(path)  # a FlightError (a RecordError, like ReplayError) for a foreign file
     wanted = None if topics is None else _normalise(topics)
     items: list[Item] = []
     types: dict[str, str] = {}
@@ -177,7 +139,7 @@ def load_recording(path: str | os.PathLike[str], topics: Iterable[str] | None = 
                 schema, channel, message = next(it)
             except StopIteration:
                 break
-            except (*_TORN_TAIL, McapError) as exc:
+            except (*TORN_TAIL, McapError) as exc:
                 damage = f"{type(exc).__name__}"
                 break
             topic = "/" + channel.topic.lstrip("/")
@@ -281,69 +243,3 @@ def play(
             publish(ev.item)
             count += 1
     return count, stop()
-
-
-# ---------------------------------------------------------------------------------------------
-# Command
-# ---------------------------------------------------------------------------------------------
-
-
-def run(args: argparse.Namespace) -> int:
-    if not (args.rate > 0 and math.isfinite(args.rate)):
-        raise ReplayError(f"--rate {args.rate}: must be a positive number")
-    if not args.clock_period > 0:
-        raise ReplayError(f"--clock-period {args.clock_period}: must be > 0 s")
-    rec = load_recording(args.recording, args.topics)
-    if rec.damage:
-        print(f"{rec.path}: WARNING: {rec.damage}", flush=True)
-    items = rec.items
-    if not args.no_clock:
-        items = [m for m in items if m.topic != CLOCK]
-        if not items:
-            raise ReplayError(f"{rec.path}: only /clock was recorded; use --no-clock to replay it")
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
-
-    from blimp_snn_ros.replay_node import ReplayNode
-
-    stopped: list[int] = []
-    old = {s: signal.signal(s, lambda signum, frame: stopped.append(signum))
-           for s in (signal.SIGINT, signal.SIGTERM)}  # fmt: skip
-    rclpy.init(args=["blimp-snn-replay", "--ros-args", *args.ros_args] if args.ros_args else None,
-               signal_handler_options=SignalHandlerOptions.NO)  # fmt: skip
-    node = None
-    try:
-        topics = {t: rec.types[t] for t in dict.fromkeys(m.topic for m in items)}
-        node = ReplayNode(topics, {t: rec.qos[t] for t in topics}, clock=not args.no_clock)
-        span = (items[-1].log_ns - items[0].log_ns) * 1e-9
-        print(
-            f"replaying {len(items)} messages on {len(topics)} topics from {rec.path} "
-            f"({span:.1f} s of recording at {args.rate:g}x"
-            + (", looping" if args.loop else "")
-            + ("" if args.no_clock else ", publishing /clock") + ")",
-            flush=True,
-        )
-        deadline = time.monotonic() + max(0.0, args.delay)
-        while time.monotonic() < deadline and not stopped:
-            time.sleep(SLICE_S)
-        t_wall = time.monotonic()
-        period = None if args.no_clock else round(args.clock_period * 1e9)
-        count, was_stopped = play(
-            events(items, clock_period_ns=period, loop=args.loop), rate=args.rate,
-            publish=node.publish_item, publish_clock=node.publish_clock,
-            stop=lambda: bool(stopped) or not rclpy.ok(),
-        )  # fmt: skip
-        print(
-            f"{'stopped' if was_stopped else 'done'}: published {count} messages in "
-            f"{time.monotonic() - t_wall:.1f} s",
-            flush=True,
-        )
-    finally:
-        if node is not None:
-            if rclpy.ok():
-                node.flush()
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for s, h in old.items():
-            signal.signal(s, h)
-    return 0

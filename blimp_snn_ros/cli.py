@@ -1,0 +1,91 @@
+"""``blimp-snn`` console entry point: one argparse subcommand per job, listed in one table.
+
+This is the only module that assembles both layers: the core's commands (``dataset``,
+``train``, ``sweep``, ``validate``, ``inspect``, ``analyze``: ROS-free) and the ROS ones
+(``sim``, ``check``, ``replay``: they conduct node graphs). No module imports this one.
+
+To add a subcommand, write its ``add_*(parser)`` and ``run_*(args) -> exit code`` next to
+the code it runs and add one row to :data:`SUBCOMMANDS`. Each ``run`` imports what it
+needs, so ``blimp-snn --help`` stays fast. Errors the project raises on purpose
+(:class:`BlimpSnnError`) print one line to stderr and exit with 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+
+from blimp_snn_core import commands as core
+from blimp_snn_core import evaluation
+from blimp_snn_core.errors import BlimpSnnError
+from blimp_snn_core.records import analyze
+from blimp_snn_core.training import commands as training
+from blimp_snn_ros.graph import check, loop, replay
+
+EXIT_USAGE = 2
+
+Subcommand = tuple[
+    str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]
+]
+"""(help, add_arguments, run)."""
+
+SUBCOMMANDS: dict[str, Subcommand] = {
+    "sim": (
+        "fly the simulated blimp over ROS 2 (--core: the core closed loop alone)",
+        loop.add_arguments, loop.run,
+    ),
+    "dataset": ("build a PD or I training dataset", training.add_dataset, training.run_dataset),
+    "train": ("evolve one SNN with CMA-ES", training.add_train, training.run_train),
+    "sweep": ("many training sessions on Ray", training.add_sweep, training.run_sweep),
+    "validate": (
+        "fly controllers on the blimp and its variations",
+        evaluation.add_validate, evaluation.run_validate,
+    ),
+    "inspect": (
+        "open-loop behaviour checks of a net: held errors, ramp, pulse memory, spikes",
+        core.add_inspect, core.run_inspect,
+    ),
+    "analyze": (
+        "step-response figures and plots of recorded MCAP runs (--evaluate: re-run a controller)",
+        analyze.add_arguments, analyze.run,
+    ),
+    "check": (
+        "pass or fail a recorded run against the scenario's thresholds (--live: conduct it)",
+        check.add_arguments, check.run,
+    ),
+    "replay": (
+        "republish a recorded MCAP run over ROS 2 with its timing and /clock",
+        replay.add_arguments, replay.run,
+    ),
+}  # fmt: skip
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="blimp-snn", description="Evolved spiking-network altitude control for a blimp."
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, (help_text, add_arguments, run) in SUBCOMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        add_arguments(p)
+        p.set_defaults(run=run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Parse ``argv`` (default: sys.argv[1:]) and run the subcommand; return the exit code."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse printed its message; keep main() returning codes
+        return int(exc.code) if isinstance(exc.code, int) else EXIT_USAGE
+    try:
+        return int(args.run(args))
+    except BlimpSnnError as exc:
+        print(f"blimp-snn {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":
+    sys.exit(main())

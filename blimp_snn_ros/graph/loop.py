@@ -1,0 +1,302 @@
+"""``blimp-snn sim``: the whole closed loop over ROS 2, one process per node.
+
+Process model: every node runs as its own console script (``sim``, ``setpoint``,
+``controller``, ``motor`` with the ``sim`` backend, ``recorder``), exactly as on the blimp,
+talking over real DDS. Why processes rather than one executor: rclpy runs callbacks under
+one GIL, so one process would put the simulator's 100 Hz physics and the controller's tick
+on the same core and in each other's way; separate processes use both cores of the build
+machine (and the Pi's four), keep each node's timing its own, exercise the deployed
+console scripts and DDS transport, and run the recorder (someone else's node) untouched.
+The cost is start-up (the ROS wheels' bootstrap re-exec: ~1-2 s per process, in parallel).
+
+Isolation: the children and this process join a private ``ROS_DOMAIN_ID`` (chosen from the
+process id unless ``--domain-id``) with discovery limited to localhost, so a simulated
+``motor_command`` can never reach a real blimp on the network.
+
+Sequence: start the simulator paused (its clock reads 0), start the other nodes with
+``use_sim_time``, wait until every node's publishers and subscriptions are matched, unpause
+the simulator through its ``paused`` parameter, and wait until simulated time passes the
+schedule's end (:class:`~blimp_snn_ros.graph.conductor.Conductor` does all of this, as for
+``check --live``). Then SIGINT every child (the recorder finalises its MCAP), read the MCAP
+back and score it with ``analyze``'s and ``check``'s code
+(:func:`blimp_snn_core.records.analyze.analyze_flight` on the run cut at the schedule's
+end), print the table and write ``analyze``'s plot. Ctrl-C (SIGINT reaches the children
+too) or SIGTERM ends early the same way: the MCAP is finalised and the figures cover what
+was flown; the exit code is then 130.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import os
+import signal
+import sys
+from pathlib import Path
+
+from blimp_snn_core.controllers import MODES, build_controller, default_file
+from blimp_snn_core.errors import ConfigError, ControllerFileError, NoShippedNetError
+from blimp_snn_core.records.contract import RECORDED
+from blimp_snn_core.resources import param_file
+from blimp_snn_ros.graph.conductor import Conductor, Interrupted, child_env
+
+DT_S = 0.1
+NODES = ("sim", "setpoint", "controller", "motor", "recorder")
+START_TIMEOUT_S = 60.0
+TAIL_S = 1.0
+"""Simulated seconds flown past the schedule's end, so its last ticks are recorded."""
+DEFAULT_SPEED = 10.0
+"""Simulated seconds per wall second by default: 350 s of flight in ~35 s (make sim < 2 min)."""
+
+
+def build(mode: str, pd_file: str, i_file: str) -> None:
+    """Build the mode's controller once (to refuse a bad mode or file before any node starts).
+
+    Raises :class:`NoShippedNetError` when a default (shipped) net file is missing.
+    ``build_controller`` raises the plain :class:`ControllerFileError` for that case, so it
+    is told apart here by the error's ``source`` (the shipped path, absent), not its words.
+    """
+    try:
+        build_controller(mode, pd_file=pd_file or None, i_file=i_file or None)
+    except NoShippedNetError:
+        raise
+    except ControllerFileError as exc:
+        shipped = {str(default_file(k)) for k in ("pd", "i")}
+        if exc.source in shipped and not Path(exc.source).exists():
+            raise NoShippedNetError(exc.source, exc.field, exc.problem) from exc
+        raise
+
+
+def resolve_mode(mode: str, pd_file: str, i_file: str) -> tuple[str, str]:
+    """The mode to fly, and a notice when an SNN mode falls back to PID (no shipped nets)."""
+    if mode not in MODES:
+        raise ConfigError("--mode", None, f"{mode!r} is not one of {', '.join(MODES)}")
+    try:
+        build(mode, pd_file, i_file)
+    except NoShippedNetError as exc:
+        return "pid", (
+            f"NOTICE: mode {mode} needs a trained controller, and none is shipped yet ({exc}). "
+            "Flying the reference PID instead; pass --pd-file / --i-file to fly an SNN."
+        )
+    return mode, ""
+
+
+def exe(name: str) -> str:
+    """A console script of this installation (beside the running interpreter)."""
+    path = Path(sys.executable).parent / name
+    if not path.exists():
+        raise ConfigError(name, None, f"console script not found at {path}; run `make sim`")
+    return str(path)
+
+
+def node_commands(
+    *, mode: str, pd_file: str, i_file: str, levels: list[float], hold_s: float, speed: float,
+    buoyancy: str, seed: int, h0: float, mcap: Path | None,
+) -> dict[str, list[str]]:  # fmt: skip
+    """The command line of each node: its params file, then this run's overrides."""
+
+    def cmd(name: str, *params: str, sim_time: bool = True) -> list[str]:
+        out = [exe(name), "--ros-args"]
+        if (param_file(".") / f"{name}.yaml").exists():
+            out += ["--params-file", str(param_file(f"{name}.yaml"))]
+        if sim_time:
+            out += ["-p", "use_sim_time:=true"]
+        for p in params:
+            out += ["-p", p]
+        return out
+
+    cmds = {
+        "sim": cmd(
+            "sim", f"real_time_factor:={speed}", "paused:=true", f"buoyancy:={buoyancy}",
+            f"seed:={seed}", f"initial_altitude_m:={h0}", sim_time=False,
+        ),
+        "setpoint": cmd(
+            "setpoint", "schedule:=steps",
+            "levels:=[" + ",".join(f"{x:.6f}" for x in levels) + "]", f"hold_s:={hold_s}",
+        ),
+        "controller": cmd(
+            "controller", f"mode:={mode}",
+            *([f"pd_file:={pd_file}"] if pd_file else []),
+            *([f"i_file:={i_file}"] if i_file else []),
+        ),
+        "motor": cmd("motor", "backend:=sim"),
+    }  # fmt: skip
+    if mcap is not None:
+        cmds["recorder"] = cmd(
+            "recorder", f"path:={mcap}", "topics:=[" + ",".join(RECORDED) + "]"
+        )
+    return cmds
+
+
+
+def run_loop(
+    *,
+    mode: str = "snn_full",
+    pd_file: str = "",
+    i_file: str = "",
+    levels: list[float] | None = None,
+    hold_s: float = 70.0,
+    speed: float = 5.0,
+    buoyancy: str = "negative",
+    seed: int = 0,
+    out_dir: str | Path = "runs",
+    domain_id: int | None = None,
+    record: bool = True,
+    plot: bool = True,
+) -> int:
+    """Fly the schedule over ROS 2; score the recording; return the exit code."""
+    import time
+
+    levels = list(levels) if levels else [0.5, 1.0, 1.5, 1.0, 0.5]
+    if hold_s < DT_S or not 0.01 <= speed <= 100:
+        raise ConfigError("--hold/--speed", None, "need hold >= 0.1 s and 0.01 <= speed <= 100")
+    asked = mode
+    mode, notice = resolve_mode(mode, pd_file, i_file)
+    if notice:
+        print(notice, flush=True)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if record and importlib.util.find_spec("blimp_snn_ros.nodes.recorder") is None:
+        print("warning: the recorder node is not installed; no MCAP this run", flush=True)
+        record = False
+    mcap = (out / f"sim_{mode}.mcap").resolve() if record else None
+    if mcap is not None and mcap.exists():
+        mcap.unlink()
+    domain = domain_id if domain_id is not None else 150 + os.getpid() % 80
+    duration = hold_s * len(levels)
+    h0 = levels[0]
+    cmds = node_commands(
+        mode=mode, pd_file=pd_file, i_file=i_file, levels=levels, hold_s=hold_s, speed=speed,
+        buoyancy=buoyancy, seed=seed, h0=h0, mcap=mcap,
+    )  # fmt: skip
+    print(
+        f"{mode} on the {buoyancy} blimp over ROS 2 (domain {domain}), setpoints "
+        f"{', '.join(f'{x:g}' for x in levels)} m held {hold_s:g} s, {speed:g}x real time"
+        + (f" (asked for {asked})" if asked != mode else ""),
+        flush=True,
+    )
+    interrupted = False
+    report = [duration / 5]
+
+    def progress(t: float) -> None:
+        while t >= report[0] and report[0] <= duration:
+            print(f"  t = {report[0]:5.0f} s of {duration:g} s", flush=True)
+            report[0] += duration / 5
+
+    wall0 = time.monotonic()
+    with Conductor("sim_monitor", domain_id=domain) as graph:
+        try:
+            graph.start(cmds, child_env(domain), out)
+            graph.wait_ready(cmds, timeout_s=START_TIMEOUT_S)
+            graph.unpause()
+            print(f"all nodes up after {time.monotonic() - wall0:.1f} s; flying", flush=True)
+            t_fly = time.monotonic()
+            graph.fly(duration + TAIL_S, timeout_s=3 * duration / speed + 60, progress=progress)
+            wall_fly = time.monotonic() - t_fly
+        except Interrupted:
+            interrupted = True
+            wall_fly = time.monotonic() - wall0
+            print(f"\ninterrupted at t = {graph.sim_time_s:.1f} s; stopping the nodes", flush=True)
+        t_sim = graph.sim_time_s
+        graph.stop()
+        codes = {name: p.returncode for name, p in graph.children.items()}
+
+    for name, code in codes.items():
+        if code not in (0, -signal.SIGINT):  # SIGINT before the node installed its handler
+            print(f"warning: {name} exited with {code}; see {out / name}.log")
+    print(f"flew {min(t_sim, duration):.1f} s simulated in {wall_fly:.1f} s wall "
+          f"({t_sim / max(wall_fly, 1e-9):.1f}x)")  # fmt: skip
+    if mcap is None:
+        print("no recording (--no-record): no figures")
+        return 130 if interrupted else 0
+    code = score(mcap, duration=min(t_sim, duration), h0=h0, png=out / f"sim_{mode}.png"
+                 if plot else None)  # fmt: skip
+    return 130 if interrupted else code
+
+
+def score(mcap: Path, *, duration: float, h0: float, png: Path | None) -> int:
+    """Read the run back and print ``analyze``'s figures (the run cut at ``duration``)."""
+    from blimp_snn_core.errors import RecordError
+    from blimp_snn_core.metrics import format_table
+    from blimp_snn_core.records.analyze import analyze_flight, cut_flight, plot_runs
+    from blimp_snn_core.records.flights import load_flight
+
+    try:
+        flight = load_flight(mcap)
+    except RecordError as exc:
+        print(f"warning: no figures: {exc}")
+        return 1
+    if flight.t.size < 2 or duration < 2 * DT_S:
+        print("too little flown to score")
+        return 1
+    run = analyze_flight(cut_flight(flight, duration, h0))
+    print(f"figures from the recording ({flight.altitude_source}, "
+          f"{flight.messages} messages{'; ' + flight.damage if flight.damage else ''})")
+    print(format_table(run.steps, run.summary))
+    print(f"MCAP: {mcap}")
+    if png is not None:
+        print(f"plot: {plot_runs(png.resolve(), {flight.controller: [run]})}")
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------
+# The ``blimp-snn sim`` subcommand (the core loop's arguments, with ROS's added)
+# ---------------------------------------------------------------------------------------------
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The core loop's arguments (with ``--mode`` widened to every mode), then the ROS ones.
+
+    ``--params``, ``--h0`` and ``--signal`` apply to ``--core`` only.
+    """
+    from blimp_snn_core.commands import add_sim
+
+    add_sim(p)
+    for action in p._actions:  # widen the core's --mode: the ROS loop flies every mode
+        if action.dest == "mode":
+            action.choices, action.default = MODES, "snn_full"
+            action.help = "controller mode (default snn_full; PID while no SNN is shipped)"
+    p.add_argument(
+        "--core", action="store_true",
+        help="run the core closed loop in-process, without ROS (pid or pd only)",
+    )  # fmt: skip
+    p.add_argument(
+        "--speed", type=float, default=DEFAULT_SPEED,
+        help=f"simulated seconds per wall second (default {DEFAULT_SPEED:g})",
+    )  # fmt: skip
+    p.add_argument("--out", default="runs", help="folder for the MCAP, PNG and node logs")
+    p.add_argument("--pd-file", default="", help="PD net file (default: shipped)")
+    p.add_argument("--i-file", default="", help="integral net file (default: shipped)")
+    p.add_argument(
+        "--domain-id", type=int, default=None,
+        help="ROS_DOMAIN_ID for the run (default: a private one from the pid)",
+    )  # fmt: skip
+    p.add_argument("--no-record", action="store_true", help="do not start the recorder")
+
+
+def run(args: argparse.Namespace) -> int:
+    """``--core``: the core loop (the default mode there is the PID); else the ROS loop."""
+    if args.core:
+        from blimp_snn_core.commands import run_sim
+
+        if args.mode == "snn_full":
+            args.mode = "pid"
+        if args.mode not in ("pid", "pd"):
+            raise ConfigError("--mode", None, f"--core flies pid or pd, not {args.mode!r}")
+        return run_sim(args)
+    return run_loop(
+        mode=args.mode, pd_file=args.pd_file, i_file=args.i_file, levels=args.steps,
+        hold_s=args.hold, speed=args.speed, buoyancy=args.buoyancy, seed=args.seed,
+        out_dir=args.out, domain_id=args.domain_id, record=not args.no_record,
+    )  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m blimp_snn_ros.graph.loop``: ``blimp-snn sim`` without the CLI table."""
+    parser = argparse.ArgumentParser(prog="blimp-snn sim")
+    add_arguments(parser)
+    return run(parser.parse_args(argv if argv is not None else sys.argv[1:]))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
