@@ -21,7 +21,7 @@ import dataclasses
 from pathlib import Path
 
 from blimp_snn_core.control import Controller
-from blimp_snn_core.errors import ConfigError, ControllerFileError
+from blimp_snn_core.errors import ConfigError, ControllerFileError, NoShippedNetError
 from blimp_snn_core.netfile import ControllerFile
 from blimp_snn_core.pid import PID, REFERENCE_GAINS, PIDGains
 from blimp_snn_core.resources import params_dir
@@ -125,7 +125,7 @@ def load_net(path: str | Path | None, kind: str, dt: float) -> SNN:
     shipped = not path
     path = default_file(kind) if shipped else Path(path)
     if shipped and not path.exists():
-        raise ControllerFileError(
+        raise NoShippedNetError(
             str(path), None, f"no trained {kind!r} net is shipped yet; pass a controller file"
         )
     cf = ControllerFile.load(path)

@@ -64,12 +64,10 @@ ROS_NAMES = re.compile(
 )
 """What the core must never name: the ROS layer, rclpy and its kin, any ``*_msgs`` package."""
 NODES, GRAPH, CLI = "blimp_snn_ros.nodes", "blimp_snn_ros.graph", "blimp_snn_ros.cli"
-PENDING = {
-    # Another engineer's area, in flux while this rule landed: make lidar's noise block size
-    # public (plants.lidar.BLOCK) and drop this line; test_pending_exceptions_still_exist
-    # fails once the import is gone, so the exception cannot outlive its reason.
-    "blimp_snn_core.population.flight -> blimp_snn_core.plants.lidar._BLOCK",
-}
+PENDING: set[str] = set()
+# A known private import across modules waiting for its owner's fix goes here, as
+# "importer -> module._name"; test_pending_exceptions_still_exist fails once the import is
+# gone, so an exception cannot outlive its reason.
 """Known private imports across modules, each waiting for its owner's fix."""
 IMPORTERS = {"__import__", "import_module", "find_spec", "import_string"}
 """Calls whose string argument is a module name (``importlib.import_module("rclpy")``)."""

@@ -34,8 +34,8 @@ import signal
 import sys
 from pathlib import Path
 
-from blimp_snn_core.controllers import MODES, build_controller, default_file
-from blimp_snn_core.errors import ConfigError, ControllerFileError, NoShippedNetError
+from blimp_snn_core.controllers import MODES, build_controller
+from blimp_snn_core.errors import ConfigError, NoShippedNetError
 from blimp_snn_core.records.contract import RECORDED
 from blimp_snn_core.resources import param_file
 from blimp_snn_ros.graph.conductor import Conductor, Interrupted, child_env
@@ -52,19 +52,10 @@ DEFAULT_SPEED = 10.0
 def build(mode: str, pd_file: str, i_file: str) -> None:
     """Build the mode's controller once (to refuse a bad mode or file before any node starts).
 
-    Raises :class:`NoShippedNetError` when a default (shipped) net file is missing.
-    ``build_controller`` raises the plain :class:`ControllerFileError` for that case, so it
-    is told apart here by the error's ``source`` (the shipped path, absent), not its words.
+    Raises :class:`NoShippedNetError` (from ``build_controller``) when a default (shipped)
+    net file is missing.
     """
-    try:
-        build_controller(mode, pd_file=pd_file or None, i_file=i_file or None)
-    except NoShippedNetError:
-        raise
-    except ControllerFileError as exc:
-        shipped = {str(default_file(k)) for k in ("pd", "i")}
-        if exc.source in shipped and not Path(exc.source).exists():
-            raise NoShippedNetError(exc.source, exc.field, exc.problem) from exc
-        raise
+    build_controller(mode, pd_file=pd_file or None, i_file=i_file or None)
 
 
 def resolve_mode(mode: str, pd_file: str, i_file: str) -> tuple[str, str]:
