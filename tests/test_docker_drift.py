@@ -176,8 +176,8 @@ def test_the_entrypoint_sources_ros_and_the_install():
     assert (ROOT / "docker" / "entrypoint.sh").stat().st_mode & 0o111
 
 
-def test_readme_docker_section_uses_the_real_files():
-    text = (ROOT / "README.md").read_text()
+def test_deploy_docs_docker_section_uses_the_real_files():
+    text = (ROOT / "docs" / "deploy.md").read_text()
     section = text.split("## Docker", 1)[1].split("\n## ", 1)[0]
     assert ("docker compose -f docker/compose.yaml up --abort-on-container-exit "
             "--exit-code-from check") in section  # fmt: skip

@@ -119,3 +119,18 @@ def test_missing_start_net_and_wrong_kind_are_config_errors(starts, tmp_path):
         EvolveConfig(mode="snn_full", pd_file=starts["pd"], imitation_weight=0.0)
     with pytest.raises(ConfigError, match="'i' slot"):
         ClosedLoopTrainer(cfg(starts, i_file=starts["pd"]), tmp_path / "run")
+
+
+def test_cli_runs_a_tiny_evolution_and_refuses_a_missing_start(starts, tmp_path, capsys):
+    from blimp_snn_ros.cli import main
+
+    base = ["evolve", "--pd-file", starts["pd"], "--generations", "2", "--popsize", "6",
+            "--blimps", "1", "--flight-s", "20", "--hold-s", "4", "8", "--test-flights", "1",
+            "--test-every", "1", "--quiet", "--out", str(tmp_path / "cli")]  # fmt: skip
+    assert main(base + ["--imitation-weight", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "i_file" in err[0]
+    ok = base + ["--i-file", starts["i"], "--pd-data", starts["pd_data"],
+                 "--i-data", starts["i_data"]]  # fmt: skip
+    assert main(ok) == 0
+    assert ControllerFile.load(tmp_path / "cli" / "snn_i_iwta.json").net == "i"

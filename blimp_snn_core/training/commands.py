@@ -184,3 +184,50 @@ def run_sweep(args: argparse.Namespace) -> int:
     print((args.out / "summary.md").read_text(), end="")
     unfinished = [r for r in results if not r["finished"]]
     return 0 if not unfinished else 130
+
+
+def add_evolve(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--mode", choices=("snn_full", "pd_snn_i", "snn_pd"), default="snn_full")
+    p.add_argument("--pd-file", default="", help="imitation-trained PD net to start from")
+    p.add_argument("--i-file", default="", help="imitation-trained integral net to start from")
+    p.add_argument("--generations", type=int, default=500)
+    p.add_argument("--popsize", type=int, default=50)
+    p.add_argument("--blimps", type=int, default=8, help="randomised flights per generation")
+    p.add_argument("--flight-s", type=float, default=180.0, help="length of each flight, s")
+    p.add_argument("--hold-s", type=float, nargs=2, default=(15.0, 50.0), metavar=("MIN", "MAX"),
+                   help="setpoint hold range, s")  # fmt: skip
+    p.add_argument("--test-flights", type=int, default=16)
+    p.add_argument("--stdev", type=float, default=0.02, help="initial step, fraction of range")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--test-every", type=int, default=25)
+    p.add_argument("--checkpoint-every", type=int, default=50)
+    p.add_argument("--pd-data", default="", help="PD imitation dataset folder (identity term)")
+    p.add_argument("--i-data", default="", help="integral imitation dataset folder")
+    p.add_argument("--imitation-weight", type=float, default=1.0,
+                   help="m of cost per V of imitation loss; 0 = closed loop only")  # fmt: skip
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz")
+    p.add_argument("--quiet", action="store_true")
+
+
+def run_evolve(args: argparse.Namespace) -> int:
+    from blimp_snn_core.training.evolve import ClosedLoopTrainer, EvolveConfig
+
+    cfg = EvolveConfig(
+        mode=args.mode, pd_file=args.pd_file, i_file=args.i_file,
+        generations=args.generations, popsize=args.popsize, blimps=args.blimps,
+        flight_s=args.flight_s, hold_s=tuple(args.hold_s), test_flights=args.test_flights,
+        seed=args.seed,
+        stdev=args.stdev, test_every=args.test_every, checkpoint_every=args.checkpoint_every,
+        pd_data=args.pd_data, i_data=args.i_data, imitation_weight=args.imitation_weight,
+    )  # fmt: skip
+    tr = ClosedLoopTrainer(cfg, args.out)
+    if args.resume:
+        tr.resume()
+        print(f"resumed at generation {tr.generation}", file=sys.stderr)
+    finished = tr.run(progress=not args.quiet)
+    print(f"{'finished' if finished else 'interrupted'} at generation {tr.generation}: "
+          f"best test cost {tr.best_test:.4f} m (generation {tr.best_generation})")  # fmt: skip
+    for name, path in tr.write_outputs().items():
+        print(f"  {name}: {path}")
+    return 0 if finished else 130
