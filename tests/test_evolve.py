@@ -134,3 +134,20 @@ def test_cli_runs_a_tiny_evolution_and_refuses_a_missing_start(starts, tmp_path,
                  "--i-data", starts["i_data"]]  # fmt: skip
     assert main(ok) == 0
     assert ControllerFile.load(tmp_path / "cli" / "snn_i_iwta.json").net == "i"
+
+
+def test_a_frozen_net_flies_unchanged_and_only_the_other_evolves(starts, tmp_path):
+    tr = ClosedLoopTrainer(cfg(starts, frozen=("i",), generations=2), tmp_path / "run")
+    pd0, i0 = ControllerFile.load(starts["pd"]), ControllerFile.load(starts["i"])
+    assert tr.searcher.m.numel() == pd0.spec.size
+    assert set(tr.data) == {"pd"}
+    tr.run(progress=False)
+    paths = tr.write_outputs()
+    i = ControllerFile.load(paths["snn_i_iwta.json"])
+    np.testing.assert_array_equal(i.values, i0.values)
+    assert i.provenance == i0.provenance
+    pd = ControllerFile.load(paths["snn_pd_lif.json"])
+    assert pd.provenance["frozen"] == {"i": starts["i"]}
+    with pytest.raises(ConfigError, match="frozen"):
+        EvolveConfig(mode="snn_full", pd_file="a", i_file="b", frozen=("pd", "i"),
+                     imitation_weight=0.0)  # fmt: skip

@@ -44,6 +44,10 @@ Choices:
   search may give up some imitation for flying better, not the nets' nature. The test
   cost uses the datasets' test sequences the same way, so selection sees the same
   objective.
+* *Frozen nets* (``frozen``): a net may fly without evolving, e.g. the integral net when
+  imitation already made it a good integrator (measured: the imitation IWTA-LIF net with
+  the classic PD holds the default blimp to 4.4 cm) and only the PD net needs the loop:
+  the search space shrinks from ~2,400 genes to 361, small enough for a full covariance.
 * *Selection*: as in imitation, the mean and the generation's best are tested every
   ``test_every`` generations on a fixed, held-out set of ``test_flights`` flights, and the
   controller kept is the one with the lowest test cost.
@@ -101,6 +105,8 @@ class EvolveConfig:
     pd_data: str = ""
     i_data: str = ""
     imitation_weight: float = 1.0
+    frozen: tuple[str, ...] = ()
+    """Nets that fly but do not evolve (e.g. ``("i",)``: the integral net stays as trained)."""
 
     def __post_init__(self) -> None:
         src = "evolution config"
@@ -123,8 +129,14 @@ class EvolveConfig:
         for name, ok in checks.items():
             if not ok:
                 raise ConfigError(src, name, f"invalid value {getattr(self, name)!r}")
+        bad = [k for k in self.frozen if k not in EVOLVED_NETS[self.mode]]
+        if bad or set(self.frozen) >= set(EVOLVED_NETS[self.mode]):
+            nets = ", ".join(EVOLVED_NETS[self.mode])
+            raise ConfigError(src, "frozen", f"{list(self.frozen)}: freeze some of the nets "
+                              f"of {self.mode} ({nets}), not all")  # fmt: skip
         for kind in EVOLVED_NETS[self.mode]:
-            if self.imitation_weight > 0 and not getattr(self, f"{kind}_data"):
+            if kind not in self.frozen and self.imitation_weight > 0 and \
+                    not getattr(self, f"{kind}_data"):
                 raise ConfigError(src, f"{kind}_data", f"imitation_weight > 0 needs the {kind!r} "
                                   "dataset folder (or imitation_weight 0)")  # fmt: skip
             if not getattr(self, f"{kind}_file"):
@@ -153,7 +165,8 @@ class ClosedLoopTrainer(Session):
                 raise ConfigError(path, "net", f"is a {cf.net!r} net, the {kind!r} slot needs "
                                   f"a {kind!r} net")  # fmt: skip
             self.start[kind] = cf
-        self.kinds = EVOLVED_NETS[cfg.mode]
+        self.flying = EVOLVED_NETS[cfg.mode]
+        self.kinds = tuple(k for k in self.flying if k not in cfg.frozen)
         self.slices: dict[str, slice] = {}
         at = 0
         for kind in self.kinds:
@@ -181,7 +194,7 @@ class ClosedLoopTrainer(Session):
         d = dataclasses.asdict(self.cfg)
         d.pop("generations")
         h = hashlib.sha256()
-        for k in self.kinds:
+        for k in self.flying:
             h.update(np.ascontiguousarray(self.start[k].values).tobytes())
         d["start_sha256"] = h.hexdigest()
         d["weights"] = dataclasses.asdict(self.weights)
@@ -199,8 +212,12 @@ class ClosedLoopTrainer(Session):
     def nets(self, genes: np.ndarray) -> dict[str, tuple[Any, np.ndarray]]:
         """(spec, values (P, size)) per evolved net for rows of genes."""
         g = np.atleast_2d(genes)
-        return {k: (self.start[k].spec, self.start[k].spec.from_genes(g[:, self.slices[k]]))
-                for k in self.kinds}  # fmt: skip
+        out = {k: (self.start[k].spec, self.start[k].spec.from_genes(g[:, self.slices[k]]))
+               for k in self.kinds}  # fmt: skip
+        for k in self.cfg.frozen:
+            cf = self.start[k]
+            out[k] = (cf.spec, np.repeat(cf.values[None], g.shape[0], axis=0))
+        return out
 
     def _cost(self, genes: np.ndarray, flights, seqs: dict[str, list]) -> np.ndarray:
         nets = self.nets(genes)
@@ -231,12 +248,18 @@ class ClosedLoopTrainer(Session):
 
     def controllers(self, genes: np.ndarray) -> dict[str, ControllerFile]:
         out = {}
+        for kind in self.cfg.frozen:  # flown beside, unchanged: the file as it was trained
+            cf = self.start[kind]
+            out[f"snn_{kind}_{cf.spec.hidden}.json"] = cf
         for kind, (spec, values) in self.nets(genes).items():
+            if kind in self.cfg.frozen:
+                continue
             cf0 = self.start[kind]
             prov = {
                 "method": "closed-loop evolution (blimp_snn_core.training.evolve), "
                           "warm-started from imitation",
                 "mode": self.cfg.mode,
+                "frozen": {k: getattr(self.cfg, f"{k}_file") for k in self.cfg.frozen},
                 "start": {"file": getattr(self.cfg, f"{kind}_file"),
                           "provenance": cf0.provenance},
                 "generations": self.generation,
