@@ -326,7 +326,8 @@ class Trainer(Session):
         d = self.data
         prov = {
             "dataset": {"kind": d.kind, "seed": d.meta.get("seed"), "count": len(d.train),
-                        "source": d.meta.get("source", "simulation")},
+                        "source": d.meta.get("source", "simulation"),
+                        "recipe": d.meta.get("recipe", "paper")},
             "generations": self.generation,
             "best_generation": self.best_generation,
             "seed": self.cfg.seed,
