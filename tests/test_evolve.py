@@ -130,6 +130,11 @@ def test_cli_runs_a_tiny_evolution_and_refuses_a_missing_start(starts, tmp_path,
     assert main(base + ["--imitation-weight", "0"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "i_file" in err[0]
+    free = base + ["--i-file", starts["i"], "--imitation-weight", "0", "--out",
+                   str(tmp_path / "free")]  # fmt: skip
+    assert main(free) == 0  # closed loop only: no imitation loss to record (None, not NaN)
+    prov = ControllerFile.load(tmp_path / "free" / "snn_pd_lif.json").provenance
+    assert prov["test_loss"] is None
     ok = base + ["--i-file", starts["i"], "--pd-data", starts["pd_data"],
                  "--i-data", starts["i_data"]]  # fmt: skip
     assert main(ok) == 0

@@ -266,7 +266,7 @@ class ClosedLoopTrainer(Session):
                 "best_generation": self.best_generation,
                 "seed": self.cfg.seed,
                 "test_cost_m": self.best_test,
-                "test_loss": self.imitation_losses(genes).get(kind, float("nan")),
+                "test_loss": self.imitation_losses(genes).get(kind),  # None: no dataset
                 "imitation_weight": self.cfg.imitation_weight,
                 "datasets": {k: getattr(self.cfg, f"{k}_data") for k in self.data},
                 "fitness": {"definition": "blimp_snn_core.training.fitness.fitness",
