@@ -28,17 +28,24 @@ from blimp_snn_core.resources import params_dir
 from blimp_snn_core.snn import SNN, StackedSNN
 
 MODES: tuple[str, ...] = ("pid", "pd", "snn_pd", "pd_snn_i", "snn_full")
-DEFAULT_PD_FILE = "snn_pd_riwta.json"
-"""Shipped PD net for ``snn_pd``/``snn_full``: R-IWTA-LIF hidden layer, not the paper's LIF.
-
-Chosen by closed-loop flights of every PD net x integral net pair on the simulated
-negatively buoyant blimp (docs/training.md, "Choosing the pair"): with our trained nets,
-R-IWTA-LIF + IWTA-LIF gave the smallest steady-state error and overshoot; the paper's
-LIF + IWTA-LIF left the blimp sinking. All eight nets ship, so any pair can be selected
-with the controller node's ``pd_file`` / ``i_file`` parameters.
-"""
+DEFAULT_PD_FILE = "snn_pd_lif.json"
+"""Shipped PD net of ``snn_pd``: PD LIF, imitation-trained on the behaviour datasets."""
 DEFAULT_I_FILE = "snn_i_iwta.json"
-"""Shipped integral net: IWTA-LIF hidden layer, as in the paper."""
+"""Shipped integral net of ``pd_snn_i``: IWTA-LIF, imitation-trained on the behaviour
+datasets (beside the classic PD it holds the default blimp to about 4 cm)."""
+SHIPPED: dict[str, dict[str, str]] = {
+    "snn_pd": {"pd": DEFAULT_PD_FILE},
+    "pd_snn_i": {"i": DEFAULT_I_FILE},
+    "snn_full": {"pd": "snn_full_pd_lif.json", "i": "snn_full_i_iwta.json"},
+}
+"""The shipped files of each SNN mode, in params/ (docs/training.md says how each was made).
+
+Why ``snn_full`` has a pair of its own: its two nets were evolved together in closed loop
+on randomised blimps (``blimp-snn evolve``), so they are one controller; apart they are
+not the single nets the other modes use. Any file can be flown instead with the
+controller node's ``pd_file`` / ``i_file`` parameters (params/paper/ holds the nets
+trained on the paper's data only).
+"""
 
 
 class SpikingController:
@@ -115,15 +122,22 @@ class SumController:
         return out
 
 
-def default_file(kind: str) -> Path:
-    """Path of the shipped controller file for a PD (``"pd"``) or integral (``"i"``) net."""
-    return params_dir() / (DEFAULT_PD_FILE if kind == "pd" else DEFAULT_I_FILE)
+def default_file(kind: str, mode: str | None = None) -> Path:
+    """The shipped file of a PD (``"pd"``) or integral (``"i"``) net, for ``mode``.
+
+    Without a mode (or for a mode that does not use that net): the single nets of
+    ``snn_pd`` / ``pd_snn_i``.
+    """
+    name = SHIPPED.get(mode or "", {}).get(kind)
+    if name is None:
+        name = DEFAULT_PD_FILE if kind == "pd" else DEFAULT_I_FILE
+    return params_dir() / name
 
 
-def load_net(path: str | Path | None, kind: str, dt: float) -> SNN:
+def load_net(path: str | Path | None, kind: str, dt: float, mode: str | None = None) -> SNN:
     """Load a controller file and check it is the right kind of net for its slot."""
     shipped = not path
-    path = default_file(kind) if shipped else Path(path)
+    path = default_file(kind, mode) if shipped else Path(path)
     if shipped and not path.exists():
         raise NoShippedNetError(
             str(path), None, f"no trained {kind!r} net is shipped yet; pass a controller file"
@@ -156,14 +170,14 @@ def build_controller(
     if mode == "pd":
         return PID(gains, use_i=False)
     if mode in ("snn_pd", "snn_full"):  # spiking nets only: one stacked part, fewer calls
-        nets, names = [load_net(pd_file, "pd", dt)], ["snn_pd"]
+        nets, names = [load_net(pd_file, "pd", dt, mode)], ["snn_pd"]
         if mode == "snn_full":
-            nets.append(load_net(i_file, "i", dt))
+            nets.append(load_net(i_file, "i", dt, mode))
             names.append("snn_i")
         return SumController([StackedController(nets, names, dt)], gains.u_max, dt)
     unsaturated = dataclasses.replace(gains, u_max=1e12)  # the sum saturates, not the parts
     parts: list[Controller] = [
         PID(unsaturated, use_i=False),
-        SpikingController(load_net(i_file, "i", dt), "snn_i", dt),
+        SpikingController(load_net(i_file, "i", dt, mode), "snn_i", dt),
     ]
     return SumController(parts, gains.u_max, dt)

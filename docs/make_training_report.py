@@ -1,288 +1,297 @@
-"""Build docs/training.md from the shipped training runs: tables, plots, closed-loop validation.
+"""Build the results section of docs/training.md from the committed training artefacts.
 
-    bash docs/train_shipped.sh                          # the training runs (runs/ship/...)
-    .venv/bin/python docs/make_training_report.py --ship  # copy nets to params/, write report
+    bash docs/train_behaviour.sh          # imitation on the behaviour datasets (runs/behaviour)
+    bash docs/evolve_shipped.sh           # closed-loop evolution from them (runs/evolve)
+    .venv/bin/python docs/make_training_report.py [--ship] [--seeds 5]
 
-Reads runs/ship/<net>_<hidden>/ (log.csv and the controller file) and runs/data/<net>/,
-rewrites the results section of docs/training.md (between its markers) and docs/img/*.png.
+``--ship`` copies the evolved nets to params/ (the shipped defaults) and each run's log,
+curve and controller files to docs/training_runs/; the report then reads only committed
+files (docs/training_runs/, params/), so anyone can regenerate it. It rewrites the part of
+docs/training.md between its ``results`` markers and docs/img/*.png.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
-import math
+import functools
 import shutil
-from itertools import product
 from pathlib import Path
 
 import numpy as np
 
-from blimp_snn_core import evaluation as ev
-from blimp_snn_core.controllers import DEFAULT_I_FILE, DEFAULT_PD_FILE, build_controller
-from blimp_snn_core.dataset import Dataset
-from blimp_snn_core.loss import loss, mae, pearson
+from blimp_snn_core import behaviour as bh
+from blimp_snn_core.controllers import DEFAULT_I_FILE, DEFAULT_PD_FILE, SHIPPED, build_controller
+from blimp_snn_core.dataset import build
+from blimp_snn_core.evaluation import run_validation
+from blimp_snn_core.loss import loss
 from blimp_snn_core.netfile import ControllerFile
-from blimp_snn_core.pid import REFERENCE_GAINS
-from blimp_snn_core.plants import load_blimp_params
-from blimp_snn_core.spec import HIDDEN_TYPES
-from blimp_snn_core.training.sweep import HIDDEN_NAMES, PAPER_TABLE_II
+from blimp_snn_core.training.evolve import TEST_SEED
+from blimp_snn_core.training.fitness import sample_flights
 
 ROOT = Path(__file__).resolve().parent.parent
-RUNS, DATA = ROOT / "runs" / "ship", ROOT / "runs" / "data"
+RUNS = ROOT / "runs"
+STORE = ROOT / "docs" / "training_runs"
 IMG = ROOT / "docs" / "img"
-EQUAL_BUDGET = 10000
+PARAMS = ROOT / "params"
+DOC = ROOT / "docs" / "training.md"
+START, END = "<!-- results:start -->", "<!-- results:end -->"
+
+IMITATION = {"pd": "behaviour_pd_lif_s0", "i": "behaviour_i_iwta_s0"}
+EVOLVED = "evolve_full_s0"
+EXPERIMENTS = {
+    "evolve_cl_only_s0": "1. joint PD + I from the imitation pair, closed loop only, 120 s flights",
+    "evolve_joint_reg_s0": "2. joint PD + I, imitation weight 1, 180 s flights",
+    "evolve_pd_w1_s0": "3. PD only (I frozen), imitation weight 1",
+    "evolve_pd_w03_s0": "4. PD only (I frozen), imitation weight 0.3, step 0.05",
+    "evolve_pd_w0_s0": "5. PD only (I frozen), closed-loop cost only, step 0.05",
+    EVOLVED: "6. joint, closed-loop cost only, 180 s flights, from run 1's pair (shipped snn_full)",
+}
+"""The closed-loop evolution runs of this session, in the order they were made."""
+PAPER_TABLE_II = {"pd": 0.68}  # paper: PD LIF test loss (unit unstated)
 
 
-def log_rows(net: str, hidden: str) -> list[dict]:
-    with (net_file(net, hidden).parent / "log.csv").open() as f:
-        return [r for r in csv.DictReader(f) if r["test_mean"] != ""]
+def ship() -> None:
+    """Copy run artefacts into docs/training_runs and the evolved nets into params/."""
+    pairs = {
+        IMITATION["pd"]: RUNS / "behaviour" / "pd_lif_s0",
+        IMITATION["i"]: RUNS / "behaviour" / "i_iwta_s0",
+        **{run: RUNS / "evolve" / run.removeprefix("evolve_") for run in EXPERIMENTS},
+    }
+    for name, src in pairs.items():
+        dst = STORE / name
+        dst.mkdir(parents=True, exist_ok=True)
+        for f in [*src.glob("*.json"), src / "log.csv", src / "curve.png"]:
+            if f.exists():
+                shutil.copy2(f, dst / f.name)
+    ev = STORE / EVOLVED
+    for kind, name in SHIPPED["snn_full"].items():
+        shutil.copy2(ev / f"snn_{kind}_{'lif' if kind == 'pd' else 'iwta'}.json", PARAMS / name)
 
 
-def best_at(rows: list[dict], generation: int) -> float:
-    vals = [float(r["best_test"]) for r in rows if int(r["generation"]) <= generation]
-    return vals[-1] if vals else math.nan
+def nets() -> dict[str, dict[str, Path]]:
+    """The three generations of each net: paper data, behaviour data, evolved (shipped)."""
+    return {
+        "pd": {"imitation, paper data (params/paper)": PARAMS / "paper" / "snn_pd_lif.json",
+               "imitation, behaviour data (shipped, snn_pd)": PARAMS / DEFAULT_PD_FILE,
+               "snn_full pair, evolved in closed loop": PARAMS / SHIPPED["snn_full"]["pd"]},
+        "i": {"imitation, paper data (params/paper)": PARAMS / "paper" / "snn_i_iwta.json",
+              "imitation, behaviour data (shipped, pd_snn_i)": PARAMS / DEFAULT_I_FILE,
+              "snn_full pair, evolved in closed loop": PARAMS / SHIPPED["snn_full"]["i"]},
+    }  # fmt: skip
 
 
-def run_dirs(net: str, hidden: str) -> list[Path]:
-    """All training runs of one net type: seed 0 and any extra seeds (``_sN``)."""
-    dirs = [RUNS / f"{net}_{hidden}", *sorted(RUNS.glob(f"{net}_{hidden}_s*"))]
-    return [d for d in dirs if (d / f"snn_{net}_{hidden}.json").exists()]
+def open_loop_loss(cf: ControllerFile, seqs) -> float:
+    vals = []
+    for s in seqs:
+        net = cf.build()
+        out = np.array([net.step(e) for e in s.error.tolist()])
+        vals.append(float(loss(out[None], s.target)[0]))
+    return float(np.mean(vals))
 
 
-def net_file(net: str, hidden: str) -> Path:
-    """The run kept for this type: lowest test loss over its seeds (the paper's selection)."""
-    dirs = run_dirs(net, hidden)
-    if not dirs:
-        return RUNS / f"{net}_{hidden}" / f"snn_{net}_{hidden}.json"
-    files = [d / f"snn_{net}_{hidden}.json" for d in dirs]
-    return min(files, key=lambda f: ControllerFile.load(f).provenance["test_loss"])
-
-
-def seed_table() -> str:
-    lines = ["| net | hidden | seed | generations | test loss at 10,000 | final test loss | kept |",
-             "|---|---|---:|---:|---:|---:|---|"]  # fmt: skip
-    for net, h in product(("pd", "i"), HIDDEN_TYPES):
-        dirs = run_dirs(net, h)
-        if len(dirs) < 2:
-            continue
-        kept = net_file(net, h).parent
-        for d in dirs:
-            cf = ControllerFile.load(d / f"snn_{net}_{h}.json")
-            with (d / "log.csv").open() as f:
-                rows = [r for r in csv.DictReader(f) if r["test_mean"] != ""]
-            lines.append(
-                f"| {net.upper()} | {HIDDEN_NAMES[h]} | {cf.provenance['seed']} | "
-                f"{cf.provenance['generations']:,} | {best_at(rows, EQUAL_BUDGET):.3f} | "
-                f"{cf.provenance['test_loss']:.3f} | {'yes' if d == kept else ''} |"
-            )
-    return "\n".join(lines)
-
-
-def outputs(cf: ControllerFile, error: np.ndarray) -> np.ndarray:
-    net = cf.build()
-    return np.array([net.step(e) for e in error.tolist()])
-
-
-def loss_table(net: str, data: Dataset) -> tuple[str, dict[str, np.ndarray]]:
-    lines = [
-        f"| hidden | genes | test loss at {EQUAL_BUDGET:,} gen. | final (generations) | "
-        "MAE (V) | Pearson | paper |",
-        "|---|---:|---:|---:|---:|---:|---:|",
-    ]
-    outs = {}
-    test = data.test[0]
-    for h in HIDDEN_TYPES:
-        if not net_file(net, h).exists():
-            continue
-        cf = ControllerFile.load(net_file(net, h))
-        rows = log_rows(net, h)
-        u = outputs(cf, test.error)
-        outs[h] = u
-        final_gen = int(rows[-1]["generation"])
-        paper = PAPER_TABLE_II[h] if net == "pd" else "-"
-        lines.append(
-            f"| {HIDDEN_NAMES[h]} | {cf.spec.size:,} | {best_at(rows, EQUAL_BUDGET):.3f} | "
-            f"{float(loss(u, test.target)):.3f} ({final_gen:,}) | "
-            f"{float(mae(u, test.target)):.3f} | {float(pearson(u, test.target)):.3f} | {paper} |"
-        )
-    return "\n".join(lines), outs
+def log_summary(run: str) -> tuple[int, float, float]:
+    """Generations, wall seconds and best test figure of a committed run log."""
+    with (STORE / run / "log.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    last = rows[-1]
+    return int(last["generation"]), float(last["elapsed_s"]), float(last["best_test"])
 
 
 def budget_table() -> str:
-    lines = ["| net | hidden | genes | generations | wall time (min) | generations/s |",
-             "|---|---|---:|---:|---:|---:|"]  # fmt: skip
-    for net, h in product(("pd", "i"), HIDDEN_TYPES):
-        for d in run_dirs(net, h):
-            with (d / "log.csv").open() as f:
-                last = list(csv.DictReader(f))[-1]
-            g, sec = int(last["generation"]), float(last["elapsed_s"])
-            cf = ControllerFile.load(d / f"snn_{net}_{h}.json")
-            seed = cf.provenance["seed"]
-            lines.append(f"| {net.upper()} | {HIDDEN_NAMES[h]} (seed {seed}) | {cf.spec.size:,} "
-                         f"| {g:,} | {sec / 60:.1f} | {g / sec:.1f} |")  # fmt: skip
-    lines.append("\nSeed 0 for every net; seeds 1-2 for the paper's pair (PD LIF, I IWTA-LIF). "
-                 "Wall times include the other jobs that shared the machine (tests, other "
-                 "training runs), so generations/s are lower bounds.")  # fmt: skip
+    lines = ["| stage | net(s) | data / cost | generations | wall time | best test figure |",
+             "|---|---|---|---:|---:|---:|"]  # fmt: skip
+    for kind, run in IMITATION.items():
+        g, s, b = log_summary(run)
+        name = "PD LIF" if kind == "pd" else "integral IWTA-LIF"
+        lines.append(f"| imitation | {name} | behaviour dataset, loss eq. 5 (V) | {g:,} | "
+                     f"{s / 60:.0f} min | {b:.3f} |")  # fmt: skip
+    for run, label in EXPERIMENTS.items():
+        g, s, b = log_summary(run)
+        lines.append(f"| closed-loop evolution | {label} | 8 randomised flights per "
+                     f"generation, cost in m | {g:,} | {s / 60:.0f} min | {b:.3f} |")  # fmt: skip
     return "\n".join(lines)
 
 
-def choice_table() -> str:
-    """Test loss after 3,000 generations per (covariance, bounds), seeds 0-2."""
-    lines = ["| covariance | bounds | test loss, seeds 0/1/2 | median | s/1000 generations |",
-             "|---|---|---|---:|---:|"]  # fmt: skip
-    for cov, bnd in (("full", "clip"), ("separable", "clip"), ("separable", "resample")):
-        losses, rates = [], []
-        for seed in range(3):
-            path = ROOT / "runs" / "choices" / f"{cov}_{bnd}_s{seed}" / "log.csv"
-            if not path.exists():
-                continue
-            with path.open() as f:
-                rows = list(csv.DictReader(f))
-            losses.append(float(rows[-1]["best_test"]))
-            rates.append(1000 * float(rows[-1]["elapsed_s"]) / int(rows[-1]["generation"]))
-        if losses:
-            lines.append(f"| {cov} | {bnd} | {' / '.join(f'{x:.3f}' for x in losses)} | "
-                         f"{np.median(losses):.3f} | {np.median(rates):.0f} |")  # fmt: skip
-    return "\n".join(lines)
-
-
-def moving_average(x: np.ndarray, w: int = 5) -> np.ndarray:
-    return np.convolve(x, np.ones(w) / w, mode="same")
-
-
-def _finish(fig, ax, path: Path, xlabel: str, title: str) -> Path:
-    """Common labels, grid and legend of the command plots; save and close."""
-    import matplotlib.pyplot as plt
-
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel("command (V)")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
-def plot_pd_step(data: Dataset, outs: dict[str, np.ndarray], path: Path) -> Path:
-    """Paper Fig. 6 style: one step of the test set, target, P-only and each SNN."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    e = data.test[0].error
-    k = int(np.argmax(np.abs(np.diff(e)))) + 1  # the largest setpoint step
-    sl = slice(max(0, k - 20), min(e.size, k + 200))
-    t = (np.arange(e.size)[sl] - k) * data.dt
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    ax.plot(t, data.test[0].target[sl], "r-", lw=2, label="target (PD)")
-    ax.plot(t, np.clip(REFERENCE_GAINS.kp * e[sl], -3.3, 3.3), "r--", lw=1.2, label="P only")
-    for i, (h, u) in enumerate(outs.items()):
-        ax.plot(t, moving_average(u)[sl], f"C{i}", lw=1.2, label=f"{HIDDEN_NAMES[h]} (moving avg.)")
-    return _finish(fig, ax, path, "time from the step (s)", "PD nets on the test set: one step")
-
-
-def plot_i(data: Dataset, outs: dict[str, np.ndarray], path: Path) -> Path:
-    """Paper Fig. 7 style: integral nets against the integral target over the test set."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    t = np.arange(data.test[0].error.size) * data.dt
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    ax.plot(t, data.test[0].target, "r-", lw=2, label="target (integral term)")
-    for i, (h, u) in enumerate(outs.items()):
-        ax.plot(t, moving_average(u, 9), f"C{i}", lw=1.0, label=f"{HIDDEN_NAMES[h]} (moving avg.)")
-    return _finish(fig, ax, path, "time (s)",
-                   "Integral nets on the test set (bias redrawn at every step)")  # fmt: skip
-
-
-def pair_table(seeds: tuple[int, ...]) -> tuple[str, tuple[str, str]]:
-    """Every PD net x integral net as snn_full on the default negatively buoyant blimp."""
-    params = load_blimp_params(buoyancy="negative")
-    pid_rows = [ev.summary_row(ev.fly(build_controller("pid"), params, s)) for s in seeds]
-    pid_over = np.nanmean([max(r["up_overshoot_m"], r["down_overshoot_m"]) for r in pid_rows])
+def loss_table() -> str:
+    data = {r: {k: build(k, 100, 0, recipe=r).test for k in ("pd", "i")}
+            for r in ("paper", "behaviour")}  # fmt: skip
     lines = [
-        "| PD net | integral net | steady-state error (cm) | max overshoot (cm) | "
-        "within goals |",
-        "|---|---|---:|---:|---|",
+        "| net | version | test loss, paper data | test loss, behaviour data | paper |",
+        "|---|---|---:|---:|---:|",
     ]
-    best, best_key = None, None
-    for hp, hi in product(HIDDEN_TYPES, HIDDEN_TYPES):
-        if not (net_file("pd", hp).exists() and net_file("i", hi).exists()):
-            continue
-        rows = [
-            ev.summary_row(ev.fly(build_controller(
-                "snn_full", pd_file=net_file("pd", hp), i_file=net_file("i", hi)), params, s))
-            for s in seeds
-        ]  # fmt: skip
-        ss = float(np.nanmean([r["steps_ss_error_m"] for r in rows]))
-        over = float(np.nanmean([max(r["up_overshoot_m"], r["down_overshoot_m"]) for r in rows]))
-        ok = ss <= 0.03 and over <= 1.5 * pid_over
-        lines.append(
-            f"| {HIDDEN_NAMES[hp]} | {HIDDEN_NAMES[hi]} | {100 * ss:.1f} | {100 * over:.1f} | "
-            f"{'yes' if ok else 'no'} |"
+    for kind, versions in nets().items():
+        for label, path in versions.items():
+            cf = ControllerFile.load(path)
+            a = open_loop_loss(cf, data["paper"][kind])
+            b = open_loop_loss(cf, data["behaviour"][kind])
+            ref = PAPER_TABLE_II.get(kind) if "paper data" in label else None
+            name = "PD LIF" if kind == "pd" else "I IWTA-LIF"
+            lines.append(f"| {name} | {label} | {a:.3f} | {b:.3f} | "
+                         f"{'' if ref is None else f'{ref:.2f}'} |")  # fmt: skip
+    return "\n".join(lines)
+
+
+def behaviour_table() -> tuple[str, dict[str, bh.BehaviourReport]]:
+    reports: dict[str, bh.BehaviourReport] = {}
+    pd_e = (-1.0, -0.2, -0.05, 0.05, 0.2, 1.0)
+    lines = ["| net | version | checks | " + " | ".join(f"e = {e:+g} m" for e in pd_e)
+             + " |", "|---|---|---|" + "---:|" * len(pd_e)]  # fmt: skip
+    ilines = [
+        "| net | version | checks | +0.2 m at 30 s (of Ki e t) | -0.2 m at 30 s | "
+        "rises 10-30 s (+0.2 m) | keeps level after pulse |",
+        "|---|---|---|---:|---:|---|---:|",
+    ]
+    for kind, versions in nets().items():
+        for label, path in versions.items():
+            r = bh.inspect_file(path)
+            reports[f"{kind}: {label}"] = r
+            req = [c for c in r.checks if c.required]
+            ok = f"{sum(c.passed for c in req)}/{len(req)}"
+            if kind == "pd":
+                tgt = {e: bh.target_of("pd", np.array([e]))[0] for e in pd_e}
+                cells = [f"{r.held_output(e, 30.0):+.2f} ({tgt[e]:+.2f})" for e in pd_e]
+                lines.append(f"| PD LIF | {label} | {ok} | " + " | ".join(cells) + " |")
+            else:
+                ki_t = 0.2 * 0.2475 * 30.0
+                up, dn = r.held_output(0.2, 30.0), r.held_output(-0.2, 30.0)
+                rise = r.check("i_rising_e=+0.2")
+                keep = r.pulse.output_v[-1] / r.pulse.level_v if r.pulse.level_v else float("nan")
+                ilines.append(f"| I IWTA-LIF | {label} | {ok} | {100 * up / ki_t:.0f} % | "
+                              f"{100 * dn / -ki_t:.0f} % | {'yes' if rise.passed else 'no'} | "
+                              f"{100 * keep:.0f} % |")  # fmt: skip
+    pd_note = "Cells: held-error output at 30 s, V (target Kp e in brackets). "
+    return (pd_note + "\n\n" + "\n".join(lines) + "\n\n" + "\n".join(ilines)), reports
+
+
+def experiments_table() -> str:
+    """Each evolution run's pair: closed-loop cost, imitation losses, behaviour checks."""
+    from blimp_snn_core.pid import REFERENCE_GAINS
+    from blimp_snn_core.population.flight import fly
+    from blimp_snn_core.training.fitness import cost_terms
+
+    ts = sample_flights((0, TEST_SEED), 16, 180.0, hold_range_s=(15.0, 50.0))
+    data = {k: build(k, 100, 0).test for k in ("pd", "i")}
+    lines = [
+        "| run | generations | closed-loop cost, m | steady-state term, m | contact term | "
+        "L_PD, V | L_I, V | PD checks | I checks |",
+        "|---|---:|---:|---:|---:|---:|---:|---|---|",
+    ]
+    res = fly("pid", ts, gains=REFERENCE_GAINS, record=False)
+    t = cost_terms(res, ts)
+    lines.append(f"| reference PID | - | {t['cost'].mean():.3f} | {t['steady'].mean():.3f} | "
+                 f"{t['contact'].mean():.3f} | - | - | - | - |")  # fmt: skip
+    pairs = [
+        (
+            "imitation pair (the starts)",
+            STORE / IMITATION["pd"] / "snn_pd_lif.json",
+            STORE / IMITATION["i"] / "snn_i_iwta.json",
+            "-",
         )
-        score = ss + max(0.0, over - 1.5 * pid_over)
-        if best is None or score < best:
-            best, best_key = score, (hp, hi)
-    lines.append(f"\nPID on the same runs: max overshoot {100 * pid_over:.1f} cm.")
-    return "\n".join(lines), best_key
+    ]
+    for run, label in EXPERIMENTS.items():
+        g = log_summary(run)[0]
+        pairs.append((label, STORE / run / "snn_pd_lif.json", STORE / run / "snn_i_iwta.json", g))
+    for label, pdf, idf, g in pairs:
+        pd, i = ControllerFile.load(pdf), ControllerFile.load(idf)
+        res = fly("snn_full", ts, pd=(pd.spec, pd.values[None]), i=(i.spec, i.values[None]),
+                  record=False)  # fmt: skip
+        t = cost_terms(res, ts)
+        checks = []
+        for path in (pdf, idf):
+            r = bh.inspect_file(path)
+            req = [c for c in r.checks if c.required]
+            checks.append(f"{sum(c.passed for c in req)}/{len(req)}")
+        lpd, li = open_loop_loss(pd, data["pd"]), open_loop_loss(i, data["i"])
+        lines.append(f"| {label} | {g if g == '-' else f'{g:,}'} | {t['cost'].mean():.3f} | "
+                     f"{t['steady'].mean():.3f} | {t['contact'].mean():.3f} | {lpd:.3f} | "
+                     f"{li:.3f} | {checks[0]} | {checks[1]} |")  # fmt: skip
+    return "\n".join(lines)
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--ship", action="store_true", help="copy the trained nets into params/")
-    ap.add_argument("--seeds", type=int, default=3)
-    args = ap.parse_args(argv)
-    IMG.mkdir(parents=True, exist_ok=True)
-    seeds = tuple(range(args.seeds))
-    parts = ["## Training budget (this machine, 2 cores)", "", budget_table(), ""]
-    if (ROOT / "runs" / "choices").exists():
-        parts += ["## Covariance and bound handling (PD-LIF)", "", choice_table(), ""]
-    pd_data, i_data = Dataset.load(DATA / "pd"), Dataset.load(DATA / "i")
-    pd_table, pd_outs = loss_table("pd", pd_data)
-    i_table, i_outs = loss_table("i", i_data)
-    plot_pd_step(pd_data, pd_outs, IMG / "pd_step.png")
-    plot_i(i_data, i_outs, IMG / "i_test.png")
-    parts += ["## PD nets (Table II)", "", pd_table, "", "![PD step](img/pd_step.png)", ""]
-    parts += ["## Integral nets", "", i_table, "", "![integral nets](img/i_test.png)", ""]
-    parts += ["## Seeds (the paper's pair)", "", seed_table(), ""]
-    pairs, best = pair_table(seeds)
-    parts += ["## Choosing the pair for snn_full", "", pairs, "",
-              f"Best pair by these runs: PD {HIDDEN_NAMES[best[0]]}, "
-              f"integral {HIDDEN_NAMES[best[1]]}.", ""]  # fmt: skip
-    if args.ship:
-        for net, h in product(("pd", "i"), HIDDEN_TYPES):
-            if net_file(net, h).exists():
-                shutil.copyfile(net_file(net, h), ROOT / "params" / f"snn_{net}_{h}.json")
-    modes = ["pid", "pd", "pd_snn_i", "snn_full"]
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--ship", action="store_true")
+    ap.add_argument("--seeds", type=int, default=5)
+    a = ap.parse_args(argv)
+    if a.ship:
+        ship()
+    IMG.mkdir(exist_ok=True)
+    bt, _ = behaviour_table()
+    mk = {m: functools.partial(build_controller, m) for m in ("pd_snn_i", "snn_full")}
+    v = run_validation(mk, seeds=tuple(range(a.seeds)), processes=2)
+    fig = v.plot(IMG / "validation_fig9_fig10.png")
+    verdict = {m: v.verdict(m) for m in mk}
+    d = v.summary[("snn_full", "default")]
+    p = v.summary[("pid", "default")]
+    pi = v.summary[("pd_snn_i", "default")]
 
-    def factory(m):  # the shipped defaults (blimp_snn_core.controllers.DEFAULT_*_FILE)
-        return lambda: build_controller(m)
+    def cm(x: float) -> str:
+        return f"{100 * x:.1f}"
 
-    rows = ev.validate({m: factory(m) for m in modes}, seeds=seeds)
-    parts += ["## Closed-loop validation (shipped defaults)", "",
-              f"`snn_full` = PD net `{DEFAULT_PD_FILE}` + integral net `{DEFAULT_I_FILE}`; "
-              f"`pd_snn_i` = reference PD + `{DEFAULT_I_FILE}`.", "",
-              "Negatively buoyant blimp, 0.5 -> 1.0 -> 1.5 -> 1.0 -> 0.5 m held 70 s, "
-              f"mean over seeds {list(seeds)}; figures from the true altitude.", "",
-              ev.default_table(rows), "", "### On variations of the blimp", "",
-              ev.spread_table(rows), "", "![closed loop](img/closed_loop.png)", ""]  # fmt: skip
-    base = load_blimp_params(buoyancy="negative")
-    ev.plot_runs({m: ev.fly(factory(m)(), base, 0) for m in modes}, IMG / "closed_loop.png",
-                 "shipped controllers, negatively buoyant blimp, seed 0")  # fmt: skip
-    doc = ROOT / "docs" / "training.md"
-    text = doc.read_text()
-    head, rest = text.split("<!-- results:start -->", 1)
-    tail = rest.split("<!-- results:end -->", 1)[1]
-    body = "\n".join(parts)
-    doc.write_text(f"{head}<!-- results:start -->\n{body}\n<!-- results:end -->{tail}")
-    print(body)
+    paper = "\n".join([
+        "| figure | paper, real blimp | PID here | pd_snn_i here | snn_full here |",
+        "|---|---:|---:|---:|---:|",
+        f"| steady-state error, cm | ±3 (full SNN), ±2 (IWTA integrator) | {cm(p['ss_error_m'])} | "
+        f"{cm(pi['ss_error_m'])} | {cm(d['ss_error_m'])} |",
+        f"| PID overshoot up / down, cm | 14 / 20 | {cm(p['overshoot_up_m'])} / "
+        f"{cm(p['overshoot_down_m'])} | {cm(pi['overshoot_up_m'])} / "
+        f"{cm(pi['overshoot_down_m'])} | "
+        f"{cm(d['overshoot_up_m'])} / {cm(d['overshoot_down_m'])} |",
+    ])  # fmt: skip
+    body = f"""{START}
+<!-- generated by docs/make_training_report.py; edit that, not this -->
+## What was run (this machine, 2 cores, shared)
+
+{budget_table()}
+
+The imitation runs were stopped well short of the paper's 50,000 generations (the machine
+was shared with the rest of the session's work); they are resumable
+(`bash docs/train_behaviour.sh` continues them bit-identically). Logs and curves:
+docs/training_runs/.
+
+## Open loop: how the datasets change Table II
+
+Test loss (paper eq. 5, volts) of each version of the nets on both test sets. The
+behaviour test set holds a randomised-blimp flight and a held-error sequence.
+
+{loss_table()}
+
+## Behaviour checks (`blimp-snn inspect`)
+
+{bt}
+
+## Closed loop: the evolution's own held-out flights
+
+The evolution runs of this session, each pair on the same 16 held-out randomised
+flights (180 s, holds 15-50 s; cost terms of `training/fitness.py`, mean per flight),
+with its imitation test losses on the behaviour datasets and the required behaviour
+checks passed (`blimp-snn inspect`):
+
+{experiments_table()}
+
+## Closed-loop validation (`blimp-snn validate`, {a.seeds} seeds, shipped nets)
+
+Verdicts: pd_snn_i passes {verdict["pd_snn_i"]["passed"]} of {verdict["pd_snn_i"]["cases"]}
+cases, snn_full {verdict["snn_full"]["passed"]} of {verdict["snn_full"]["cases"]}.
+
+```
+{v.table()}
+```
+
+![Figs. 9 and 10](img/{fig.name})
+
+## Beside the paper's real-blimp figures
+
+{paper}
+
+Ours are simulated (true altitude, default negatively buoyant blimp, mean of {a.seeds}
+seeds, 1 m steps both ways); the paper's are one real blimp.
+{END}"""
+    text = DOC.read_text()
+    i, j = text.index(START), text.index(END) + len(END)
+    DOC.write_text(text[:i] + body + text[j:])
+    print(f"wrote {DOC} and {fig}")
     return 0
 
 

@@ -164,8 +164,8 @@ SHIPPED = ["lif", "iwta", "rlif", "riwta"]
 
 @pytest.mark.parametrize("hidden", SHIPPED)
 def test_shipped_nets_match_build_controller(hidden):
-    pd_file = params_dir() / f"snn_pd_{hidden}.json"
-    i_file = params_dir() / f"snn_i_{hidden}.json"
+    pd_file = params_dir() / "paper" / f"snn_pd_{hidden}.json"
+    i_file = params_dir() / "paper" / f"snn_i_{hidden}.json"
     if not (pd_file.exists() and i_file.exists()):
         pytest.skip("shipped nets missing")
     pd_cf, i_cf = ControllerFile.load(pd_file), ControllerFile.load(i_file)

@@ -1,4 +1,7 @@
-"""The trained nets shipped in params/: loadable, with provenance, and the defaults fly."""
+"""The nets shipped in params/: what each is, that it loads, and the behaviour it was kept for.
+
+docs/training.md has the figures these pins come from (measured there with more seeds).
+"""
 
 from __future__ import annotations
 
@@ -6,42 +9,99 @@ import itertools
 
 import pytest
 
-from blimp_snn_core.controllers import DEFAULT_I_FILE, DEFAULT_PD_FILE, build_controller
-from blimp_snn_core.evaluation import fly, summary_row
+from blimp_snn_core import behaviour as bh
+from blimp_snn_core.controllers import (
+    DEFAULT_I_FILE,
+    DEFAULT_PD_FILE,
+    SHIPPED,
+    build_controller,
+    default_file,
+)
+from blimp_snn_core.evaluation import CASES, fly_case, run_row
 from blimp_snn_core.netfile import ControllerFile
-from blimp_snn_core.plants import load_blimp_params
 from blimp_snn_core.resources import params_dir
+from blimp_snn_core.schedule import VALIDATION_HOLD_S, VALIDATION_LEVELS_M
 from blimp_snn_core.spec import HIDDEN_TYPES
 
-SHIPPED = [f"snn_{n}_{h}.json" for n, h in itertools.product(("pd", "i"), HIDDEN_TYPES)]
+PAPER = [f"snn_{n}_{h}.json" for n, h in itertools.product(("pd", "i"), HIDDEN_TYPES)]
 
 
-@pytest.mark.parametrize("name", SHIPPED)
-def test_shipped_net_loads_with_provenance(name):
-    cf = ControllerFile.load(params_dir() / name)
+@pytest.mark.parametrize("name", PAPER)
+def test_paper_data_nets_are_kept_unchanged_under_params_paper(name):
+    cf = ControllerFile.load(params_dir() / "paper" / name)
     net, hidden = name[4:-5].split("_")
     assert (cf.net, cf.spec.hidden, cf.spec.connectivity) == (net, hidden, "pair")
-    p = cf.provenance
-    assert p["generations"] >= 10000 and p["seed"] in (0, 1, 2)
-    assert 0 < p["test_loss"] < 2 and p["dataset"]["count"] == 100
+    assert cf.spec.theta_floor is None  # format 1, upgraded: run exactly as trained
+    assert cf.provenance["upgraded_from"].startswith("format 1")
+    assert cf.provenance["generations"] >= 10000 and cf.provenance["dataset"]["count"] == 100
 
 
-def test_defaults_are_the_pair_chosen_in_docs_training():
-    # R-IWTA-LIF PD + IWTA-LIF integral flew best of the 16 pairs (docs/training.md).
-    assert (DEFAULT_PD_FILE, DEFAULT_I_FILE) == ("snn_pd_riwta.json", "snn_i_iwta.json")
-    report = (params_dir().parent / "docs" / "training.md").read_text()
-    assert "Best pair by these runs: PD R-IWTA-LIF, integral IWTA-LIF." in report
+def test_every_snn_mode_has_its_shipped_files():
+    assert SHIPPED["snn_pd"] == {"pd": DEFAULT_PD_FILE} == {"pd": "snn_pd_lif.json"}
+    assert SHIPPED["pd_snn_i"] == {"i": DEFAULT_I_FILE} == {"i": "snn_i_iwta.json"}
+    for mode, files in SHIPPED.items():
+        for kind, name in files.items():
+            assert default_file(kind, mode) == params_dir() / name
+            cf = ControllerFile.load(params_dir() / name)
+            assert cf.net == kind and cf.spec.theta_floor == 0.05
+        build_controller(mode).step(0.3)
 
 
-@pytest.mark.parametrize("mode", ["snn_pd", "pd_snn_i", "snn_full"])
-def test_snn_modes_build_from_the_shipped_defaults(mode):
-    ctl = build_controller(mode)
-    ctl.step(0.3)
-    assert ctl.terms
+def test_single_nets_are_imitation_nets_of_the_behaviour_datasets():
+    for name in (DEFAULT_PD_FILE, DEFAULT_I_FILE):
+        p = ControllerFile.load(params_dir() / name).provenance
+        assert p["dataset"]["recipe"] == "behaviour" and p["dataset"]["count"] == 100
+        assert "CMA-ES" in p["optimizer"]["algorithm"]
 
 
-def test_shipped_snn_full_holds_the_negatively_buoyant_blimp():
-    """docs/training.md's figures, seed 0 (measured 5.9 cm and 22.2 cm), with margin."""
-    row = summary_row(fly(build_controller("snn_full"), load_blimp_params(buoyancy="negative"), 0))
-    assert row["steps_ss_error_m"] < 0.15
-    assert max(row["up_overshoot_m"], row["down_overshoot_m"]) < 0.40
+def test_snn_full_pair_was_evolved_in_closed_loop_from_imitation_nets():
+    for kind, name in SHIPPED["snn_full"].items():
+        p = ControllerFile.load(params_dir() / name).provenance
+        assert p["method"].startswith("closed-loop evolution") and p["mode"] == "snn_full"
+        assert p["fitness"]["definition"].endswith("fitness.fitness")
+        assert p["generations"] >= 1000, kind
+
+
+def test_shipped_pd_net_keeps_the_sign_of_every_held_error():
+    r = bh.inspect_file(params_dir() / DEFAULT_PD_FILE)
+    assert r.check("pd_sign_10s").passed and r.check("pd_sign_30s").passed
+    assert r.check("pd_grows").passed
+    # and its gain is of the PD's size at large errors (Kp e = +-2.97 V at 1 m)
+    assert 2.0 < r.held_output(1.0, 30.0) <= 3.3 and -3.3 <= r.held_output(-1.0, 30.0) < -2.0
+
+
+def test_shipped_integral_net_integrates_a_held_positive_error_and_holds_levels():
+    r = bh.inspect_file(params_dir() / DEFAULT_I_FILE)
+    assert r.check("i_level_e=+0.2").passed and r.check("i_level_e=-0.2").passed
+    assert r.check("i_rising_e=+0.2").passed
+    assert r.check("i_pulse_keeps").passed
+
+
+def _fly(mode: str, case: str, seed: int = 0) -> dict:
+    res = fly_case(build_controller(mode), CASES[case], seed, levels=VALIDATION_LEVELS_M,
+                   hold_s=VALIDATION_HOLD_S)  # fmt: skip
+    return run_row(res, CASES[case].params())
+
+
+@pytest.mark.slow
+def test_pd_snn_i_flies_the_default_blimp_through_1m_steps():
+    """docs/training.md: ~4 cm mean steady state; its 1 m downward steps overshoot to a
+    brief floor touch (a target it misses, reported there); seed 0 with margin."""
+    row = _fly("pd_snn_i", "default")
+    assert row["ss_error_m"] < 0.07
+    assert row["contact_ticks"] < 10  # under 1 s on the floor over the 490 s flight
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", ["default", "neutral"])
+def test_snn_full_flies_1m_steps_both_ways_without_contact(case):
+    """docs/training.md's validation, seed 0, with margin."""
+    row = _fly("snn_full", case)
+    assert row["contact_ticks"] == 0
+    assert row["ss_error_m"] < SNN_FULL_SS_M[case]
+    if case == "default":  # 42 cm up, 19 cm down (PID 41 / 27); neutral overshoots 1.4 m up
+        assert row["max_overshoot_m"] < 0.6
+
+
+SNN_FULL_SS_M = {"default": 0.045, "neutral": 0.15}
+"""Measured means over 5 seeds: 2.6 cm (default), 8.3 cm (neutral)."""
