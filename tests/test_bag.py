@@ -421,3 +421,19 @@ def test_corrupt_chunk_in_a_file_without_summary_is_skipped_too(tmp_path: Path) 
     assert values == [float(i) for i in range(60) if not 12 <= i <= 17]
     assert rep.lost[0].messages == 6 and rep.data_complete and not rep.has_summary
     assert "1 corrupt chunk skipped" in rep.describe() and "summary missing" in rep.describe()
+
+
+def test_replay_reads_past_a_corrupt_chunk_with_the_same_reader(tmp_path: Path) -> None:
+    from blimp_snn_core.records.replay import load_recording
+
+    path = _two_topic_bag(tmp_path / "x.mcap")
+    bad = _chunk_indexes(path)[4]
+    data = bytearray(path.read_bytes())
+    data[bad.chunk_start_offset + bad.chunk_length - 10] ^= 0x5A
+    corrupt = tmp_path / "corrupt.mcap"
+    corrupt.write_bytes(bytes(data))
+    rec = load_recording(corrupt)
+    assert len(rec.items) == 54  # chunks after the bad one are replayed too
+    assert rec.items[-1].log_ns == 5_900_000_000
+    assert rec.damage is not None and "1 corrupt chunk skipped" in rec.damage
+    assert load_recording(path).damage is None

@@ -41,7 +41,7 @@ from typing import Any
 
 from blimp_snn_core.errors import RecordError
 from blimp_snn_core.records import contract
-from blimp_snn_core.records.bag import TORN_TAIL
+from blimp_snn_core.records.bag import ReadReport, read_records
 from blimp_snn_core.records.flights import check_header
 
 CLOCK = contract.CLOCK
@@ -121,40 +121,30 @@ def _normalise(topics: Iterable[str]) -> set[str]:
 
 
 def load_recording(path: str | os.PathLike[str], topics: Iterable[str] | None = None) -> Recording:
-    """Every wanted message as raw bytes in log-time order; a torn tail is reported, not fatal."""
-    from mcap.exceptions import McapError
-    from mcap.reader import NonSeekingReader
+    """Every wanted message as raw bytes in log-time order; damage is reported, not fatal.
 
+    Read through :func:`~blimp_snn_core.records.bag.read_records`, the same reader as the
+    analysis: a CRC-corrupt chunk is skipped and later chunks still replayed, a torn tail
+    ends the read, and ``damage`` is the report's one-line description.
+    """
     path = Path(path)
     check_header(path)  # a FlightError (a RecordError, like ReplayError) for a foreign file
     wanted = None if topics is None else _normalise(topics)
     items: list[Item] = []
     types: dict[str, str] = {}
     qos: dict[str, dict[str, Any]] = {}
-    damage = None
-    with open(path, "rb") as f:
-        it = NonSeekingReader(f, validate_crcs=True).iter_messages(log_time_order=False)
-        while True:
-            try:
-                schema, channel, message = next(it)
-            except StopIteration:
-                break
-            except (*TORN_TAIL, McapError) as exc:
-                damage = f"{type(exc).__name__}"
-                break
-            topic = "/" + channel.topic.lstrip("/")
-            if wanted is not None and topic not in wanted:
-                continue
-            if channel.message_encoding != "cdr" or schema is None:
-                raise ReplayError(f"{path}: {topic} is not ROS 2 CDR; cannot republish it")
-            if topic not in types:
-                types[topic] = schema.name
-                qos[topic] = topic_qos(topic, dict(channel.metadata))
-            items.append(Item(int(message.log_time), topic, schema.name, bytes(message.data)))
-    if damage is not None:
-        end = (items[-1].log_ns - items[0].log_ns) * 1e-9 if items else 0.0
-        damage = (f"file truncated or corrupt ({damage}): last complete chunk at t = {end:.1f} s; "
-                  f"{len(items)} messages recovered, the rest is lost")  # fmt: skip
+    report = ReadReport(path)
+    for schema, channel, message in read_records(path, report=report):
+        topic = "/" + channel.topic.lstrip("/")
+        if wanted is not None and topic not in wanted:
+            continue
+        if channel.message_encoding != "cdr" or schema is None:
+            raise ReplayError(f"{path}: {topic} is not ROS 2 CDR; cannot republish it")
+        if topic not in types:
+            types[topic] = schema.name
+            qos[topic] = topic_qos(topic, dict(channel.metadata))
+        items.append(Item(int(message.log_time), topic, schema.name, bytes(message.data)))
+    damage = report.describe()
     if wanted is not None:
         missing = sorted(wanted - set(types))
         if missing:
