@@ -8,6 +8,7 @@ The topic contract itself (names, types, QoS, units, endpoints) is one table in
 from __future__ import annotations
 
 import importlib
+import os
 import re
 import signal
 import sys
@@ -183,8 +184,47 @@ class _StopFlag:
 SPIN_POLL_S = 0.1
 """How often the spin loop looks at the stop flag: the bound on the reaction to a signal."""
 
+EXECUTOR_ENV = "BLIMP_SNN_EXECUTOR"
+"""Environment variable choosing every node's executor: ``events`` (default) or ``single``."""
+EXECUTORS = ("events", "single")
+DEFAULT_EXECUTOR = "events"
+"""rclpy.experimental.EventsExecutor: the same callbacks dispatched from C++ (rmw event
+callbacks, its own timer thread) instead of rebuilding a wait set in Python per wake-up;
+measured in docs/benchmarks.md (ROS section): less CPU per tick and a shorter reaction.
+``BLIMP_SNN_EXECUTOR=single`` switches every node back to SingleThreadedExecutor."""
 
-def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
+
+def executor_name(env: dict[str, str] | None = None) -> str:
+    """The executor the nodes use, from :data:`EXECUTOR_ENV`; ConfigError when unknown."""
+    from blimp_snn_core.errors import ConfigError
+
+    raw = (os.environ if env is None else env).get(EXECUTOR_ENV, "")
+    name = raw.strip().lower() or DEFAULT_EXECUTOR
+    if name not in EXECUTORS:
+        raise ConfigError(EXECUTOR_ENV, None, f"{raw!r} is not one of {', '.join(EXECUTORS)}")
+    return name
+
+
+def make_executor(context: rclpy.Context, name: str | None = None) -> Any:
+    """An executor on ``context``: ``events`` or ``single`` (default: :func:`executor_name`).
+
+    Both are driven the same way by :func:`run`: ``spin_once(timeout_sec)`` runs at most one
+    user callback or returns after the timeout, with the GIL released while it waits, so
+    the Python stop flag is looked at between callbacks and at least every timeout.
+    """
+    name = name or executor_name()
+    if name == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor(context=context)
+    from rclpy.executors import SingleThreadedExecutor
+
+    return SingleThreadedExecutor(context=context)
+
+
+def run(
+    make_node: Callable[..., Node], args: list[str] | None = None, *, events_ok: bool = True
+) -> int:
     """The main of every node: spin until SIGINT/SIGTERM, then close while ROS is still up.
 
     Why not ``rclpy.init(); rclpy.spin(node)``: rclpy's C signal handler chains to
@@ -203,11 +243,21 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     Exit 2 with one line on stderr for input the node cannot run with: arguments ROS
     cannot parse (``rclpy.init``), a :class:`BlimpSnnError` while building the node
     (bad mode, controller file, parameter), and a params file or ``-p`` value of the wrong
-    type for a declared parameter (:func:`check_param_args`), which rcl would drop silently.
+    type for a declared parameter (:func:`check_param_args`), which rcl would drop silently,
+    and an unknown :data:`EXECUTOR_ENV`. The executor (:func:`make_executor`) does not
+    change any of this: both kinds honour ``signal_handler_options=NO`` (they install no
+    handler of their own) and return from ``spin_once`` between callbacks. A node with a
+    guard condition (the lidar's serial thread wakes the executor with one) gets the
+    SingleThreadedExecutor: the EventsExecutor refuses guard conditions; so does a node
+    whose main passes ``events_ok=False`` (the recorder: see its ``main``).
     """
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
+    try:
+        kind = executor_name()
+    except BlimpSnnError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     stop = _StopFlag()
     stop.install()
     context = rclpy.Context()
@@ -218,11 +268,14 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
         print(f"error: ROS arguments ({_ros_args(args)}): {_rcl_message(exc)}", file=sys.stderr)
         return 2
     node = None
-    executor = SingleThreadedExecutor(context=context)
+    executor = None
     code = 0
     try:
         node = make_node(context=context)
         check_param_args(node, sys.argv if args is None else list(args))
+        if kind == "events" and (not events_ok or list(node.guards)):
+            kind = "single"  # the EventsExecutor refuses guard conditions (the lidar's wake-up)
+        executor = make_executor(context, kind)
         executor.add_node(node)
         while not stop.set and context.ok():
             executor.spin_once(timeout_sec=SPIN_POLL_S)
@@ -237,10 +290,12 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
                 close = getattr(node, "close", None)
                 if callable(close):
                     close()
-                executor.remove_node(node)
+                if executor is not None:
+                    executor.remove_node(node)
                 node.destroy_node()
         finally:
-            executor.shutdown(timeout_sec=1.0)
+            if executor is not None:
+                executor.shutdown(timeout_sec=1.0)
             rclpy.try_shutdown(context=context)
             stop.restore()
     return code

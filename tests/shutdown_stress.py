@@ -2,7 +2,7 @@
 
 Each round starts the whole graph as console scripts on a private ROS domain: ``sim``
 (unpaused, 5x real time: /clock at 500 Hz, range at 250 Hz), ``setpoint``, ``controller``
-(``pid`` and ``snn_full`` in turn), ``motor`` (sim backend), ``recorder`` and ``lidar``
+(``pid`` and ``snn_full`` in turn; ``--modes``), ``motor`` (sim backend), ``recorder`` and ``lidar``
 (reading TFmini S frames at 100 Hz from a pty, in its own namespace so its range does not
 mix with the simulator's). Once every node is on the graph, each one gets SIGINT or
 SIGTERM (drawn) after a delay drawn uniformly from 0 to ``--window`` s, independently, so
@@ -113,7 +113,8 @@ def commands(mode: str, mcap: Path, lidar_port: str) -> dict[str, list[str]]:
     }  # fmt: skip
 
 
-def one_round(k: int, rng: random.Random, window_s: float, workdir: Path, log) -> list[Stop]:
+def one_round(k: int, rng: random.Random, window_s: float, workdir: Path, log,
+              modes: tuple[str, ...] = ("pid", "snn_full")) -> list[Stop]:  # fmt: skip
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
@@ -124,7 +125,7 @@ def one_round(k: int, rng: random.Random, window_s: float, workdir: Path, log) -
 
     domain = 1 + (os.getpid() + k) % 100 + 100
     env = child_env(domain)
-    mode = ("pid", "snn_full")[k % 2]
+    mode = modes[k % len(modes)]
     lidar = FakeLidar()
     cmds = commands(mode, workdir / f"round{k}.mcap", lidar.path)
     ctx = rclpy.Context()
@@ -213,14 +214,15 @@ def one_round(k: int, rng: random.Random, window_s: float, workdir: Path, log) -
     return stops
 
 
-def stress(stops: int, seed: int = 0, window_s: float = 2.5, log=sys.stderr) -> list[Stop]:
+def stress(stops: int, seed: int = 0, window_s: float = 2.5, log=sys.stderr,
+           modes: tuple[str, ...] = ("pid", "snn_full")) -> list[Stop]:  # fmt: skip
     """Run rounds until at least ``stops`` node stops were made; return them all."""
     rng = random.Random(seed)
     out: list[Stop] = []
     with tempfile.TemporaryDirectory(prefix="blimp-stress-") as tmp:
         k = 0
         while len(out) < stops:
-            out += one_round(k, rng, window_s, Path(tmp), log)
+            out += one_round(k, rng, window_s, Path(tmp), log, modes)
             k += 1
     return out
 
@@ -230,9 +232,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--stops", type=int, default=300)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--window", type=float, default=2.5, help="stop delays drawn in [0, W] s")
+    ap.add_argument("--modes", default="pid,snn_full",
+                    help="controller modes, one per round in turn (snn_full needs shipped nets)")
     a = ap.parse_args(argv)
     t0 = time.monotonic()
-    res = stress(a.stops, a.seed, a.window)
+    res = stress(a.stops, a.seed, a.window, modes=tuple(a.modes.split(",")))
     bad = [s for s in res if not s.clean]
     by_node = {n: sum(1 for s in res if s.node == n) for n in NODES}
     print(f"{len(res)} stops in {time.monotonic() - t0:.0f} s "
