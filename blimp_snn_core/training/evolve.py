@@ -57,11 +57,9 @@ Reproducibility and resume are those of :class:`~blimp_snn_core.training.trainer
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import hashlib
 import json
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -285,20 +283,3 @@ class ClosedLoopTrainer(Session):
     def controller_files(self) -> dict[str, ControllerFile]:
         """The best controllers so far (by test cost)."""
         return self.controllers(self.best_genes)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m blimp_snn_core.training.evolve ...``, the same as ``blimp-snn evolve``."""
-    from blimp_snn_core.training.commands import add_evolve, run_evolve
-
-    p = argparse.ArgumentParser(prog="blimp-snn evolve", description=__doc__.splitlines()[0])
-    add_evolve(p)
-    try:
-        return run_evolve(p.parse_args(argv))
-    except ConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
