@@ -13,3 +13,6 @@ sim:
     initial_altitude_m: 0.5  # start at rest here, m
     seed: 0                  # sensor and air-current noise
     actuator_timeout_s: 0.5  # actuator_state older than this (sim s) -> 0 V effort
+    lockstep: false          # hold each control tick until its command and actuator state arrive
+    # control_period_s: lockstep tick, s; unset = dt_s of params/pid.yaml (its one definition)
+    lockstep_timeout_s: 1.0  # wall s a held tick waits before it runs anyway (counted, WARN)

@@ -203,3 +203,31 @@ def test_blimp_snn_sim_interrupted_ends_cleanly_with_a_valid_mcap(tmp_path):
     assert p.wait(timeout=60) == 130, out
     assert "interrupted at t =" in out
     assert _mcap_is_finalised(tmp_path / "sim_pid.mcap"), out
+
+
+def _lockstep_steps(out: Path, speed: str) -> list:
+    """Fly 0.5 -> 1.0 -> 0.5 m (12 s holds) in lockstep at ``speed``; the recording's steps."""
+    from blimp_snn_core.records.analyze import analyze_flight, cut_flight
+    from blimp_snn_core.records.flights import load_flight
+
+    r = subprocess.run(
+        [str(BIN / "blimp-snn"), "sim", "--mode", "pid", "--lockstep", "--speed", speed,
+         "--steps", "0.5,1.0,0.5", "--hold", "12", "--out", str(out),
+         "--domain-id", str(domain())],
+        capture_output=True, text=True, timeout=180,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "lockstep: no " not in (out / "sim.log").read_text()
+    return analyze_flight(cut_flight(load_flight(out / "sim_pid.mcap"), 36.0, 0.5)).steps
+
+
+def test_lockstep_figures_do_not_depend_on_the_speed(tmp_path):
+    """Paced time lets the loop's wall latency grow into simulated time with the factor;
+    in lockstep each tick waits for its command, so 5x and unpaced fly the same steps."""
+    slow = _lockstep_steps(tmp_path / "x5", "5")
+    fast = _lockstep_steps(tmp_path / "x0", "0")
+    assert [s.direction for s in slow] == [s.direction for s in fast] == ["hold", "up", "down"]
+    for a, b in zip(slow[1:], fast[1:], strict=True):
+        # Seeds move the PID's overshoot by ~1-2 cm; paced 30x moves it by ~20 cm.
+        assert abs(a.overshoot_m - b.overshoot_m) < 0.02, (a, b)
+        assert abs(a.rise_time_s - b.rise_time_s) < 0.35, (a, b)

@@ -82,7 +82,7 @@ def exe(name: str) -> str:
 
 def node_commands(
     *, mode: str, pd_file: str, i_file: str, levels: list[float], hold_s: float, speed: float,
-    buoyancy: str, seed: int, h0: float, mcap: Path | None,
+    buoyancy: str, seed: int, h0: float, mcap: Path | None, lockstep: bool = False,
 ) -> dict[str, list[str]]:  # fmt: skip
     """The command line of each node: its params file, then this run's overrides."""
 
@@ -99,7 +99,8 @@ def node_commands(
     cmds = {
         "sim": cmd(
             "sim", f"real_time_factor:={speed}", "paused:=true", f"buoyancy:={buoyancy}",
-            f"seed:={seed}", f"initial_altitude_m:={h0}", sim_time=False,
+            f"seed:={seed}", f"initial_altitude_m:={h0}",
+            *(["lockstep:=true"] if lockstep else []), sim_time=False,
         ),
         "setpoint": cmd(
             "setpoint", "schedule:=steps",
@@ -134,13 +135,19 @@ def run_loop(
     domain_id: int | None = None,
     record: bool = True,
     plot: bool = True,
+    lockstep: bool = False,
 ) -> int:
-    """Fly the schedule over ROS 2; score the recording; return the exit code."""
+    """Fly the schedule over ROS 2; score the recording; return the exit code.
+
+    ``lockstep``: the simulator holds each control tick until its command is in (see the
+    sim node); ``speed`` 0 then runs as fast as the loop answers.
+    """
     import time
 
     levels = list(levels) if levels else [0.5, 1.0, 1.5, 1.0, 0.5]
-    if hold_s < DT_S or not 0.01 <= speed <= 100:
-        raise ConfigError("--hold/--speed", None, "need hold >= 0.1 s and 0.01 <= speed <= 100")
+    if hold_s < DT_S or not (0.01 <= speed <= 100 or (lockstep and speed == 0)):
+        raise ConfigError("--hold/--speed", None, "need hold >= 0.1 s and 0.01 <= speed <= 100"
+                          " (0 = as fast as possible, with --lockstep)")  # fmt: skip
     asked = mode
     mode, notice = resolve_mode(mode, pd_file, i_file)
     if notice:
@@ -158,11 +165,13 @@ def run_loop(
     h0 = levels[0]
     cmds = node_commands(
         mode=mode, pd_file=pd_file, i_file=i_file, levels=levels, hold_s=hold_s, speed=speed,
-        buoyancy=buoyancy, seed=seed, h0=h0, mcap=mcap,
+        buoyancy=buoyancy, seed=seed, h0=h0, mcap=mcap, lockstep=lockstep,
     )  # fmt: skip
+    pace = "as fast as possible" if speed == 0 else f"{speed:g}x real time"
     print(
         f"{mode} on the {buoyancy} blimp over ROS 2 (domain {domain}), setpoints "
-        f"{', '.join(f'{x:g}' for x in levels)} m held {hold_s:g} s, {speed:g}x real time"
+        f"{', '.join(f'{x:g}' for x in levels)} m held {hold_s:g} s, {pace}"
+        + (", lockstep" if lockstep else "")
         + (f" (asked for {asked})" if asked != mode else ""),
         flush=True,
     )
@@ -182,7 +191,8 @@ def run_loop(
             graph.unpause()
             print(f"all nodes up after {time.monotonic() - wall0:.1f} s; flying", flush=True)
             t_fly = time.monotonic()
-            graph.fly(duration + TAIL_S, timeout_s=3 * duration / speed + 60, progress=progress)
+            allowed = 3 * duration / (speed or 10.0) + 60  # unpaced: at least 10x
+            graph.fly(duration + TAIL_S, timeout_s=allowed, progress=progress)
             wall_fly = time.monotonic() - t_fly
         except Interrupted:
             interrupted = True
@@ -253,7 +263,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     p.add_argument(
         "--speed", type=float, default=DEFAULT_SPEED,
-        help=f"simulated seconds per wall second (default {DEFAULT_SPEED:g})",
+        help=f"simulated seconds per wall second (default {DEFAULT_SPEED:g}); with "
+        "--lockstep, 0 = as fast as the loop answers",
+    )  # fmt: skip
+    p.add_argument(
+        "--lockstep", action="store_true",
+        help="hold each control tick until the controller's command (and the motor's state) "
+        "is in, so the figures do not depend on --speed",
     )  # fmt: skip
     p.add_argument("--out", default="runs", help="folder for the MCAP, PNG and node logs")
     p.add_argument("--pd-file", default="", help="PD net file (default: shipped)")
@@ -279,6 +295,7 @@ def run(args: argparse.Namespace) -> int:
         mode=args.mode, pd_file=args.pd_file, i_file=args.i_file, levels=args.steps,
         hold_s=args.hold, speed=args.speed, buoyancy=args.buoyancy, seed=args.seed,
         out_dir=args.out, domain_id=args.domain_id, record=not args.no_record,
+        lockstep=args.lockstep,
     )  # fmt: skip
 
 

@@ -11,7 +11,8 @@ first state the motors are off.
 
 Publishes, in simulated time:
 
-* ``/clock`` (rosgraph_msgs/Clock) every ``step_s`` of simulated time, so the other nodes run
+* ``/clock`` (rosgraph_msgs/Clock) every ``step_s`` of simulated time (lockstep: at each
+  control tick, with ``sim/altitude``), so the other nodes run
   with ``use_sim_time:=true`` (their timers, watchdogs and stale checks follow it);
 * ``range`` exactly as the ``lidar`` node does (sensor_msgs/Range, INFRARED, 2-degree field
   of view, 0.1-12 m, frame ``lidar_link``, sensor-data QoS) at ``range_rate_hz``, with
@@ -24,9 +25,29 @@ Time: a wall-clock timer advances the simulation so that simulated time runs at
 due since the start (or the last factor change), so timer jitter does not accumulate; at
 most ``MAX_CATCH_UP`` steps run per tick, so an overloaded machine runs slower rather than
 jumping (the diagnostic reports the achieved factor). ``paused`` holds the clock (it is
-still published) so a launcher can start every node, then unpause. A lockstep mode (wait
-for each command before advancing) was not chosen: the real loop has no acknowledgement
-between lidar, controller and motor, and pacing keeps their true asynchronous timing.
+still published) so a launcher can start every node, then unpause.
+
+Lockstep (``lockstep: true``): paced time lets the loop's reaction (DDS, executors, the
+control law: 1-5 ms of wall time) grow into simulated time as the factor grows, so at 30x
+the command lands a third of a control period late and the PID's overshoot doubles.
+In lockstep the simulator holds the clock at every control tick (multiples of
+``control_period_s``, default the gains file's ``dt_s``) until the tick's answer is in, as
+Gazebo's lockstep does, and publishes /clock only at the ticks, so every node sees the
+same sequence of clocks at any speed (``sim/altitude`` goes out at the release, stamped
+with the tick, so that a recorder logs it at the tick). The answer is the controller's
+``motor_command`` for the tick (subscribed in lockstep only: the controller publishes
+exactly one per tick, 0 V on a refused one) and the motor's ``actuator_state`` for it.
+Either alone is ambiguous: the motor publishes a state on its output timer (which fires
+once per tick, the clock jumping a whole period) and one on every command, and the two
+writers' messages may arrive in either order. So the tick is released once the command is
+in and ``STATES_PER_TICK`` (2) states arrived during the hold: the later of the motor's two
+was published after it had taken the command, whatever the order (this assumes the motor's
+``output_rate_hz`` >= 1 / ``control_period_s``; its default is 50 Hz). While held, the
+tick's /clock is re-sent every ``HOLD_REPUBLISH_S``, 1 us later each time (see on_timer).
+With ``real_time_factor: 0`` (lockstep only) the steps run as fast as the loop answers.
+No answer within ``lockstep_timeout_s`` (wall) releases the tick anyway and counts a
+timeout (WARN diagnostic with the count; the log names what was missing): a stopped
+controller must not freeze the clock.
 
 Run-time parameters: ``buoyancy`` (preset of params/blimp.yaml), ``buoyancy_trim_n`` (added
 force, N), ``disturbance_n`` (extra vertical force, N), ``real_time_factor``, ``paused``.
@@ -45,14 +66,17 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState, Range
+from std_msgs.msg import Float64
 
 from blimp_snn_core.drivers import tfmini
 from blimp_snn_core.errors import BlimpSnnError, ConfigError
+from blimp_snn_core.pid import load_pid_gains
 from blimp_snn_core.plants import Blimp, load_blimp_params
 from blimp_snn_ros.common import (
     ACTUATOR_TOPIC,
     CLOCK_TOPIC,
     COMMAND_QOS,
+    COMMAND_TOPIC,
     LIDAR_FRAME,
     MOTOR_JOINT,
     OK,
@@ -70,6 +94,13 @@ from blimp_snn_ros.common import (
 
 MAX_CATCH_UP = 20
 """Most simulation steps one wall-timer tick may run."""
+UNPACED_POLL_S = 0.002
+STATES_PER_TICK = 2
+"""actuator_states the motor publishes at a lockstep tick: one from its output timer (the
+clock jumps a whole control period, so it fires once) and one answering the command."""
+HOLD_REPUBLISH_S = 0.01
+"""Wall s after which a held tick's /clock is sent again (a best-effort reader lost it)."""
+"""Wall period of the timer in unpaced lockstep: it only starts the run and watches timeouts."""
 
 
 class SimNode(Node):
@@ -95,12 +126,23 @@ class SimNode(Node):
         self._actuator_step: int | None = None
         self._stale_steps = max(1, round(self.actuator_timeout_s / self.step_s))
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self._clock_wall = time.monotonic()
         self._rebase()
+        self._period_steps = max(1, round(self.control_period_s / self.step_s))
+        self._hold_step: int | None = self._period_steps if self.lockstep else None
+        self._held_since: float | None = None
+        self._got_command = False
+        self._states_in_hold = 0
+        self._resends = 0
+        self.lockstep_timeouts = 0
+        self.lockstep_ticks = 0
 
         self.clock_pub = self.create_publisher(ClockMsg, CLOCK_TOPIC, 10)
         self.range_pub = self.create_publisher(Range, RANGE_TOPIC, SENSOR_QOS)
         self.alt_pub = self.create_publisher(PointStamped, SIM_ALTITUDE_TOPIC, COMMAND_QOS)
         self.create_subscription(JointState, ACTUATOR_TOPIC, self.on_actuator, COMMAND_QOS)
+        if self.lockstep:
+            self.create_subscription(Float64, COMMAND_TOPIC, self.on_command, COMMAND_QOS)
         self.timer = self.create_timer(self._period(), self.on_timer, clock=self._wall)
         self.add_on_set_parameters_callback(self.validate)
         self.add_post_set_parameters_callback(self.apply)
@@ -122,8 +164,10 @@ class SimNode(Node):
             self, "disturbance_n", 0.0, "Extra vertical force, N (up +).", low=-1.0, high=1.0
         )
         self.real_time_factor: float = declare(
-            self, "real_time_factor", 1.0, "Simulated s per wall s.", low=0.01, high=100.0
-        )
+            self, "real_time_factor", 1.0,
+            "Simulated s per wall s; 0 = as fast as the loop answers (lockstep only).",
+            low=0.0, high=100.0,
+        )  # fmt: skip
         self.paused: bool = declare(self, "paused", False, "Hold the clock.")
         self.step_s: float = declare(self, "step_s", 0.01, "Physics and /clock step, s.",
                                      low=0.001, high=0.1, read_only=True)  # fmt: skip
@@ -140,13 +184,34 @@ class SimNode(Node):
             "An actuator_state older than this (simulated s) counts as 0 V motor effort.",
             low=0.01, high=10.0, read_only=True,
         )  # fmt: skip
+        self.lockstep: bool = declare(
+            self, "lockstep", False,
+            "Hold the clock at each control tick until its command and actuator state arrive.",
+            read_only=True,
+        )  # fmt: skip
+        self.control_period_s: float = declare(
+            self, "control_period_s", load_pid_gains().dt,
+            "Lockstep tick, s; default: dt_s of params/pid.yaml (the controller's period).",
+            low=0.001, high=10.0, read_only=True,
+        )  # fmt: skip
+        self.lockstep_timeout_s: float = declare(
+            self, "lockstep_timeout_s", 1.0,
+            "Wall s a lockstep tick waits for its answer before it runs anyway.",
+            low=0.001, high=60.0,
+        )  # fmt: skip
+        if self.real_time_factor == 0.0 and not self.lockstep:
+            raise ConfigError("real_time_factor", None, "0 (unpaced) needs lockstep:=true")
 
     @property
     def sim_time_s(self) -> float:
         return self.steps * self.step_s
 
+    @property
+    def unpaced(self) -> bool:
+        return self.real_time_factor == 0.0
+
     def _period(self) -> float:
-        return self.step_s / self.real_time_factor
+        return UNPACED_POLL_S if self.unpaced else self.step_s / self.real_time_factor
 
     def _rebase(self) -> None:
         """Pace from now: the steps due are counted from this wall time and step."""
@@ -179,6 +244,48 @@ class SimNode(Node):
                 deg = end
         self.servo_deg, self.motor_v = deg, max(0.0, motor)
         self._actuator_step = self.steps
+        if self._held_since is not None:
+            self._states_in_hold += 1
+            self._release_if_answered()
+
+    def on_command(self, msg: Float64) -> None:
+        """Lockstep: the controller's command for the held tick (its motor answer follows)."""
+        if self._held_since is not None:
+            self._got_command = True
+            self._release_if_answered()
+
+    def _release_if_answered(self) -> None:
+        """The tick's command is in, and both motor states of the tick: see the module doc."""
+        if self._got_command and self._states_in_hold >= STATES_PER_TICK:
+            self._release()
+
+    def _release(self, timed_out: bool = False) -> None:
+        """The held tick is answered (or timed out): set the next hold and run on."""
+        if timed_out:
+            self.lockstep_timeouts += 1
+            missing = " and ".join(
+                w for w, got in (
+                    ("motor_command", self._got_command),
+                    (f"{STATES_PER_TICK} actuator_states ({self._states_in_hold} came)",
+                     self._states_in_hold >= STATES_PER_TICK),
+                ) if not got
+            )  # fmt: skip
+            self.get_logger().warning(
+                f"lockstep: no {missing} within {self.lockstep_timeout_s:g} s at t = "
+                f"{self.sim_time_s:.2f} s; ran on ({self.lockstep_timeouts} timeouts)",
+                throttle_duration_sec=2.0,
+            )  # fmt: skip
+        self._held_since, self._got_command, self._states_in_hold = None, False, 0
+        self._resends = 0
+        self.lockstep_ticks += 1
+        # The tick's altitude goes out now, not with its clock: a recorder stamps it with
+        # the sim time it has seen, and by now it has long seen this tick's (the clock
+        # came a whole controller round trip earlier), so it is logged at the tick.
+        self._publish_altitude()
+        self._hold_step = (self._hold_step or self.steps) + self._period_steps
+        if self.unpaced:
+            self._run(self._hold_step - self.steps)
+        # paced: the timer catches up on the steps due during the hold (pacing is a ceiling)
 
     def _check_stale(self) -> None:
         """Zero the held motor effort once actuator_state is older than the timeout."""
@@ -195,31 +302,63 @@ class SimNode(Node):
         if self.paused:
             self._publish_clock()
             return
+        if self._held_since is not None:
+            if time.monotonic() - self._held_since > self.lockstep_timeout_s:
+                self._release(timed_out=True)
+            elif time.monotonic() - self._clock_wall > HOLD_REPUBLISH_S:
+                # Send the tick's clock again, 1 us later each time: rclpy's /clock readers
+                # are best effort (a lost one leaves the tick unseen), and the
+                # EventsExecutor's sim-time timers were seen to miss a clock update (3 ticks
+                # in 3,500); re-sending the same time does not wake them, a later one does.
+                self._resends += 1
+                self._publish_clock(1000 * self._resends)
+            return
+        if self.unpaced:
+            self._run(MAX_CATCH_UP)  # the start; afterwards the answers drive the steps
+            return
         wall0, step0 = self._base
         wall = self._wall.now().nanoseconds * 1e-9
         due = step0 + int((wall - wall0) * self.real_time_factor / self.step_s) - self.steps
-        for _ in range(min(due, MAX_CATCH_UP)):
+        self._run(min(due, MAX_CATCH_UP))
+        if due > MAX_CATCH_UP:  # too slow: drop the backlog instead of jumping later
+            self._base = (wall, self.steps)
+
+    def _run(self, n: int) -> None:
+        """Up to ``n`` physics steps, stopping at a lockstep hold; then clock and altitude."""
+        ran = 0
+        while ran < n:
+            if self._hold_step is not None and self.steps >= self._hold_step:
+                break
             self._check_stale()
             self.blimp.step_applied(self.motor_v, self.servo_deg)
             self.steps += 1
+            ran += 1
             if self.steps % self.range_every == 0:
                 self._publish_range()
-        if due > MAX_CATCH_UP:  # too slow: drop the backlog instead of jumping later
-            self._base = (wall, self.steps)
-        if due > 0:
+        held = self._hold_step is not None and self.steps >= self._hold_step
+        # Lockstep publishes time only at the ticks, at every speed: the other nodes then see
+        # the same sequence of clocks whether a period ran in one call or in ten.
+        if ran and (held or self._hold_step is None):
             self._publish_clock()
-            alt = PointStamped()
-            alt.header.stamp = self._stamp()
-            alt.header.frame_id = "world"
-            alt.point.z = self.blimp.true_altitude
-            self.alt_pub.publish(alt)
+            if self._hold_step is None:
+                self._publish_altitude()  # lockstep: at the release (see _release)
+        if held and self._held_since is None:
+            self._held_since = time.monotonic()  # the tick's clock is out: wait for its answer
 
-    def _stamp(self) -> TimeMsg:
-        sec, nanosec = divmod(round(self.sim_time_s * 1e9), 1_000_000_000)
+    def _publish_altitude(self) -> None:
+        alt = PointStamped()
+        alt.header.stamp = self._stamp()
+        alt.header.frame_id = "world"
+        alt.point.z = self.blimp.true_altitude
+        self.alt_pub.publish(alt)
+
+    def _stamp(self, extra_ns: int = 0) -> TimeMsg:
+        sec, nanosec = divmod(round(self.sim_time_s * 1e9) + extra_ns, 1_000_000_000)
         return TimeMsg(sec=sec, nanosec=nanosec)
 
-    def _publish_clock(self) -> None:
-        self.clock_pub.publish(ClockMsg(clock=self._stamp()))
+    def _publish_clock(self, extra_ns: int = 0) -> None:
+        self.clock_pub.publish(ClockMsg(clock=self._stamp(extra_ns)))
+        self._clock_wall = time.monotonic()
 
     def _publish_range(self) -> None:
         lp = self.params.lidar
@@ -237,6 +376,8 @@ class SimNode(Node):
 
     def validate(self, params: list[Parameter]):
         for p in params:
+            if p.name == "real_time_factor" and p.value == 0.0 and not self.lockstep:
+                return refuse("real_time_factor 0 (unpaced) needs lockstep:=true")
             if p.name == "buoyancy":
                 try:
                     load_blimp_params(self.params_file or None, buoyancy=p.value)
@@ -279,10 +420,17 @@ class SimNode(Node):
             disturbance_n=self.blimp.disturbance_n,
             bad_actuator_msgs=self.bad_actuator_msgs,
             stale_actuator_events=self.stale_actuator_events,
+            lockstep=self.lockstep,
         )
+        if self.lockstep:
+            values.update(lockstep_ticks=self.lockstep_ticks,
+                          lockstep_timeouts=self.lockstep_timeouts)  # fmt: skip
         if self.paused:
             return OK, "paused", values
-        if k > k0 and factor < 0.8 * self.real_time_factor:
+        if self.lockstep_timeouts:
+            return WARN, (f"lockstep: {self.lockstep_timeouts} of {self.lockstep_ticks} ticks "
+                          "timed out waiting for the command"), values  # fmt: skip
+        if k > k0 and not self.unpaced and factor < 0.8 * self.real_time_factor:
             return WARN, f"running at {factor:.2f}x, asked {self.real_time_factor}x", values
         return OK, f"t = {self.sim_time_s:.1f} s", values
 
