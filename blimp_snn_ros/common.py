@@ -189,7 +189,7 @@ EXECUTOR_ENV = "BLIMP_SNN_EXECUTOR"
 EXECUTORS = ("events", "single")
 DEFAULT_EXECUTOR = "events"
 """rclpy.experimental.EventsExecutor: the same callbacks dispatched from C++ (rmw event
-callbacks, its own timer thread) instead of rebuilding a wait set in Python per wake-up;
+callbacks queue the work) instead of a wait set rebuilt in Python on every wake-up;
 measured in docs/benchmarks.md (ROS section): less CPU per tick and a shorter reaction.
 ``BLIMP_SNN_EXECUTOR=single`` switches every node back to SingleThreadedExecutor."""
 

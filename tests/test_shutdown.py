@@ -20,7 +20,7 @@ from shutdown_stress import stress  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 from test_motor_node import PWM, fake_sysfs, read  # noqa: E402
 
-from blimp_snn_ros.common import COMMAND_QOS  # noqa: E402
+from blimp_snn_ros.common import COMMAND_QOS, EXECUTOR_ENV, EXECUTORS  # noqa: E402
 
 NODES = ("lidar", "controller", "motor", "sim", "setpoint", "recorder")
 
@@ -41,7 +41,7 @@ def test_thirty_random_stops_under_sim_time_traffic_are_all_clean(capsys):
 class MotorProcess:
     """The motor console script on wall time, fed 2 V commands by an in-test probe."""
 
-    def __init__(self, *params: str) -> None:
+    def __init__(self, *params: str, executor: str = "") -> None:
         from rclpy.executors import SingleThreadedExecutor
 
         self.ns = f"/motor_stop_{os.getpid()}_{time.monotonic_ns() % 10**6}"
@@ -59,6 +59,8 @@ class MotorProcess:
         for p in params:
             argv += ["-p", p]
         env = {**os.environ, "ROS_DOMAIN_ID": str(DOMAIN_ID)}
+        if executor:
+            env[EXECUTOR_ENV] = executor
         self.proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT)  # fmt: skip
 
@@ -89,9 +91,11 @@ class MotorProcess:
         rclpy.try_shutdown(context=self.ctx)
 
 
+@pytest.mark.parametrize("executor", EXECUTORS)
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_sim_backend_last_actuator_state_after_a_signal_is_zero_volts(sig):
-    m = MotorProcess("backend:=sim", "servo_reversal_time_s:=0.0")
+def test_sim_backend_last_actuator_state_after_a_signal_is_zero_volts(sig, executor):
+    """Both executors: the flag handler, spin_once slices and close() in a valid context."""
+    m = MotorProcess("backend:=sim", "servo_reversal_time_s:=0.0", executor=executor)
     try:
         assert m.drive_until(lambda: bool(m.efforts) and m.efforts[-1] > 1.5)
         out = m.stop(sig)
@@ -117,6 +121,14 @@ def test_pwm_backend_after_a_signal_writes_zero_duty_and_disables(sig, tmp_path)
             assert read(root, 0, ch, "enable") == "0"
     finally:
         m.close()
+
+
+def test_an_unknown_executor_exits_2_naming_the_variable():
+    env = {**os.environ, "ROS_DOMAIN_ID": str(DOMAIN_ID), EXECUTOR_ENV: "multi"}
+    r = subprocess.run([exe("setpoint")], env=env, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stdout + r.stderr
+    ours = [ln for ln in r.stderr.splitlines() if ln.startswith("error:")]
+    assert len(ours) == 1 and EXECUTOR_ENV in ours[0] and "'multi'" in ours[0], r.stderr
 
 
 BAD_YAML = "{node}:\n  ros__parameters:\n    stale_timeout_s: [unclosed\n"

@@ -281,5 +281,5 @@ def main(args: list[str] | None = None) -> int:
     """Console entry point: ``recorder --ros-args -p path:=runs/x.mcap``."""
     # SingleThreadedExecutor even where the others use the EventsExecutor: under the
     # shutdown stress test (tests/shutdown_stress.py) the recorder hung after finalising its
-    # file in 1 of ~40 stops with it; it gains little (it reacts to nothing in the loop).
+    # file in 1 of its first 8 stops with it; it gains little (it reacts to nothing in the loop).
     return run(Recorder, args, events_ok=False)
