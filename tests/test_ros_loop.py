@@ -228,6 +228,9 @@ def test_lockstep_figures_do_not_depend_on_the_speed(tmp_path):
     fast = _lockstep_steps(tmp_path / "x0", "0")
     assert [s.direction for s in slow] == [s.direction for s in fast] == ["hold", "up", "down"]
     for a, b in zip(slow[1:], fast[1:], strict=True):
-        # Seeds move the PID's overshoot by ~1-2 cm; paced 30x moves it by ~20 cm.
-        assert abs(a.overshoot_m - b.overshoot_m) < 0.02, (a, b)
-        assert abs(a.rise_time_s - b.rise_time_s) < 0.35, (a, b)
+        # Lockstep is not bit-deterministic: the range a tick reads can be one 20 ms sample
+        # older or newer. Measured between 5x and unpaced on a loaded clean clone: 3.5 cm of
+        # overshoot and 1.0 s of rise on the down step. Paced 30x moved the overshoot by up
+        # to 17 cm and the rise by ~3 s (docs/benchmarks.md).
+        assert abs(a.overshoot_m - b.overshoot_m) < 0.07, (a, b)
+        assert abs(a.rise_time_s - b.rise_time_s) < 1.5, (a, b)
