@@ -330,7 +330,8 @@ def held_errors(
             elif shape == "decay":
                 seg = amp * np.exp(-t / rng.uniform(1.0, 8.0))
             elif shape == "ramp":
-                seg = level + (amp - level) * np.minimum(1.0, t / max(dt, t[-1] / 2 or dt))
+                # to the new level over the first half of the segment, then held
+                seg = level + (amp - level) * np.minimum(1.0, t / max(dt, t[-1] / 2))
             else:
                 seg = np.zeros(m)
             e[n : n + m] = seg

@@ -72,7 +72,7 @@ from blimp_snn_core.loss import loss
 from blimp_snn_core.netfile import ControllerFile
 from blimp_snn_core.population import simulate
 from blimp_snn_core.training.fitness import FitnessWeights, evaluate, sample_flights
-from blimp_snn_core.training.trainer import FULL_COVARIANCE_MAX_DIM, Session
+from blimp_snn_core.training.trainer import Session, check_config, use_separable
 
 EVOLVED_NETS = {"snn_full": ("pd", "i"), "pd_snn_i": ("i",), "snn_pd": ("pd",)}
 """The nets each mode evolves, in genome order."""
@@ -124,9 +124,7 @@ class EvolveConfig:
             "penalty": self.penalty >= 0,
             "imitation_weight": self.imitation_weight >= 0,
         }
-        for name, ok in checks.items():
-            if not ok:
-                raise ConfigError(src, name, f"invalid value {getattr(self, name)!r}")
+        check_config(self, src, checks)
         bad = [k for k in self.frozen if k not in EVOLVED_NETS[self.mode]]
         if bad or set(self.frozen) >= set(EVOLVED_NETS[self.mode]):
             nets = ", ".join(EVOLVED_NETS[self.mode])
@@ -142,9 +140,7 @@ class EvolveConfig:
                                   "net: give its imitation-trained file as the start")  # fmt: skip
 
     def separable(self, dim: int) -> bool:
-        if self.covariance == "auto":
-            return dim > FULL_COVARIANCE_MAX_DIM
-        return self.covariance == "separable"
+        return use_separable(self.covariance, dim)
 
 
 class ClosedLoopTrainer(Session):
@@ -246,6 +242,7 @@ class ClosedLoopTrainer(Session):
 
     def controllers(self, genes: np.ndarray) -> dict[str, ControllerFile]:
         out = {}
+        imitation = self.imitation_losses(genes)
         for kind in self.cfg.frozen:  # flown beside, unchanged: the file as it was trained
             cf = self.start[kind]
             out[f"snn_{kind}_{cf.spec.hidden}.json"] = cf
@@ -264,7 +261,7 @@ class ClosedLoopTrainer(Session):
                 "best_generation": self.best_generation,
                 "seed": self.cfg.seed,
                 "test_cost_m": self.best_test,
-                "test_loss": self.imitation_losses(genes).get(kind),  # None: no dataset
+                "test_loss": imitation.get(kind),  # None: no dataset
                 "imitation_weight": self.cfg.imitation_weight,
                 "datasets": {k: getattr(self.cfg, f"{k}_data") for k in self.data},
                 "fitness": {"definition": "blimp_snn_core.training.fitness.fitness",
@@ -279,7 +276,3 @@ class ClosedLoopTrainer(Session):
             name = f"snn_{kind}_{spec.hidden}.json"
             out[name] = ControllerFile(kind, spec, values[0], cf0.dt, prov)
         return out
-
-    def controller_files(self) -> dict[str, ControllerFile]:
-        """The best controllers so far (by test cost)."""
-        return self.controllers(self.best_genes)

@@ -44,6 +44,20 @@ from blimp_snn_core.training.cmaes import clip_penalty, get_state, make_searcher
 FULL_COVARIANCE_MAX_DIM = 1000
 """``covariance="auto"``: full covariance up to this many genes, separable above (cost)."""
 
+def check_config(cfg: Any, src: str, checks: dict[str, bool]) -> None:
+    """Raise ConfigError naming the first field whose check is False (for both configs)."""
+    for name, ok in checks.items():
+        if not ok:
+            raise ConfigError(src, name, f"invalid value {getattr(cfg, name)!r}")
+
+
+def use_separable(covariance: str, dim: int) -> bool:
+    """``auto``: full covariance up to FULL_COVARIANCE_MAX_DIM genes, separable above."""
+    if covariance == "auto":
+        return dim > FULL_COVARIANCE_MAX_DIM
+    return covariance == "separable"
+
+
 LOG_FIELDS = (
     "generation", "dataset", "train_best", "train_median", "sigma",
     "test_mean", "test_best_individual", "best_test", "elapsed_s",
@@ -80,17 +94,13 @@ class TrainConfig:
             "checkpoint_every": self.checkpoint_every >= 1,
             "penalty": self.penalty >= 0,
         }
-        for name, ok in checks.items():
-            if not ok:
-                raise ConfigError(src, name, f"invalid value {getattr(self, name)!r}")
+        check_config(self, src, checks)
 
     def spec(self) -> NetSpec:
         return NetSpec.for_net(self.net, self.hidden, self.connectivity, self.neurons)
 
     def separable(self, dim: int) -> bool:
-        if self.covariance == "auto":
-            return dim > FULL_COVARIANCE_MAX_DIM
-        return self.covariance == "separable"
+        return use_separable(self.covariance, dim)
 
     def identity(self) -> dict[str, Any]:
         """The fields a resumed run must share with the run it continues."""
