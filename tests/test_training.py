@@ -120,6 +120,14 @@ def test_training_reduces_loss_and_writes_a_loadable_controller(tmp_path, data):
     assert (tmp_path / "run" / "log.csv").read_text().count("\n") == 41
 
 
+def test_a_run_shorter_than_test_every_writes_an_untested_controller(tmp_path, data):
+    """No test ran: the file says so (test_loss null) instead of failing on an infinite loss."""
+    tr = Trainer(dataclasses.replace(CFG, generations=3), data, tmp_path / "run")
+    assert tr.run(progress=False)
+    cf = ControllerFile.load(tmp_path / "run" / "snn_pd_lif.json")
+    assert cf.provenance["test_loss"] is None and cf.provenance["generations"] == 3
+
+
 def test_same_seed_gives_identical_files(tmp_path, data):
     for name in ("a", "b"):
         Trainer(CFG, data, tmp_path / name).run(progress=False)

@@ -260,7 +260,7 @@ class ClosedLoopTrainer(Session):
                 "generations": self.generation,
                 "best_generation": self.best_generation,
                 "seed": self.cfg.seed,
-                "test_cost_m": self.best_test,
+                "test_cost_m": self.best_test if np.isfinite(self.best_test) else None,
                 "test_loss": imitation.get(kind),  # None: no dataset
                 "imitation_weight": self.cfg.imitation_weight,
                 "datasets": {k: getattr(self.cfg, f"{k}_data") for k in self.data},

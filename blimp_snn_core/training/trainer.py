@@ -341,7 +341,7 @@ class Trainer(Session):
             "generations": self.generation,
             "best_generation": self.best_generation,
             "seed": self.cfg.seed,
-            "test_loss": self.best_test,
+            "test_loss": self.best_test if np.isfinite(self.best_test) else None,  # None: untested
             "loss": "MAE (V) + 1 - pearson, paper eq. (5), mean over the test set",
             "optimizer": {"algorithm": "CMA-ES (evotorch)", "popsize": self.cfg.popsize,
                           "covariance": "separable" if self.separable else "full",
