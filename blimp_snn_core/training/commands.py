@@ -205,6 +205,8 @@ def add_evolve(p: argparse.ArgumentParser) -> None:
     p.add_argument("--i-data", default="", help="integral imitation dataset folder")
     p.add_argument("--imitation-weight", type=float, default=1.0,
                    help="m of cost per V of imitation loss; 0 = closed loop only")  # fmt: skip
+    p.add_argument("--behaviour-weight", type=float, default=0.0,
+                   help="m of cost per V of the nets' identity cost (training.probes); 0 = off")
     p.add_argument("--freeze", default="", choices=("", "pd", "i"),
                    help="a net that flies but does not evolve")  # fmt: skip
     p.add_argument("--out", type=Path, required=True)
@@ -222,7 +224,7 @@ def run_evolve(args: argparse.Namespace) -> int:
         seed=args.seed,
         stdev=args.stdev, test_every=args.test_every, checkpoint_every=args.checkpoint_every,
         pd_data=args.pd_data, i_data=args.i_data, imitation_weight=args.imitation_weight,
-        frozen=(args.freeze,) if args.freeze else (),
+        behaviour_weight=args.behaviour_weight, frozen=(args.freeze,) if args.freeze else (),
     )  # fmt: skip
     tr = ClosedLoopTrainer(cfg, args.out)
     if args.resume:

@@ -72,6 +72,7 @@ from blimp_snn_core.loss import loss
 from blimp_snn_core.netfile import ControllerFile
 from blimp_snn_core.population import simulate
 from blimp_snn_core.training.fitness import FitnessWeights, evaluate, sample_flights
+from blimp_snn_core.training.probes import identity_cost
 from blimp_snn_core.training.trainer import Session, check_config, use_separable
 
 EVOLVED_NETS = {"snn_full": ("pd", "i"), "pd_snn_i": ("i",), "snn_pd": ("pd",)}
@@ -103,6 +104,8 @@ class EvolveConfig:
     pd_data: str = ""
     i_data: str = ""
     imitation_weight: float = 1.0
+    behaviour_weight: float = 0.0
+    """m of cost per V of :func:`~blimp_snn_core.training.probes.identity_cost` (0: off)."""
     frozen: tuple[str, ...] = ()
     """Nets that fly but do not evolve (e.g. ``("i",)``: the integral net stays as trained)."""
 
@@ -123,6 +126,7 @@ class EvolveConfig:
             "checkpoint_every": self.checkpoint_every >= 1,
             "penalty": self.penalty >= 0,
             "imitation_weight": self.imitation_weight >= 0,
+            "behaviour_weight": self.behaviour_weight >= 0,
         }
         check_config(self, src, checks)
         bad = [k for k in self.frozen if k not in EVOLVED_NETS[self.mode]]
@@ -222,6 +226,9 @@ class ClosedLoopTrainer(Session):
             for s in group:
                 out = simulate(spec, values, s.error[None, :]).output[:, 0, :]
                 cost = cost + self.cfg.imitation_weight * loss(out, s.target) / len(group)
+        if self.cfg.behaviour_weight > 0:
+            for kind in self.kinds:
+                cost = cost + self.cfg.behaviour_weight * identity_cost(kind, *nets[kind])
         return cost
 
     def case_loss(self, genes: np.ndarray) -> np.ndarray:
@@ -263,6 +270,8 @@ class ClosedLoopTrainer(Session):
                 "test_cost_m": self.best_test if np.isfinite(self.best_test) else None,
                 "test_loss": imitation.get(kind),  # None: no dataset
                 "imitation_weight": self.cfg.imitation_weight,
+                "behaviour_weight": self.cfg.behaviour_weight,
+                "identity_cost_v": float(identity_cost(kind, spec, values[:1])[0]),
                 "datasets": {k: getattr(self.cfg, f"{k}_data") for k in self.data},
                 "fitness": {"definition": "blimp_snn_core.training.fitness.fitness",
                             "weights": dataclasses.asdict(self.weights),

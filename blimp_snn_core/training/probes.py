@@ -1,0 +1,139 @@
+"""Identity cost for evolution: is each net still the controller it stands for?
+
+Closed-loop cost alone does not care which net does what. Measured on evolution runs 1
+and 6 (docs/training.md): a pair that flew better than its start had turned its integral
+net into a negative proportional term, and the full imitation loss as a counterweight
+(paper eq. 5 on the datasets) held the nets too close to the PID's exact output, and
+flew worse. This cost asks for less than imitation: the *kind* of response, with the
+gain free inside a band, on simple probes that have a known answer (those of
+:mod:`blimp_snn_core.behaviour`, batched over the population):
+
+* **PD net**, held errors of both signs, 0.05-1 m, 30 s each from reset. Each 1 s block
+  mean from 2 s on must have the sign of e with a margin (:data:`PD_MARGIN_V`), and the
+  30 s map must grow with e (a fall between neighbouring errors beyond
+  :data:`PD_GROW_SLACK_V` is charged). The gain is not prescribed: the loop may want a
+  lower or higher Kp than the imitated PID, and that is the loop's to choose.
+* **Integral net**, held errors of +-0.1, +-0.2 and +-0.4 m for 30 s, and pulses of
+  +-0.3 m for 10 s followed by 20 s of zero error. Each 1 s block mean from 5 s on must
+  lie within +-:data:`I_BAND` of the integrator's answer Ki * integral(e) (clamped at
+  +-3.3 V), which asks for a ramp while the error is held and a kept level after it
+  (a leaky integrator leaves a steady-state error); and a fall of the 10-tick moving mean
+  below its running peak (against the sign of e) while e is held costs its excess over
+  :data:`I_DROP_SLACK_V`. Three levels, not just the 0.2 m that ``blimp-snn inspect``
+  checks, so the net integrates the errors it meets in flight, not one probe.
+
+Everything is in volts: mean hinge excess per probe, averaged over the net's probes.
+:class:`~blimp_snn_core.training.evolve.ClosedLoopTrainer` adds ``behaviour_weight`` (m/V)
+times the sum over the evolved nets to the closed-loop cost (m). A net that passes its
+probes costs 0, so the term only acts on nets that stop being what they stand for.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cache
+
+import numpy as np
+
+from blimp_snn_core.dataset import targets
+from blimp_snn_core.population import simulate
+from blimp_snn_core.spec import NetSpec
+
+DT = 0.1
+HOLD_S = 30.0
+BLOCK_S = 1.0
+PD_ERRORS_M: tuple[float, ...] = (0.05, 0.1, 0.2, 0.3, 0.5, 0.7, 1.0)
+"""Held errors for the PD net, m (each with its negative)."""
+PD_FROM_S = 2.0
+"""PD sign is judged from this time on, s (the encoder's first spikes)."""
+PD_MARGIN_V = 0.05
+"""Smallest output of the right sign a PD block mean must give, V."""
+PD_GROW_SLACK_V = 0.05
+"""Largest fall of the PD's 30 s map between neighbouring errors that is free, V."""
+I_ERRORS_M: tuple[float, ...] = (0.1, 0.2, 0.4)
+"""Held errors for the integral net, m (each with its negative)."""
+I_PULSE = (0.3, 10.0)
+"""Integral pulse probe: amplitude m, duration s; then zero error to HOLD_S."""
+I_FROM_S = 5.0
+"""The integral band is judged from this time on, s (Ki e t is ~0.1 V before it)."""
+I_BAND = 0.4
+"""Free band around the integrator's answer, as a fraction of it."""
+I_DROP_SLACK_V = 0.1
+"""Free fall of the moving mean below its peak while e is held, V (spike jitter)."""
+
+
+@dataclass(frozen=True)
+class Probes:
+    """One net kind's probe signals (S, T), their targets, and what each block checks."""
+
+    kind: str
+    errors: np.ndarray
+    targets: np.ndarray
+    held: np.ndarray
+    """(S, T) True while the probe's error is held non-zero."""
+
+
+@cache
+def probes(kind: str) -> Probes:
+    """The probe set of a net kind (cached: the same arrays every generation)."""
+    n = round(HOLD_S / DT)
+    rows = []
+    if kind == "pd":
+        for e in PD_ERRORS_M:
+            rows += [np.full(n, e), np.full(n, -e)]
+    elif kind == "i":
+        for e in I_ERRORS_M:
+            rows += [np.full(n, e), np.full(n, -e)]
+        k = round(I_PULSE[1] / DT)
+        for s in (1.0, -1.0):
+            p = np.zeros(n)
+            p[:k] = s * I_PULSE[0]
+            rows.append(p)
+    else:
+        raise ValueError(f"no probes for net kind {kind!r}")
+    err = np.stack(rows)
+    tgt = np.stack([targets(kind, r) for r in rows])
+    return Probes(kind, err, tgt, err != 0.0)
+
+
+def _blocks(x: np.ndarray) -> np.ndarray:
+    """Mean over consecutive 1 s blocks of the last axis: (..., T) -> (..., T / 10)."""
+    b = round(BLOCK_S / DT)
+    return x.reshape(*x.shape[:-1], x.shape[-1] // b, b).mean(axis=-1)
+
+
+def pd_cost(out: np.ndarray, pr: Probes) -> np.ndarray:
+    """Sign and growth hinges of PD outputs (P, S, T) on :func:`probes` ``("pd")``: (P,)."""
+    sign = np.sign(pr.errors[:, :1])  # (S, 1)
+    blk = _blocks(out * sign[None])[..., round(PD_FROM_S / BLOCK_S):]  # (P, S, B), sign-fixed
+    sign_cost = np.maximum(PD_MARGIN_V - blk, 0.0).mean(axis=(1, 2))
+    last = blk[..., -1]  # (P, S): |output| at 30 s, order (+e1, -e1, +e2, -e2, ...)
+    pos, neg = last[:, 0::2], last[:, 1::2]  # each rising with |e|
+    fall = np.maximum(pos[:, :-1] - pos[:, 1:] - PD_GROW_SLACK_V, 0.0).mean(axis=1) + \
+        np.maximum(neg[:, :-1] - neg[:, 1:] - PD_GROW_SLACK_V, 0.0).mean(axis=1)  # fmt: skip
+    return sign_cost + fall
+
+
+def i_cost(out: np.ndarray, pr: Probes) -> np.ndarray:
+    """Band and rise hinges of integral outputs (P, S, T) on ``probes("i")``: (P,)."""
+    first = round(I_FROM_S / BLOCK_S)
+    blk, tgt = _blocks(out)[..., first:], _blocks(pr.targets)[None, :, first:]
+    band = np.maximum(np.abs(blk - tgt) - I_BAND * np.abs(tgt), 0.0).mean(axis=(1, 2))
+    sign = np.sign(pr.errors[:, :1])[None]  # (1, S, 1); pulses have their sign at t = 0
+    k = round(BLOCK_S / DT)
+    c = np.cumsum(out * sign, axis=-1)
+    mm = (c[..., k - 1:] - np.concatenate([np.zeros_like(c[..., :1]), c[..., :-k]], -1)) / k
+    held = pr.held[None, :, k - 1:]
+    drop = np.maximum(np.maximum.accumulate(mm, axis=-1) - mm - I_DROP_SLACK_V, 0.0)
+    rise = (drop * held).sum(axis=(1, 2)) / held.sum()
+    return band + rise
+
+
+COSTS = {"pd": pd_cost, "i": i_cost}
+
+
+def identity_cost(kind: str, spec: NetSpec, values: np.ndarray) -> np.ndarray:
+    """Identity cost (V) of each row of parameter values (P, size) of a ``kind`` net."""
+    pr = probes(kind)
+    out = simulate(spec, values, pr.errors).output
+    return COSTS[kind](out, pr)

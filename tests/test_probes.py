@@ -1,0 +1,117 @@
+"""Identity cost of evolution: zero for the controller a net stands for, positive for
+what evolution turned nets into (negative proportional, latch, leak, wrong sign)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+pytest.importorskip("numba")
+
+from blimp_snn_core.behaviour import run
+from blimp_snn_core.netfile import ControllerFile
+from blimp_snn_core.pid import REFERENCE_GAINS
+from blimp_snn_core.snn import SNN
+from blimp_snn_core.spec import NetSpec
+from blimp_snn_core.training import probes as P
+
+KI = REFERENCE_GAINS.ki  # V per m s: the integral target is Ki * integral(e dt)
+KP = REFERENCE_GAINS.kp
+
+
+def i_like(gain: float = 1.0, leak_s: float = np.inf) -> np.ndarray:
+    """(1, S, T) outputs on the probes of a ``gain`` x Ki integrator, leaky if ``leak_s``."""
+    pr = P.probes("i")
+    out = np.zeros_like(pr.errors)
+    for k in range(1, out.shape[1] + 1):
+        prev = out[:, k - 2] if k > 1 else 0.0
+        out[:, k - 1] = prev * np.exp(-P.DT / leak_s) + gain * KI * pr.errors[:, k - 1] * P.DT
+    return out[None]
+
+
+def test_the_targets_themselves_cost_nothing():
+    for kind in ("pd", "i"):
+        pr = P.probes(kind)
+        assert P.COSTS[kind](pr.targets[None], pr)[0] == 0.0
+
+
+def test_pd_cost_charges_a_wrong_sign_and_silence_but_not_another_gain():
+    pr = P.probes("pd")
+    half_gain = 0.5 * pr.targets
+    assert P.pd_cost(half_gain[None], pr)[0] == 0.0  # the gain is the loop's choice
+    assert P.pd_cost(-pr.targets[None], pr)[0] > 0.5
+    assert P.pd_cost(np.zeros((1, *pr.errors.shape)), pr)[0] == pytest.approx(P.PD_MARGIN_V)
+    # one wrong sign at -0.05 m only, everything else right: still charged
+    bad = pr.targets.copy()
+    bad[1] = -bad[1]
+    assert P.pd_cost(bad[None], pr)[0] > 0.0
+
+
+def test_pd_cost_charges_an_output_that_falls_as_the_error_grows():
+    pr = P.probes("pd")
+    falling = np.sign(pr.errors) * (1.2 - np.abs(pr.errors))  # right sign, wrong shape
+    assert P.pd_cost(falling[None], pr)[0] > 0.0
+
+
+def test_i_cost_accepts_the_band_and_refuses_what_evolution_made():
+    pr = P.probes("i")
+    assert P.i_cost(i_like(1.0 - 0.9 * P.I_BAND), pr)[0] == 0.0
+    assert P.i_cost(i_like(1.0 + 0.9 * P.I_BAND), pr)[0] == 0.0
+    assert P.i_cost(i_like(0.4), pr)[0] > 0.0
+    negative_p = -KP * pr.errors  # the shipped run-6 I net's behaviour
+    assert P.i_cost(negative_p[None], pr)[0] > 0.5
+    leaky = i_like(1.0, leak_s=10.0)  # keeps rising while held only near the start
+    assert P.i_cost(leaky, pr)[0] > 0.1
+    latch = np.sign(pr.errors) * 0.74  # jumps to a level and stays
+    latch[6:] = np.sign(pr.errors[6:, :1]) * 0.74  # pulses: held after the pulse too
+    assert P.i_cost(latch[None], pr)[0] > 0.1
+
+
+def test_i_cost_charges_a_fall_while_the_error_is_held():
+    pr = P.probes("i")
+    out = i_like()
+    n = out.shape[-1]
+    out[0, 0, n // 2:] -= 0.3  # +0.1 m held: drops 0.3 V half way
+    clean = P.i_cost(i_like(), pr)[0]
+    assert P.i_cost(out, pr)[0] > clean
+
+
+@pytest.mark.parametrize("kind,hidden", [("pd", "lif"), ("i", "iwta")])
+def test_batched_cost_equals_the_numpy_net_on_the_same_probes(kind, hidden):
+    spec = NetSpec.for_net(kind, hidden, n=6)
+    rng = np.random.default_rng(3)
+    values = np.stack([spec.random(rng) for _ in range(3)])
+    pr = P.probes(kind)
+    ref = np.stack([
+        np.stack([run(SNN(spec, spec.unflatten(v)), e) for e in pr.errors]) for v in values
+    ])  # fmt: skip
+    np.testing.assert_allclose(P.identity_cost(kind, spec, values), P.COSTS[kind](ref, pr),
+                               atol=1e-12)  # fmt: skip
+
+
+def test_the_shipped_imitation_integrator_costs_little():
+    imit = ControllerFile.load("params/snn_i_iwta.json")
+    assert P.identity_cost("i", imit.spec, imit.values[None])[0] < 0.1
+
+
+def test_evolution_adds_exactly_the_weighted_identity_cost(tmp_path):
+    from blimp_snn_core.training.evolve import ClosedLoopTrainer, EvolveConfig
+
+    rng = np.random.default_rng(0)
+    files = {}
+    for kind, hidden in (("pd", "lif"), ("i", "iwta")):
+        spec = NetSpec.for_net(kind, hidden, n=6)
+        cf = ControllerFile(kind, spec, spec.random(rng))
+        files[kind] = str(cf.save(tmp_path / f"{kind}.json"))
+    base = EvolveConfig(mode="snn_full", pd_file=files["pd"], i_file=files["i"], generations=2,
+                        popsize=6, blimps=2, flight_s=20.0, hold_s=(4.0, 8.0), test_flights=2,
+                        imitation_weight=0.0)  # fmt: skip
+    off = ClosedLoopTrainer(base, tmp_path / "off")
+    on = ClosedLoopTrainer(dataclasses.replace(base, behaviour_weight=2.0), tmp_path / "on")
+    genes = np.stack([on.searcher.m.numpy()] * 2)
+    nets = on.nets(genes)
+    extra = sum(P.identity_cost(k, *nets[k]) for k in ("pd", "i"))
+    np.testing.assert_allclose(on.test_loss(genes), off.test_loss(genes) + 2.0 * extra, atol=1e-12)
+    assert extra[0] > 0.0  # random nets are neither a PD nor an integrator
