@@ -81,11 +81,12 @@ class StackedController:
         if len(nets) != len(terms):
             raise ValueError("one term name per net")
         self.net, self.term_names, self.dt = StackedSNN(nets), tuple(terms), dt
+        self.step = self.net.step  # the net's step itself: one Python call less a tick
 
     def reset(self) -> None:
         self.net.reset()
 
-    def step(self, error: float) -> float:
+    def step(self, error: float) -> float:  # (shadowed per instance, see __init__)
         return self.net.step(error)
 
     @property

@@ -120,13 +120,29 @@ class StackedSNN:
     """Several SNNs advanced together in one set of state vectors: fewer numpy calls a tick.
 
     Why: the onboard ``snn_full`` runs a PD net and an integral net each tick, and a numpy
-    call costs about as much as the arithmetic of a 40-neuron layer, so one elementwise
-    call over both nets' neurons halves the cost. Each net keeps its own matrix products
-    (``np.dot`` on contiguous views of the stacked vectors, the very operands
-    :class:`SNN` passes), and elementwise operations do not depend on what sits beside
-    an element, so every net's outputs equal its own :class:`SNN`'s bit for bit (tested).
-    A non-adaptive net inside an adaptive stack gets ``tau_th = 0``, ``W^th s = 0`` and no
-    floor, which leaves its threshold at its base exactly. The step allocates nothing.
+    call costs about as much as the arithmetic of a 40-neuron layer (0.3 us elementwise,
+    0.5 us a product), so the tick is a count of calls. Two stackings cut it:
+
+    * across nets: one elementwise call covers every net's neurons of a layer;
+    * across layers: every state's decay and soft reset depends on the previous tick
+      only, so it is one multiply-subtract over one state vector
+      ``Z = [v_enc | i_hid | v_hid | th_hid - theta]`` at the start of the tick:
+      ``Z = TAU Z - S T`` with ``S = [s_enc | 0 | s_hid | 1]`` and
+      ``T = [theta_enc | 0 | th_hid | -theta]``. That is ``tau v - s theta`` for the
+      membranes, ``tau i - 0`` for the current and ``tau_th (th - theta) + theta`` for
+      the threshold, the same operations on the same operands, in the same order, as
+      :class:`SNN`'s separate calls (``x - 0.0 == x`` and ``x - (-y) == x + y`` exactly).
+
+    Each net keeps its own matrix products (``np.dot`` on contiguous views of the stacked
+    vectors, the very operands :class:`SNN` passes), and elementwise operations do not
+    depend on what sits beside an element, so every net's outputs equal its own
+    :class:`SNN`'s bit for bit (tested). A non-adaptive net inside an adaptive stack gets
+    ``tau_th = 0``, ``W^th s = 0`` and no floor, which leaves its threshold at its base
+    exactly. 20 numpy calls a tick for the shipped ``snn_full`` pair (30 with one call per
+    layer, 50 with one net at a time); the step allocates nothing.
+
+    ``v_enc``, ``s_enc``, ``i_hid``, ``v_hid``, ``s_hid`` and ``th_hid`` are views of the
+    stacked vectors, every net's neurons in order.
     """
 
     def __init__(self, nets: list[SNN]) -> None:
@@ -136,24 +152,38 @@ class StackedSNN:
         cat = np.concatenate
         self.enc_w = cat([n.enc_w for n in nets])
         self.enc_b = cat([n.enc_b for n in nets])
-        self.enc_tau = cat([n.enc_tau for n in nets])
         self.enc_theta = cat([n.enc_theta for n in nets])
-        self.hid_tau_syn = cat([n.hid_tau_syn for n in nets])
-        self.hid_tau = cat([n.hid_tau for n in nets])
         self.hid_theta = cat([n.hid_theta for n in nets])
         self.adaptive = any(n.w_th is not None for n in nets)
         nh = [n.spec.n_hid for n in nets]
-        self.tau_th = cat([n.tau_th if n.tau_th is not None else np.zeros(k)
-                           for n, k in zip(nets, nh, strict=True)])  # fmt: skip
+        tau_th = cat([n.tau_th if n.tau_th is not None else np.zeros(k)
+                      for n, k in zip(nets, nh, strict=True)])  # fmt: skip
         self.th_floor = cat([np.full(k, n.th_floor if n.w_th is not None else -np.inf)
                              for n, k in zip(nets, nh, strict=True)])  # fmt: skip
-        ne_tot, nh_tot = self.enc_w.size, self.hid_theta.size
-        self.v_enc, self.s_enc = np.zeros(ne_tot), np.zeros(ne_tot)
-        self.i_hid, self.v_hid, self.s_hid = np.zeros(nh_tot), np.zeros(nh_tot), np.zeros(nh_tot)
-        self.th_hid = self.hid_theta.copy()
-        self._te, self._th, self._nt = np.zeros(ne_tot), np.zeros(nh_tot), np.zeros(nh_tot)
+        ne, nh_tot = self.enc_w.size, self.hid_theta.size
+        # The stacked state, its decays, and the two factors of its reset term.
+        segs = [ne, nh_tot, nh_tot] + ([nh_tot] if self.adaptive else [])
+        cut = np.cumsum([0, *segs])
+        zero = np.zeros(nh_tot)
+        taus = [cat([n.enc_tau for n in nets]), cat([n.hid_tau_syn for n in nets]),
+                cat([n.hid_tau for n in nets])] + ([tau_th] if self.adaptive else [])  # fmt: skip
+        self._tau = cat(taus)
+        self._z, self._r = np.zeros(cut[-1]), np.zeros(cut[-1])
+        self._s = cat([np.zeros(ne), zero, zero] + ([np.ones(nh_tot)] if self.adaptive else []))
+        self._t = cat([self.enc_theta, zero, self.hid_theta]
+                      + ([-self.hid_theta] if self.adaptive else []))  # fmt: skip
+
+        def seg(a: np.ndarray, k: int) -> np.ndarray:
+            return a[cut[k] : cut[k + 1]]
+
+        self.v_enc, self.i_hid, self.v_hid = seg(self._z, 0), seg(self._z, 1), seg(self._z, 2)
+        self._dth = seg(self._z, 3) if self.adaptive else None
+        self.s_enc, self.s_hid = seg(self._s, 0), seg(self._s, 2)
+        self.th_hid = seg(self._t, 2)
+        self._te, self._th = np.zeros(ne), np.zeros(nh_tot)
+        self._err = np.zeros(())  # the input as a 0-d array: a Python float costs a ufunc 0.1 us
         self._th_in = np.zeros(nh_tot)  # stays 0 where a net is not adaptive
-        self._b_e, self._b_h = np.zeros(ne_tot, bool), np.zeros(nh_tot, bool)
+        self._b_e, self._b_h = np.zeros(ne, bool), np.zeros(nh_tot, bool)
         # Per-net views (made once: a slice per tick would allocate).
         self._ff, self._rec, self._thw, self._dec = [], [], [], []
         e0 = h0 = 0
@@ -169,10 +199,17 @@ class StackedSNN:
             self._dec.append((n.dec_w, s_h, n.dec_tau))
             e0, h0 = e.stop, h.stop
         self.outputs = [0.0] * len(nets)
+        self._ops = (
+            self._z, self._r, self._s, self._t, self._tau, self.enc_w, self.enc_b,
+            self.v_enc, self.enc_theta, self._te, self._b_e, self.s_enc, self.i_hid,
+            self._th, self.v_hid, self._dth, self.th_hid, self.hid_theta, self._th_in,
+            self.th_floor, self._b_h, self.s_hid, self._rec, self._ff, self._thw, self._dec,
+            self.outputs, self._err,
+        )  # fmt: skip
 
     def reset(self) -> None:
         """Zero every state; thresholds back to their base."""
-        for a in (self.v_enc, self.s_enc, self.i_hid, self.v_hid, self.s_hid):
+        for a in (self._z, self.s_enc, self.s_hid):
             a.fill(0.0)
         self._b_e.fill(False)
         self._b_h.fill(False)
@@ -186,47 +223,43 @@ class StackedSNN:
         The sum is ``(0.0 + y_0) + y_1 + ...``, as :class:`~blimp_snn_core.controllers.
         SumController` adds its parts.
         """
-        te, th, dot = self._te, self._th, np.dot
-        v_e, b_e, v_h, b_h = self.v_enc, self._b_e, self.v_hid, self._b_h
+        (z, r, s, t, tau, enc_w, enc_b, v_e, enc_theta, te, b_e, s_e, i_h, th, v_h, dth,
+         th_hid, hid_theta, th_in, th_floor, b_h, s_h, rec, ff, thw, dec,
+         outs, err) = self._ops  # fmt: skip
+        dot, mul = np.dot, np.multiply  # (positional out: a keyword costs each call ~15 ns)
+        # Decay and soft reset of every state at once (previous tick's spikes/thresholds).
+        if dth is not None:
+            np.subtract(th_hid, hid_theta, dth)
+        mul(s, t, r)
+        z *= tau
+        z -= r
         # Encoding: v = (tau v - s theta) + (w e + b).
-        np.multiply(self.s_enc, self.enc_theta, out=te)
-        v_e *= self.enc_tau
-        v_e -= te
-        np.multiply(self.enc_w, error, out=te)
-        te += self.enc_b
+        err[()] = error
+        mul(enc_w, err, te)
+        te += enc_b
         v_e += te
-        np.greater(v_e, self.enc_theta, out=b_e)
-        np.copyto(self.s_enc, b_e)
-        # Hidden current: decay, then each net's recurrent and feed-forward products.
-        i_h = self.i_hid
-        i_h *= self.hid_tau_syn
-        for w, s, out, cur in self._rec:
-            dot(w, s, out=out)
+        np.greater(v_e, enc_theta, b_e)
+        s_e[...] = b_e
+        # Hidden current: (tau i + each net's recurrent product) + feed-forward product.
+        for w, sv, out, cur in rec:
+            dot(w, sv, out)
             cur += out
-        for w, s, out in self._ff:
-            dot(w, s, out=out)
+        for w, sv, out in ff:
+            dot(w, sv, out)
         i_h += th
-        # Membrane: soft reset by the threshold crossed at t-1.
-        np.multiply(self.s_hid, self.th_hid, out=th)
-        v_h *= self.hid_tau
-        v_h -= th
+        # Membrane: (tau v - s th_{t-1}) + i.
         v_h += i_h
-        if self.adaptive:
-            nt = self._nt
-            np.subtract(self.th_hid, self.hid_theta, out=nt)
-            nt *= self.tau_th
-            nt += self.hid_theta
-            for w, s, out in self._thw:
-                dot(w, s, out=out)
-            nt += self._th_in
-            np.maximum(nt, self.th_floor, out=self.th_hid)
-        np.greater(v_h, self.th_hid, out=b_h)
-        np.copyto(self.s_hid, b_h)
-        total, outs, dec = 0.0, self.outputs, self._dec
-        k, n = 0, len(outs)
+        if dth is not None:  # th = max((tau_th (th - theta) + theta) + W_th s, floor)
+            for w, sv, out in thw:
+                dot(w, sv, out)
+            dth += th_in
+            np.maximum(dth, th_floor, out=th_hid)
+        np.greater(v_h, th_hid, b_h)
+        s_h[...] = b_h
+        total, k, n = 0.0, 0, len(outs)
         while k < n:  # (no enumerate: its objects would be the step's only allocations)
-            w, s, tau = dec[k]
-            y = tau * outs[k] + float(dot(w, s))
+            w, sv, tau_d = dec[k]
+            y = tau_d * outs[k] + float(dot(w, sv))
             outs[k] = y
             total += y
             k += 1
