@@ -106,6 +106,47 @@ def test_rank_mu_product_over_weighted_rows_is_bit_identical():
         assert torch.equal((ys.T * w) @ ys, (ys[keep].T * w[keep]) @ ys[keep])
 
 
+STATE = ("m", "C", "A", "sigma", "p_sigma", "p_c")
+
+
+@pytest.mark.parametrize("fast, fused", [(True, True), (True, False), (False, True)])
+def test_streamlined_step_and_fused_update_are_bit_identical(fast, fused):
+    """Our step, sampling, ranking and compiled C update change no bit against EvoTorch's
+    own step and sampling with the torch update passes (fast = fused = False)."""
+
+    def make(fast, fused):
+        s = make_searcher(sphere, 61, seed=4, center=np.full(61, 0.5), stdev=0.1,
+                          popsize=20, separable=False, resample=False)  # fmt: skip
+        s.fast, s.fused = fast, fused
+        return s
+
+    ours, ref = make(fast, fused), make(False, False)
+    for _ in range(12):
+        ours.step()
+        ref.step()
+        for k in STATE:
+            assert torch.equal(getattr(ours, k), getattr(ref, k)), k
+        assert torch.equal(ours.population.evals, ref.population.evals)
+    assert torch.equal(ours.problem.generator.get_state(), ref.problem.generator.get_state())
+
+
+def test_our_searcher_follows_unmodified_evotorch_cmaes():
+    """Against EvoTorch's CMAES class itself (its rank-mu sum rounds differently)."""
+
+    def make():
+        return make_searcher(sphere, 40, seed=2, center=np.full(40, 0.5), stdev=0.1,
+                             popsize=16, separable=False, resample=False)  # fmt: skip
+
+    ours, stock = make(), make()
+    stock.__class__ = CMAES  # every method EvoTorch's own
+    for _ in range(5):
+        ours.step()
+        stock.step()
+        for k in STATE:
+            torch.testing.assert_close(getattr(ours, k), getattr(stock, k),
+                                       rtol=1e-10, atol=1e-13)  # fmt: skip
+
+
 def test_training_reduces_loss_and_writes_a_loadable_controller(tmp_path, data):
     cfg = dataclasses.replace(CFG, generations=40, popsize=16)
     tr = Trainer(cfg, data, tmp_path / "run")

@@ -8,8 +8,9 @@ bit-identical), and its state is a handful of tensors.
 Changes:
 
 * ``FullCMAES``: the rank-mu covariance update as one matmul over the rows with a
-  non-zero weight instead of a (popsize, d, d) temporary, in preallocated buffers:
-  same maths (see the class), 54 -> about 2.5 ms per generation at d = 361.
+  non-zero weight instead of a (popsize, d, d) temporary, its d x d elementwise part
+  as one compiled loop, and a step with fewer tensor operations: same maths, bit for
+  bit (see the class; 54 -> about 2.2 ms per generation at d = 361).
 * ``ResampleCMAES`` (separable only): coordinate-wise reject-and-resample of the
   samples that leave [0, 1], the paper's bound handling. Whole-vector rejection is
   hopeless at these dimensions (all of 361 coordinates inside with sigma 0.1 near a
@@ -36,22 +37,64 @@ STATE_KEYS = ("m", "C", "A", "sigma", "p_sigma", "p_c")
 """Tensors ``CMAES._step`` mutates; with ``_steps_count`` and the generator, its whole state."""
 
 
+def _c_update_kernel(c, m, wpc, c1a, c_mu, sw, out):  # pragma: no cover - numba-compiled
+    """``out = (C + c1a (wpc wpc^T - C)) + c_mu (M - C sw)``, elementwise, each operation
+    rounded on its own as the torch passes round it (numba without fastmath: no FMA)."""
+    d = c.shape[0]
+    for i in range(d):
+        wi = wpc[i]
+        for j in range(d):
+            cij = c[i, j]
+            r1 = (wi * wpc[j] - cij) * c1a
+            rmu = (m[i, j] - cij * sw) * c_mu
+            out[i, j] = (cij + r1) + rmu
+
+
+_c_update = None
+
+
+def _fused_c_update():
+    """The compiled elementwise C update, or None without numba (torch passes instead)."""
+    global _c_update
+    if _c_update is None:
+        try:
+            import numba
+        except ImportError:  # pragma: no cover - exercised where numba is absent
+            _c_update = False
+        else:
+            _c_update = numba.njit(cache=True, nogil=True)(_c_update_kernel)
+    return _c_update or None
+
+
 class FullCMAES(CMAES):
     """EvoTorch CMA-ES with a cheaper rank-mu covariance update; the same maths.
 
     The update is ``C + c1a (pc pc^T - C) + c_mu ((Y^T W) Y - sum(w) C)``, evaluated in
-    that operation order as stock EvoTorch does, with three changes that cost nothing in
+    that operation order as stock EvoTorch does, with changes that cost nothing in
     exactness:
 
     * the rank-mu sum is one (d, n) @ (n, d) product, not a (popsize, d, d) temporary;
     * only the rows with a non-zero weight enter it (without active CMA the worse half of
       the population has weight 0, so those rows add exact zeros; the product of the
       kept rows, in population order, is bit-identical: tested);
-    * every d x d intermediate lives in buffers allocated once and updated in place, so
-      no generation allocates (and page-faults in) megabytes of temporaries.
+    * the d x d elementwise part (eight torch passes over 1 MB each at d = 361) is one
+      compiled loop where numba is installed: the same operations on the same operands,
+      each rounded on its own (bit-identical to the torch passes: tested); without numba,
+      torch passes in buffers allocated once;
+    * the step, sampling and ranking skip EvoTorch's layers of small tensor operations
+      (each costs 5-10 us, more with caches cold after the d x d work): ``fast``, below.
+
+    Where the time goes at d = 361, popsize 50 (one thread, in a step): Cholesky 0.45-0.55
+    ms, drawing 18,050 normal numbers 0.41, ``A z`` 0.25, the rank-mu product 0.2, the
+    compiled elementwise update 0.12; the rest is EvoTorch's Python (docs/benchmarks.md).
     """
 
     _buf: dict[str, torch.Tensor] | None = None
+    _k: dict[str, float] | None = None
+    fused = True
+    """Use the compiled elementwise update where numba is installed (False: torch passes)."""
+    fast = True
+    """Use the streamlined step, sampling and ranking (False: EvoTorch's own)."""
 
     def _buffers(self, like: torch.Tensor) -> dict[str, torch.Tensor]:
         b = self._buf
@@ -60,6 +103,77 @@ class FullCMAES(CMAES):
                  for k in ("r1", "rmu", "tmp")}  # fmt: skip
             self._buf = b
         return b
+
+    def _scalars(self) -> dict[str, float]:
+        """The constant 0-d tensors the paths use, as Python floats (same IEEE doubles)."""
+        k = self._k
+        if k is None:
+            cs, cc = float(self.c_sigma), float(self.c_c)
+            k = self._k = {
+                "1-cs": 1 - cs, "vds": float(self.variance_discount_sigma),
+                "cs/damp": cs / float(self.damp_sigma),
+                "1-cc": 1 - cc, "vdc": float(self.variance_discount_c),
+            }  # fmt: skip
+        return k
+
+    def _step(self):
+        """EvoTorch 0.6's ``CMAES._step`` for a full covariance, with fewer tensor operations.
+
+        The same operations on the same values in the same order: the constant factors
+        of the paths are Python floats (``+ - * /`` round as on 0-d tensors), ``|p_sigma|``
+        is computed once for the step size and ``h_sig``, and the paths are inlined.
+        Transcendentals and norms stay torch's. Bit-identical to EvoTorch's own step
+        with this class's update (tested); ``fast = False`` runs EvoTorch's.
+        """
+        if self.separable or not self.fast or (self.stdev_min, self.stdev_max) != (None, None):
+            return super()._step()  # (stdev limits: EvoTorch's step applies them)
+        d = self._problem.solution_length
+        zs, ys, xs = self.sample_distribution()
+        weights = self.get_population_weights(xs)
+        local_m, shaped_m = self.update_m(zs, ys, weights)
+        k = self._scalars()
+        self.p_sigma = k["1-cs"] * self.p_sigma + k["vds"] * local_m  # update_p_sigma
+        norm = torch.norm(self.p_sigma)
+        if self.csa_squared:  # update_sigma
+            expo = (norm.pow(2.0) / d - 1) / 2
+        else:
+            expo = norm / self.unbiased_expectation - 1
+        self.sigma = self.sigma * torch.exp(k["cs/damp"] * expo)
+        # _h_sig(p_sigma, c_sigma, steps)
+        squared_sum = norm.pow(2.0) / (1 - (1 - self.c_sigma) ** (2 * self._steps_count + 1))
+        h_sig = ((squared_sum / d) - 1 < 1 + 4.0 / (d + 1)).any().to(self.p_sigma.dtype)
+        # update_p_c (h_sig is 0 or 1: h_sig * vdc is exact either way)
+        self.p_c = k["1-cc"] * self.p_c + (float(h_sig) * k["vdc"]) * shaped_m
+        self.update_C(zs, ys, weights, h_sig)
+        if (self._steps_count + 1) % self.decompose_C_freq == 0:
+            self.decompose_C()
+        return None
+
+    def get_population_weights(self, xs):
+        """As EvoTorch's: evaluate, rank, weight; the ranks as ``argsort`` of the sorting
+        permutation (its inverse, the same integers) instead of a scatter."""
+        if not self.fast:
+            return super().get_population_weights(xs)
+        self._population.set_values(xs)
+        self.problem.evaluate(self._population)
+        indices = self._population.argsort(obj_index=self.obj_index)
+        return self.weights[torch.argsort(indices)]
+
+    def _c_out(self) -> torch.Tensor:
+        return torch.empty_like(self.C, memory_format=torch.contiguous_format)
+
+    def sample_distribution(self, num_samples=None):
+        """EvoTorch's sampling without its tensor-maker layers: the same ``normal_`` draw
+        from the Problem's generator into a fresh (n, d) tensor, then ``A z`` and
+        ``m + sigma y`` as stock (bit-identical: tested)."""
+        if self.separable or not self.fast:
+            return super().sample_distribution(num_samples)
+        p = self._problem
+        n = self.popsize if num_samples is None else num_samples
+        zs = torch.empty((n, p.solution_length), dtype=p.dtype, device=p.device)
+        zs.normal_(generator=p.generator)
+        ys = (self.A @ zs.T).T
+        return zs, ys, self.m.unsqueeze(0) + self.sigma * ys
 
     def update_C(self, zs, ys, assigned_weights, h_sig):
         if self.separable:
@@ -74,14 +188,30 @@ class FullCMAES(CMAES):
         else:  # zero-weight rows add exact zeros: leave them out (order kept)
             keep = torch.nonzero(assigned_weights).squeeze(1)
             ys, assigned_weights = ys[keep], assigned_weights[keep]
-        c1a = self.c_1 * (1 - (1 - h_sig**2) * self.c_c * (2 - self.c_c))
-        weighted_pc = (self.c_1 / (c1a + 1e-23)) ** 0.5
         b = self._buffers(self.C)
         r1, rmu, tmp = b["r1"], b["rmu"], b["tmp"]
+        torch.matmul(ys.T * assigned_weights, ys, out=rmu)
+        kernel = _fused_c_update() if self.fused else None
+        if kernel is not None and self.C.dtype == torch.float64 and self.C.device.type == "cpu":
+            # The scalars as Python floats: + - * / round as the 0-d tensors do; the square
+            # root stays torch's (its 0-d sqrt is not always math.sqrt's).
+            c_1, c_c, h = float(self.c_1), float(self.c_c), float(h_sig)
+            c1a = c_1 * (1 - (1 - h * h) * c_c * (2 - c_c))  # h_sig**2: h is 0 or 1
+            weighted_pc = torch.tensor(c_1 / (c1a + 1e-23), dtype=torch.float64) ** 0.5
+            wpc = weighted_pc * self.p_c
+            sw = b.get("sw")
+            if sw is None:
+                sw = b["sw"] = float(torch.sum(self.weights))
+            out = self._c_out()
+            kernel(self.C.numpy(), rmu.numpy(), wpc.numpy(), c1a, float(self.c_mu), sw,
+                   out.numpy())  # fmt: skip
+            self.C = out
+            return None
+        c1a = self.c_1 * (1 - (1 - h_sig**2) * self.c_c * (2 - self.c_c))
+        weighted_pc = (self.c_1 / (c1a + 1e-23)) ** 0.5
         wpc = weighted_pc * self.p_c
         torch.outer(wpc, wpc, out=r1)
         r1.sub_(self.C).mul_(c1a)  # c1a * (outer - C)
-        torch.matmul(ys.T * assigned_weights, ys, out=rmu)
         torch.mul(self.C, torch.sum(self.weights), out=tmp)
         rmu.sub_(tmp).mul_(self.c_mu)  # c_mu * (Y^T W Y - sum(w) C)
         # C + r1 + rmu, left to right; a fresh tensor (the old C may be referenced).
