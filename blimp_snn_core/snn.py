@@ -184,19 +184,20 @@ class StackedSNN:
         self._err = np.zeros(())  # the input as a 0-d array: a Python float costs a ufunc 0.1 us
         self._th_in = np.zeros(nh_tot)  # stays 0 where a net is not adaptive
         self._b_e, self._b_h = np.zeros(ne, bool), np.zeros(nh_tot, bool)
-        # Per-net views (made once: a slice per tick would allocate).
+        # Per-net views (made once: a slice per tick would allocate), and each matrix's
+        # bound ``dot`` (the same product as ``np.dot``, without its dispatch: 0.1 us less).
         self._ff, self._rec, self._thw, self._dec = [], [], [], []
         e0 = h0 = 0
         for n in nets:
             e = slice(e0, e0 + n.spec.n_enc)
             h = slice(h0, h0 + n.spec.n_hid)
             s_e, s_h, tmp, i_h = self.s_enc[e], self.s_hid[h], self._th[h], self.i_hid[h]
-            self._ff.append((n.w_h, s_e, tmp))
+            self._ff.append((n.w_h.dot, s_e, tmp))
             if n.w_rec is not None:
-                self._rec.append((n.w_rec, s_h, tmp, i_h))
+                self._rec.append((n.w_rec.dot, s_h, tmp, i_h))
             if n.w_th is not None:
-                self._thw.append((n.w_th, s_e, self._th_in[h]))
-            self._dec.append((n.dec_w, s_h, n.dec_tau))
+                self._thw.append((n.w_th.dot, s_e, self._th_in[h]))
+            self._dec.append((n.dec_w.dot, s_h, n.dec_tau))
             e0, h0 = e.stop, h.stop
         self.outputs = [0.0] * len(nets)
         self._ops = (
@@ -226,7 +227,7 @@ class StackedSNN:
         (z, r, s, t, tau, enc_w, enc_b, v_e, enc_theta, te, b_e, s_e, i_h, th, v_h, dth,
          th_hid, hid_theta, th_in, th_floor, b_h, s_h, rec, ff, thw, dec,
          outs, err) = self._ops  # fmt: skip
-        dot, mul = np.dot, np.multiply  # (positional out: a keyword costs each call ~15 ns)
+        mul = np.multiply  # (positional out: a keyword costs each call ~15 ns)
         # Decay and soft reset of every state at once (previous tick's spikes/thresholds).
         if dth is not None:
             np.subtract(th_hid, hid_theta, dth)
@@ -241,25 +242,25 @@ class StackedSNN:
         np.greater(v_e, enc_theta, b_e)
         s_e[...] = b_e
         # Hidden current: (tau i + each net's recurrent product) + feed-forward product.
-        for w, sv, out, cur in rec:
-            dot(w, sv, out)
+        for dot, sv, out, cur in rec:
+            dot(sv, out)
             cur += out
-        for w, sv, out in ff:
-            dot(w, sv, out)
+        for dot, sv, out in ff:
+            dot(sv, out)
         i_h += th
         # Membrane: (tau v - s th_{t-1}) + i.
         v_h += i_h
         if dth is not None:  # th = max((tau_th (th - theta) + theta) + W_th s, floor)
-            for w, sv, out in thw:
-                dot(w, sv, out)
+            for dot, sv, out in thw:
+                dot(sv, out)
             dth += th_in
             np.maximum(dth, th_floor, out=th_hid)
         np.greater(v_h, th_hid, b_h)
         s_h[...] = b_h
         total, k, n = 0.0, 0, len(outs)
         while k < n:  # (no enumerate: its objects would be the step's only allocations)
-            w, sv, tau_d = dec[k]
-            y = tau_d * outs[k] + float(dot(w, sv))
+            dot, sv, tau_d = dec[k]
+            y = tau_d * outs[k] + float(dot(sv))
             outs[k] = y
             total += y
             k += 1
