@@ -138,8 +138,8 @@ class StackedSNN:
     depend on what sits beside an element, so every net's outputs equal its own
     :class:`SNN`'s bit for bit (tested). A non-adaptive net inside an adaptive stack gets
     ``tau_th = 0``, ``W^th s = 0`` and no floor, which leaves its threshold at its base
-    exactly. 20 numpy calls a tick for the shipped ``snn_full`` pair (30 with one call per
-    layer, 50 with one net at a time); the step allocates nothing.
+    exactly. 21 numpy operations a tick for the shipped ``snn_full`` pair (26 with one call
+    per layer, about 50 with one net at a time); the step allocates nothing.
 
     ``v_enc``, ``s_enc``, ``i_hid``, ``v_hid``, ``s_hid`` and ``th_hid`` are views of the
     stacked vectors, every net's neurons in order.
