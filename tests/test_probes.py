@@ -91,9 +91,23 @@ def test_batched_cost_equals_the_numpy_net_on_the_same_probes(kind, hidden):
                                atol=1e-12)  # fmt: skip
 
 
-def test_the_shipped_imitation_integrator_costs_little():
-    imit = ControllerFile.load("params/snn_i_iwta.json")
-    assert P.identity_cost("i", imit.spec, imit.values[None])[0] < 0.1
+def test_i_cost_charges_a_flattening_output_that_stays_inside_the_band():
+    """Level in the +-40 % band at every time, but the rise stalls: the slope term sees it."""
+    pr = P.probes("i")
+    t = P.DT * np.arange(1, pr.errors.shape[1] + 1)
+    out = pr.targets * (1.4 - 0.8 * t / P.HOLD_S)  # 140 % at 0 s down to 60 % at 30 s
+    out[6:] = i_like()[0, 6:]  # the pulses integrate correctly
+    first = round(P.I_FROM_S / P.BLOCK_S)
+    blk, tgt = P._blocks(out)[:, first:], P._blocks(pr.targets)[:, first:]
+    assert np.all(np.abs(blk - tgt) <= P.I_BAND * np.abs(tgt) + 1e-12)  # inside the band
+    assert P.i_cost(out[None], pr)[0] > 0.02  # measured 0.049 V; the integrator: 0
+
+
+def test_the_shipped_imitation_integrator_costs_far_less_than_a_negative_p():
+    imit = ControllerFile.load("params/snn_i_iwta.json")  # measured 0.16 V
+    pr = P.probes("i")
+    assert P.identity_cost("i", imit.spec, imit.values[None])[0] < 0.25
+    assert P.i_cost(-REFERENCE_GAINS.kp * pr.errors[None], pr)[0] > 1.0
 
 
 def test_evolution_adds_exactly_the_weighted_identity_cost(tmp_path):

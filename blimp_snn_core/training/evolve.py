@@ -72,6 +72,7 @@ from blimp_snn_core.loss import loss
 from blimp_snn_core.netfile import ControllerFile
 from blimp_snn_core.population import simulate
 from blimp_snn_core.training.fitness import FitnessWeights, evaluate, sample_flights
+from blimp_snn_core.training.probes import VERSION as PROBES_VERSION
 from blimp_snn_core.training.probes import identity_cost
 from blimp_snn_core.training.trainer import Session, check_config, use_separable
 
@@ -196,6 +197,8 @@ class ClosedLoopTrainer(Session):
             h.update(np.ascontiguousarray(self.start[k].values).tobytes())
         d["start_sha256"] = h.hexdigest()
         d["weights"] = dataclasses.asdict(self.weights)
+        if self.cfg.behaviour_weight > 0:
+            d["identity_cost_version"] = PROBES_VERSION
         return json.loads(json.dumps(d))  # as the checkpoint stores it (tuples -> lists)
 
     # -- hooks ------------------------------------------------------------------------

@@ -19,8 +19,13 @@ gain free inside a band, on simple probes that have a known answer (those of
   +-3.3 V), which asks for a ramp while the error is held and a kept level after it
   (a leaky integrator leaves a steady-state error); and a fall of the 10-tick moving mean
   below its running peak (against the sign of e) while e is held costs its excess over
-  :data:`I_DROP_SLACK_V`. Three levels, not just the 0.2 m that ``blimp-snn inspect``
-  checks, so the net integrates the errors it meets in flight, not one probe.
+  :data:`I_DROP_SLACK_V`. The *slope* is judged on its own too: the rise over each 5 s
+  from 5 s on must be within +-:data:`I_BAND` of the target's rise (zero after a pulse,
+  so a leak is charged), because a level inside the band at every time still lets a
+  flat net through (measured: evolution run 7's net was 62-72 % of Ki e t at 30 s and
+  inside the band, yet it rose only 0.66 V from 10 s to 30 s against the target's
+  0.99 V, and barely at all beyond 0.4 m). Three levels, not just the 0.2 m that
+  ``blimp-snn inspect`` checks, so the net integrates the errors it meets in flight.
 
 Everything is in volts: mean hinge excess per probe, averaged over the net's probes.
 :class:`~blimp_snn_core.training.evolve.ClosedLoopTrainer` adds ``behaviour_weight`` (m/V)
@@ -60,6 +65,11 @@ I_BAND = 0.4
 """Free band around the integrator's answer, as a fraction of it."""
 I_DROP_SLACK_V = 0.1
 """Free fall of the moving mean below its peak while e is held, V (spike jitter)."""
+I_SLOPE_S = 5.0
+"""Spacing of the slope check, s."""
+VERSION = 2
+"""Definition version of the identity cost: part of an evolution run's identity, so a
+run made under another definition is not resumed under this one."""
 
 
 @dataclass(frozen=True)
@@ -126,7 +136,12 @@ def i_cost(out: np.ndarray, pr: Probes) -> np.ndarray:
     held = pr.held[None, :, k - 1:]
     drop = np.maximum(np.maximum.accumulate(mm, axis=-1) - mm - I_DROP_SLACK_V, 0.0)
     rise = (drop * held).sum(axis=(1, 2)) / held.sum()
-    return band + rise
+    step = round(I_SLOPE_S / BLOCK_S)
+    at = np.arange(round(I_FROM_S / BLOCK_S) - 1, _blocks(pr.targets).shape[-1], step)
+    du = np.diff(_blocks(out)[..., at], axis=-1)
+    dt_ = np.diff(_blocks(pr.targets)[..., at], axis=-1)[None]
+    slope = np.maximum(np.abs(du - dt_) - I_BAND * np.abs(dt_), 0.0).mean(axis=(1, 2))
+    return band + rise + slope
 
 
 COSTS = {"pd": pd_cost, "i": i_cost}
