@@ -31,19 +31,25 @@ Choices:
   the ``dataset`` column) that every individual flies, so rankings compare controllers,
   not luck; a fresh draw every generation keeps the search from fitting one set.
 * *The nets stay a PD and an integrator*: closed-loop cost alone does not care which net
-  does what, and a first run without this term (1,400 generations) flew better than its
-  start but turned the integral net into a negative proportional term and the PD net
-  into a switch (``blimp-snn inspect`` failed every check). So each generation also runs
-  every individual's nets open loop on one sequence of each imitation dataset
-  (``pd_data``, ``i_data``: the ``behaviour`` recipe's held, decaying and ramping errors)
-  and adds ``imitation_weight`` x (L_PD + L_I) (paper eq. 5, volts) to the closed-loop
-  cost (metres). Measured on that first run: its nets' imitation losses rose from 0.56 to
-  1.15 V (PD) and 0.88 to 2.75 V (I), a rise of 2.5 V, for a closed-loop gain of 0.9 m
-  (1.3 -> 0.41 m). At the default weight 1 m/V that trade costs 2.5 m, so it is refused,
-  while the start's own losses (1.4 m) weigh about as much as its closed-loop cost: the
-  search may give up some imitation for flying better, not the nets' nature. The test
-  cost uses the datasets' test sequences the same way, so selection sees the same
-  objective.
+  does what, and a first run without any such term (1,400 generations) flew better than
+  its start but turned the integral net into a negative proportional term (``blimp-snn
+  inspect`` failed every integral check). Two counterweights exist:
+
+  - ``behaviour_weight`` (m/V) x the nets' identity cost
+    (:mod:`blimp_snn_core.training.probes`): held errors and pulses with a known answer,
+    charged only where the PD loses the sign of e or stops growing with it, or the
+    integrator leaves a +-40 % band around Ki * integral(e), or its 5 s rises leave the
+    band around the target's. The gain stays free inside the band, so the loop may tune
+    the nets without changing what they are. A net that passes costs 0. At 1 m/V the
+    run-6 integral net (a negative P, 1.7 V) would cost 1.7 m, six times the pair's whole
+    flight cost, while the imitation start costs 0.16 m.
+  - ``imitation_weight`` (m/V) x (L_PD + L_I) (paper eq. 5, volts) on one sequence of each
+    imitation dataset (``pd_data``, ``i_data``). It holds the nets to the PID's exact
+    output, which measured stronger than needed: every run with it flew worse than
+    closed-loop-only runs (docs/training.md, runs 2-4). Kept for comparison.
+
+  The test cost uses the same terms (the datasets' test sequences), so selection sees
+  the objective that training does.
 * *Frozen nets* (``frozen``): a net may fly without evolving, e.g. the integral net when
   imitation already made it a good integrator (measured: the imitation IWTA-LIF net with
   the classic PD holds the default blimp to 4.4 cm) and only the PD net needs the loop:
