@@ -22,6 +22,8 @@ spike trains are identical to the reference (tests/test_population.py).
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from blimp_snn_core.spec import NetSpec
@@ -288,9 +290,25 @@ _compiled = None
 _compiled_lanes = None
 
 
+def _threading_layer() -> None:
+    """Run the kernels on numba's ``workqueue`` threads unless the user chose a layer
+    (NUMBA_THREADING_LAYER). The default here is OpenMP, whose threads spin while they
+    wait, at the end of every parallel region too: with more runnable threads than cores
+    (training runs side by side) a spinning thread holds the core the thread it waits
+    for needs, and a PD-LIF generation took 30-40 ms of wall and of CPU instead of 7.5
+    (2 cores, 2 other jobs). workqueue threads sleep while they wait. OMP_WAIT_POLICY=
+    passive would do the same, but libgomp reads it once, when torch loads it, before
+    this module runs. Limit: workqueue refuses launches from two threads at once (the
+    project launches from one; Ray tasks are processes). Results do not depend on the
+    layer: each job is computed on its own. Set before the first parallel launch."""
+    if "NUMBA_THREADING_LAYER" not in os.environ and numba.config.THREADING_LAYER == "default":
+        numba.config.THREADING_LAYER = "workqueue"
+
+
 def _get_kernel():
     global _compiled
     _require_numba()
+    _threading_layer()
     if _compiled is None:
         _compiled = numba.njit(parallel=True, cache=True, nogil=True)(_kernel)
     return _compiled
@@ -299,6 +317,7 @@ def _get_kernel():
 def _get_lane_kernel():
     global _compiled_lanes
     _require_numba()
+    _threading_layer()
     if _compiled_lanes is None:
         _compiled_lanes = numba.njit(parallel=True, cache=True, nogil=True)(_kernel_lanes)
     return _compiled_lanes
@@ -307,10 +326,16 @@ def _get_lane_kernel():
 def to_lanes(values: np.ndarray, lanes: int = LANES) -> np.ndarray:
     """(P, size) -> (ceil(P / lanes), size, lanes); padding lanes repeat the last individual
     (valid parameters: no NaN or subnormal slow paths), their outputs are dropped."""
-    n_pop = values.shape[0]
+    n_pop, size = values.shape
     n_blk = -(-n_pop // lanes)
-    pad = np.concatenate([values, np.repeat(values[-1:], n_blk * lanes - n_pop, axis=0)])
-    return np.ascontiguousarray(pad.reshape(n_blk, lanes, -1).transpose(0, 2, 1))
+    out = np.empty((n_blk, size, lanes), values.dtype)
+    full = n_pop // lanes
+    out[:full] = values[: full * lanes].reshape(full, lanes, size).transpose(0, 2, 1)
+    if full < n_blk:  # the last block: its individuals, then copies of the last one
+        rest = n_pop - full * lanes
+        out[full, :, :rest] = values[full * lanes :].T
+        out[full, :, rest:] = values[-1][:, None]
+    return out
 
 
 def offsets(spec: NetSpec) -> np.ndarray:

@@ -35,7 +35,7 @@ import torch
 
 from blimp_snn_core.dataset import Dataset
 from blimp_snn_core.errors import ConfigError
-from blimp_snn_core.loss import loss
+from blimp_snn_core.loss import loss_rows
 from blimp_snn_core.netfile import ControllerFile
 from blimp_snn_core.population import simulate
 from blimp_snn_core.spec import NetSpec
@@ -141,6 +141,7 @@ class Session:
         self.best_genes = np.clip(center, 0.0, 1.0)
         self.best_generation = 0
         self.rows: list[dict[str, Any]] = []
+        self._evals: np.ndarray | None = None
         self._stop = False
         self._t0 = time.perf_counter()
         self._elapsed0 = 0.0
@@ -169,14 +170,18 @@ class Session:
     # -- evaluation -------------------------------------------------------------------
     def _fitness(self, genes: np.ndarray) -> np.ndarray:
         x, pen = clip_penalty(genes, self.cfg.penalty)
-        return self.case_loss(x) + pen
+        self._evals = f = self.case_loss(x) + pen
+        return f
 
     # -- one generation ---------------------------------------------------------------
     def step(self) -> dict[str, Any]:
         k = self.next_case()
+        self._evals = None
         self.searcher.step()
         self.generation += 1
-        evals = self.searcher.population.evals[:, 0].numpy()
+        evals = self._evals  # what the searcher stored as the population's evals
+        if evals is None or evals.shape != (self.cfg.popsize,):  # (evaluated otherwise)
+            evals = self.searcher.population.evals[:, 0].numpy()
         row: dict[str, Any] = {
             "generation": self.generation,
             "dataset": k,
@@ -318,7 +323,7 @@ class Trainer(Session):
         """Loss (paper eq. 5) of each row of genes run open loop on one error signal."""
         values = self.spec.from_genes(np.atleast_2d(genes))
         out = simulate(self.spec, values, error[None, :], backend=self.cfg.backend).output
-        return loss(out[:, 0, :], target)
+        return loss_rows(out[:, 0, :], target)  # = loss(...), compiled
 
     def test_loss(self, genes: np.ndarray) -> np.ndarray:
         """Mean loss over the held-out test sequences."""
