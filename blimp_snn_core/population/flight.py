@@ -673,6 +673,9 @@ def fly(
     feats = np.zeros((n_pop, n_k, _NF))
     if numba is None:
         raise ImportError("closed-loop flights need numba: pip install numba")
+    from blimp_snn_core.population.numba_backend import prefer_workqueue
+
+    prefer_workqueue()  # sleeping, not spinning, thread waits (see there)
     _kernel(
         pid_c, mode in ("pid", "pd", "pd_snn_i"), mode == "pid", *packed,
         assign, flights.reference, flights.tail, flights.plant, flights.plant_int,

@@ -290,7 +290,7 @@ _compiled = None
 _compiled_lanes = None
 
 
-def _threading_layer() -> None:
+def prefer_workqueue() -> None:
     """Run the kernels on numba's ``workqueue`` threads unless the user chose a layer
     (NUMBA_THREADING_LAYER). The default here is OpenMP, whose threads spin while they
     wait, at the end of every parallel region too: with more runnable threads than cores
@@ -308,7 +308,7 @@ def _threading_layer() -> None:
 def _get_kernel():
     global _compiled
     _require_numba()
-    _threading_layer()
+    prefer_workqueue()
     if _compiled is None:
         _compiled = numba.njit(parallel=True, cache=True, nogil=True)(_kernel)
     return _compiled
@@ -317,7 +317,7 @@ def _get_kernel():
 def _get_lane_kernel():
     global _compiled_lanes
     _require_numba()
-    _threading_layer()
+    prefer_workqueue()
     if _compiled_lanes is None:
         _compiled_lanes = numba.njit(parallel=True, cache=True, nogil=True)(_kernel_lanes)
     return _compiled_lanes
