@@ -38,26 +38,40 @@ DOC = ROOT / "docs" / "training.md"
 START, END = "<!-- results:start -->", "<!-- results:end -->"
 
 IMITATION = {"pd": "behaviour_pd_lif_s0", "i": "behaviour_i_iwta_s0"}
-EVOLVED = "evolve_full_s0"
+"""The shipped imitation nets (snn_pd, pd_snn_i): seed 0 of each, the lowest test loss."""
+SEEDS = {"pd": [f"behaviour_pd_lif_s{s}" for s in range(3)],
+         "i": [f"behaviour_i_iwta_s{s}" for s in range(3)]}  # fmt: skip
+"""Every imitation seed of docs/train_behaviour.sh (those not run are left out)."""
+CHOICES = {"full + clip (defaults)": SEEDS["pd"],
+           "separable + resample": [f"choices_50k_separable_resample_s{s}" for s in range(3)]}
+"""docs/compare_cma_budget.sh: PD-LIF covariance and bounds at 50,000 generations."""
+EVOLVED = "evolve_beh3_w1_s0"
+PD_SNN_I = "evolve_pdi_beh_w1_s0"
 EXPERIMENTS = {
     "evolve_cl_only_s0": "1. joint PD + I from the imitation pair, closed loop only, 120 s flights",
     "evolve_joint_reg_s0": "2. joint PD + I, imitation weight 1, 180 s flights",
     "evolve_pd_w1_s0": "3. PD only (I frozen), imitation weight 1",
     "evolve_pd_w03_s0": "4. PD only (I frozen), imitation weight 0.3, step 0.05",
     "evolve_pd_w0_s0": "5. PD only (I frozen), closed-loop cost only, step 0.05",
-    EVOLVED: "6. joint, closed-loop cost only, 180 s flights, from run 1's pair (shipped snn_full)",
+    "evolve_full_s0": "6. joint, closed-loop cost only, 180 s flights, from run 1's pair",
+    "evolve_beh_w1_s0": "7. joint from the imitation pair, identity cost v1, weight 1",
+    "evolve_beh2_w1_s0": "8. joint from run 7's pair, identity cost v2 (slopes), weight 1",
+    EVOLVED: "9. joint from run 8's pair, identity cost v2, weight 1 (shipped snn_full)",
 }
-"""The closed-loop evolution runs of this session, in the order they were made."""
+"""The closed-loop evolution runs of snn_full, in the order they were made."""
 PAPER_TABLE_II = {"pd": 0.68}  # paper: PD LIF test loss (unit unstated)
 
 
 def ship() -> None:
     """Copy run artefacts into docs/training_runs and the evolved nets into params/."""
-    pairs = {
-        IMITATION["pd"]: RUNS / "behaviour" / "pd_lif_s0",
-        IMITATION["i"]: RUNS / "behaviour" / "i_iwta_s0",
-        **{run: RUNS / "evolve" / run.removeprefix("evolve_") for run in EXPERIMENTS},
-    }
+    pairs = {run: RUNS / "behaviour" / run.removeprefix("behaviour_")
+             for runs in SEEDS.values() for run in runs}  # fmt: skip
+    pairs |= {run: RUNS / "choices_50k" / run.removeprefix("choices_50k_")
+              for run in CHOICES["separable + resample"]}  # fmt: skip
+    pairs |= {run: RUNS / "evolve" / run.removeprefix("evolve_")
+              for run in [*EXPERIMENTS, PD_SNN_I]}  # fmt: skip
+    pairs = {k: v for k, v in pairs.items() if (v / "log.csv").exists()}
+    pairs["evolve_start"] = RUNS / "evolve" / "start"  # the imitation nets runs 7 and 10 began from
     for name, src in pairs.items():
         dst = STORE / name
         dst.mkdir(parents=True, exist_ok=True)
@@ -67,6 +81,8 @@ def ship() -> None:
     ev = STORE / EVOLVED
     for kind, name in SHIPPED["snn_full"].items():
         shutil.copy2(ev / f"snn_{kind}_{'lif' if kind == 'pd' else 'iwta'}.json", PARAMS / name)
+    shutil.copy2(STORE / IMITATION["pd"] / "snn_pd_lif.json", PARAMS / SHIPPED["snn_pd"]["pd"])
+    shutil.copy2(STORE / PD_SNN_I / "snn_i_iwta.json", PARAMS / SHIPPED["pd_snn_i"]["i"])
 
 
 def nets() -> dict[str, dict[str, Path]]:
@@ -101,15 +117,51 @@ def log_summary(run: str) -> tuple[int, float, float]:
 def budget_table() -> str:
     lines = ["| stage | net(s) | data / cost | generations | wall time | best test figure |",
              "|---|---|---|---:|---:|---:|"]  # fmt: skip
-    for kind, run in IMITATION.items():
-        g, s, b = log_summary(run)
+    for kind, runs in SEEDS.items():
         name = "PD LIF" if kind == "pd" else "integral IWTA-LIF"
-        lines.append(f"| imitation | {name} | behaviour dataset, loss eq. 5 (V) | {g:,} | "
-                     f"{s / 60:.0f} min | {b:.3f} |")  # fmt: skip
-    for run, label in EXPERIMENTS.items():
+        for run in (r for r in runs if (STORE / r).exists()):
+            g, s, b = log_summary(run)
+            lines.append(f"| imitation | {name}, seed {run[-1]} | behaviour dataset, loss eq. 5 "
+                         f"(V) | {g:,} | {s / 60:.0f} min | {b:.3f} |")  # fmt: skip
+    for run in (r for r in CHOICES["separable + resample"] if (STORE / r).exists()):
+        g, s, b = log_summary(run)
+        lines.append(f"| imitation, separable + resample | PD LIF, seed {run[-1]} | behaviour "
+                     f"dataset (V) | {g:,} | {s / 60:.0f} min | {b:.3f} |")  # fmt: skip
+    for run, label in [*EXPERIMENTS.items(), (PD_SNN_I, "10. pd_snn_i: I net beside the "
+                                              "classic PD, identity cost v2 (shipped pd_snn_i)")]:
         g, s, b = log_summary(run)
         lines.append(f"| closed-loop evolution | {label} | 8 randomised flights per "
                      f"generation, cost in m | {g:,} | {s / 60:.0f} min | {b:.3f} |")  # fmt: skip
+    return "\n".join(lines)
+
+
+def seeds_table() -> str:
+    """Every imitation seed: best test loss, and its required behaviour checks."""
+    lines = ["| net | seed | generations | best test loss, V | behaviour checks |",
+             "|---|---:|---:|---:|---|"]  # fmt: skip
+    for kind, runs in SEEDS.items():
+        name = "PD LIF" if kind == "pd" else "I IWTA-LIF"
+        for run in (r for r in runs if (STORE / r).exists()):
+            g, _, b = log_summary(run)
+            hidden = "lif" if kind == "pd" else "iwta"
+            r = bh.inspect_file(STORE / run / f"snn_{kind}_{hidden}.json")
+            req = [c for c in r.checks if c.required]
+            failed = ", ".join(c.name for c in req if not c.passed) or "-"
+            ok = f"{sum(c.passed for c in req)}/{len(req)}"
+            lines.append(f"| {name} | {run[-1]} | {g:,} | {b:.3f} | {ok} (failed: {failed}) |")
+    return "\n".join(lines)
+
+
+def choices_table() -> str:
+    """Covariance and bound handling at the paper's budget (PD LIF, 3 seeds each)."""
+    lines = ["| PD LIF, 50,000 generations | seeds | best test loss per seed, V | mean |",
+             "|---|---:|---|---:|"]  # fmt: skip
+    for label, runs in CHOICES.items():
+        done = [r for r in runs if (STORE / r).exists() and log_summary(r)[0] >= 50_000]
+        vals = [log_summary(r)[2] for r in done]
+        if vals:
+            lines.append(f"| {label} | {len(vals)} | {', '.join(f'{v:.3f}' for v in vals)} | "
+                         f"{np.mean(vals):.3f} |")  # fmt: skip
     return "\n".join(lines)
 
 
@@ -172,40 +224,47 @@ def experiments_table() -> str:
 
     ts = sample_flights((0, TEST_SEED), 16, 180.0, hold_range_s=(15.0, 50.0))
     data = {k: build(k, 100, 0).test for k in ("pd", "i")}
+    from blimp_snn_core.training.probes import identity_cost
+
     lines = [
         "| run | generations | closed-loop cost, m | steady-state term, m | contact term | "
-        "L_PD, V | L_I, V | PD checks | I checks |",
-        "|---|---:|---:|---:|---:|---:|---:|---|---|",
+        "L_PD, V | L_I, V | identity cost PD / I, V | PD checks | I checks |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---|---|",
     ]
     res = fly("pid", ts, gains=REFERENCE_GAINS, record=False)
     t = cost_terms(res, ts)
     lines.append(f"| reference PID | - | {t['cost'].mean():.3f} | {t['steady'].mean():.3f} | "
-                 f"{t['contact'].mean():.3f} | - | - | - | - |")  # fmt: skip
-    pairs = [
-        (
-            "imitation pair (the starts)",
-            STORE / IMITATION["pd"] / "snn_pd_lif.json",
-            STORE / IMITATION["i"] / "snn_i_iwta.json",
-            "-",
-        )
-    ]
+                 f"{t['contact'].mean():.3f} | - | - | - | - | - |")  # fmt: skip
+    pairs = [("imitation pair (the starts)", STORE / IMITATION["pd"] / "snn_pd_lif.json",
+              STORE / IMITATION["i"] / "snn_i_iwta.json", "-")]  # fmt: skip
     for run, label in EXPERIMENTS.items():
         g = log_summary(run)[0]
         pairs.append((label, STORE / run / "snn_pd_lif.json", STORE / run / "snn_i_iwta.json", g))
+    pairs.append(("imitation I beside the classic PD (pd_snn_i start)", None,
+                  STORE / IMITATION["i"] / "snn_i_iwta.json", "-"))  # fmt: skip
+    pairs.append(("10. pd_snn_i, evolved I beside the classic PD", None,
+                  STORE / PD_SNN_I / "snn_i_iwta.json", log_summary(PD_SNN_I)[0]))  # fmt: skip
     for label, pdf, idf, g in pairs:
-        pd, i = ControllerFile.load(pdf), ControllerFile.load(idf)
-        res = fly("snn_full", ts, pd=(pd.spec, pd.values[None]), i=(i.spec, i.values[None]),
-                  record=False)  # fmt: skip
+        i = ControllerFile.load(idf)
+        pd = ControllerFile.load(pdf) if pdf else None
+        res = fly("snn_full" if pd else "pd_snn_i", ts, i=(i.spec, i.values[None]),
+                  pd=(pd.spec, pd.values[None]) if pd else None, record=False)  # fmt: skip
         t = cost_terms(res, ts)
         checks = []
         for path in (pdf, idf):
+            if path is None:
+                checks.append("-")
+                continue
             r = bh.inspect_file(path)
             req = [c for c in r.checks if c.required]
             checks.append(f"{sum(c.passed for c in req)}/{len(req)}")
-        lpd, li = open_loop_loss(pd, data["pd"]), open_loop_loss(i, data["i"])
+        lpd = f"{open_loop_loss(pd, data['pd']):.3f}" if pd else "-"
+        li = open_loop_loss(i, data["i"])
+        ipd = f"{identity_cost('pd', pd.spec, pd.values[None])[0]:.3f}" if pd else "-"
+        ii = identity_cost("i", i.spec, i.values[None])[0]
         lines.append(f"| {label} | {g if g == '-' else f'{g:,}'} | {t['cost'].mean():.3f} | "
-                     f"{t['steady'].mean():.3f} | {t['contact'].mean():.3f} | {lpd:.3f} | "
-                     f"{li:.3f} | {checks[0]} | {checks[1]} |")  # fmt: skip
+                     f"{t['steady'].mean():.3f} | {t['contact'].mean():.3f} | {lpd} | "
+                     f"{li:.3f} | {ipd} / {ii:.3f} | {checks[0]} | {checks[1]} |")  # fmt: skip
     return "\n".join(lines)
 
 
@@ -245,10 +304,22 @@ def main(argv: list[str] | None = None) -> int:
 
 {budget_table()}
 
-The imitation runs were stopped well short of the paper's 50,000 generations (the machine
-was shared with the rest of the session's work); they are resumable
-(`bash docs/train_behaviour.sh` continues them bit-identically). Logs and curves:
+Imitation ran at the paper's budget, 50,000 generations of 50 individuals, for every
+seed listed (`bash docs/train_behaviour.sh`, resumable; a seed not listed was not run).
+With several jobs on the 2 cores, run each with `NUMBA_NUM_THREADS=1`: measured 4x more
+generations/s than with numba's default threads (OpenMP waits spin). Logs and curves:
 docs/training_runs/.
+
+### Seeds
+
+{seeds_table()}
+
+The shipped imitation nets are seed 0 of each (the lowest test loss, and the only PD seed
+that keeps the sign of every held error).
+
+### Covariance and bounds at the paper's budget
+
+{choices_table()}
 
 ## Open loop: how the datasets change Table II
 

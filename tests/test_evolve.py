@@ -36,7 +36,7 @@ def cfg(starts, **kw) -> EvolveConfig:
     base = dict(mode="snn_full", pd_file=starts["pd"], i_file=starts["i"], generations=6,
                 popsize=6, blimps=2, flight_s=20.0, hold_s=(4.0, 8.0), test_flights=2,
                 test_every=2, checkpoint_every=2, seed=4, pd_data=starts["pd_data"],
-                i_data=starts["i_data"])  # fmt: skip
+                i_data=starts["i_data"], imitation_weight=1.0, behaviour_weight=0.0)  # fmt: skip
     return EvolveConfig(**{**base, **kw})
 
 

@@ -203,9 +203,9 @@ def add_evolve(p: argparse.ArgumentParser) -> None:
     p.add_argument("--checkpoint-every", type=int, default=50)
     p.add_argument("--pd-data", default="", help="PD imitation dataset folder (identity term)")
     p.add_argument("--i-data", default="", help="integral imitation dataset folder")
-    p.add_argument("--imitation-weight", type=float, default=1.0,
+    p.add_argument("--imitation-weight", type=float, default=0.0,
                    help="m of cost per V of imitation loss; 0 = closed loop only")  # fmt: skip
-    p.add_argument("--behaviour-weight", type=float, default=0.0,
+    p.add_argument("--behaviour-weight", type=float, default=1.0,
                    help="m of cost per V of the nets' identity cost (training.probes); 0 = off")
     p.add_argument("--freeze", default="", choices=("", "pd", "i"),
                    help="a net that flies but does not evolve")  # fmt: skip
