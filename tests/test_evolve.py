@@ -103,7 +103,7 @@ def test_identity_term_keeps_the_nets_what_they_are(starts, tmp_path):
                          for s in tr.data[k].test]) for k in ("pd", "i"))  # fmt: skip
     assert costs[1.0] - costs[0.0] == pytest.approx(ident, rel=1e-9)
     with pytest.raises(ConfigError, match="pd_data"):
-        EvolveConfig(mode="snn_full", pd_file="a", i_file="b", i_data="x")
+        EvolveConfig(mode="snn_full", pd_file="a", i_file="b", i_data="x", imitation_weight=1.0)
 
 
 def test_resume_refuses_other_start_nets(starts, tmp_path):

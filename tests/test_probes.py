@@ -121,7 +121,7 @@ def test_evolution_adds_exactly_the_weighted_identity_cost(tmp_path):
         files[kind] = str(cf.save(tmp_path / f"{kind}.json"))
     base = EvolveConfig(mode="snn_full", pd_file=files["pd"], i_file=files["i"], generations=2,
                         popsize=6, blimps=2, flight_s=20.0, hold_s=(4.0, 8.0), test_flights=2,
-                        imitation_weight=0.0)  # fmt: skip
+                        imitation_weight=0.0, behaviour_weight=0.0)  # fmt: skip
     off = ClosedLoopTrainer(base, tmp_path / "off")
     on = ClosedLoopTrainer(dataclasses.replace(base, behaviour_weight=2.0), tmp_path / "on")
     genes = np.stack([on.searcher.m.numpy()] * 2)
