@@ -69,6 +69,18 @@ def test_i_cost_accepts_the_band_and_refuses_what_evolution_made():
     assert P.i_cost(latch[None], pr)[0] > 0.1
 
 
+def test_i_cost_charges_an_integrator_that_pushes_against_a_large_error():
+    """Run 8's net: right up to 0.4 m, +0.65 V at e = -0.5 m (its up-steps overshot)."""
+    pr = P.probes("i")
+    good = np.clip(i_like(), -3.3, 3.3)
+    assert P.i_cost(good, pr)[0] == 0.0
+    bad = good.copy()
+    large_neg = np.flatnonzero(pr.errors[:, 0] <= -0.7)
+    assert large_neg.size == len(P.I_LARGE_ERRORS_M)
+    bad[0, large_neg] = 0.65  # the wrong sign while a large negative error is held
+    assert P.i_cost(bad, pr)[0] > 0.1
+
+
 def test_i_cost_charges_a_fall_while_the_error_is_held():
     pr = P.probes("i")
     out = i_like()
@@ -98,7 +110,7 @@ def test_i_cost_charges_a_flattening_output_that_stays_inside_the_band():
     out = pr.targets * (1.4 - 0.8 * t / P.HOLD_S)  # 140 % at 0 s down to 60 % at 30 s
     out[6:] = i_like()[0, 6:]  # the pulses integrate correctly
     first = round(P.I_FROM_S / P.BLOCK_S)
-    blk, tgt = P._blocks(out)[:, first:], P._blocks(pr.targets)[:, first:]
+    blk, tgt = P._blocks(out)[:6, first:], P._blocks(pr.targets)[:6, first:]
     assert np.all(np.abs(blk - tgt) <= P.I_BAND * np.abs(tgt) + 1e-12)  # inside the band
     assert P.i_cost(out[None], pr)[0] > 0.02  # measured 0.049 V; the integrator: 0
 

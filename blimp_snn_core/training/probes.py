@@ -26,6 +26,9 @@ gain free inside a band, on simple probes that have a known answer (those of
   inside the band, yet it rose only 0.66 V from 10 s to 30 s against the target's
   0.99 V, and barely at all beyond 0.4 m). Three levels, not just the 0.2 m that
   ``blimp-snn inspect`` checks, so the net integrates the errors it meets in flight.
+  And at +-0.7 and +-1 m, the sign and the rise only (v3): run 8's net, inside its band
+  up to 0.4 m, gave +0.65 V at e = -0.5 m, pushing the blimp further up after every
+  upward step (its 1 m steps overshot 55-85 cm against the PID's 22-55).
 
 Everything is in volts: mean hinge excess per probe, averaged over the net's probes.
 :class:`~blimp_snn_core.training.evolve.ClosedLoopTrainer` adds ``behaviour_weight`` (m/V)
@@ -56,7 +59,15 @@ PD_MARGIN_V = 0.05
 PD_GROW_SLACK_V = 0.05
 """Largest fall of the PD's 30 s map between neighbouring errors that is free, V."""
 I_ERRORS_M: tuple[float, ...] = (0.1, 0.2, 0.4)
-"""Held errors for the integral net, m (each with its negative)."""
+"""Held errors for the integral net, m (each with its negative): band, slope and rise."""
+I_LARGE_ERRORS_M: tuple[float, ...] = (0.7, 1.0)
+"""Larger held errors (each with its negative): sign and rise only. Their target meets the
+3.3 V clamp within 13-19 s, beyond what a 40 + 40 net's output reaches, so a band there
+would charge the architecture, not the behaviour; but an integrator must never push
+against a large error, and must not fall back while it is held."""
+I_MARGIN_V = 0.05
+"""Smallest output of the right sign an integral block mean must give on the large
+errors, from :data:`I_FROM_S` on, V."""
 I_PULSE = (0.3, 10.0)
 """Integral pulse probe: amplitude m, duration s; then zero error to HOLD_S."""
 I_FROM_S = 5.0
@@ -67,7 +78,7 @@ I_DROP_SLACK_V = 0.1
 """Free fall of the moving mean below its peak while e is held, V (spike jitter)."""
 I_SLOPE_S = 5.0
 """Spacing of the slope check, s."""
-VERSION = 2
+VERSION = 3
 """Definition version of the identity cost: part of an evolution run's identity, so a
 run made under another definition is not resumed under this one."""
 
@@ -99,6 +110,8 @@ def probes(kind: str) -> Probes:
             p = np.zeros(n)
             p[:k] = s * I_PULSE[0]
             rows.append(p)
+        for e in I_LARGE_ERRORS_M:  # last: i_cost finds them by count
+            rows += [np.full(n, e), np.full(n, -e)]
     else:
         raise ValueError(f"no probes for net kind {kind!r}")
     err = np.stack(rows)
@@ -126,22 +139,33 @@ def pd_cost(out: np.ndarray, pr: Probes) -> np.ndarray:
 
 def i_cost(out: np.ndarray, pr: Probes) -> np.ndarray:
     """Band and rise hinges of integral outputs (P, S, T) on ``probes("i")``: (P,)."""
+    n_large = 2 * len(I_LARGE_ERRORS_M)
     first = round(I_FROM_S / BLOCK_S)
+    sign = np.sign(pr.errors[:, :1])[None]  # (1, S, 1); pulses have their sign at t = 0
+    wrong = np.maximum(I_MARGIN_V - _blocks(out[:, -n_large:] * sign[:, -n_large:]), 0.0)
+    large = wrong[..., first:].mean(axis=(1, 2))
+    rise = _rise_cost(out, sign, pr.held)  # every held probe, the large ones included
+    out, pr = out[:, :-n_large], Probes(pr.kind, pr.errors[:-n_large], pr.targets[:-n_large],
+                                         pr.held[:-n_large])  # fmt: skip
     blk, tgt = _blocks(out)[..., first:], _blocks(pr.targets)[None, :, first:]
     band = np.maximum(np.abs(blk - tgt) - I_BAND * np.abs(tgt), 0.0).mean(axis=(1, 2))
-    sign = np.sign(pr.errors[:, :1])[None]  # (1, S, 1); pulses have their sign at t = 0
-    k = round(BLOCK_S / DT)
-    c = np.cumsum(out * sign, axis=-1)
-    mm = (c[..., k - 1:] - np.concatenate([np.zeros_like(c[..., :1]), c[..., :-k]], -1)) / k
-    held = pr.held[None, :, k - 1:]
-    drop = np.maximum(np.maximum.accumulate(mm, axis=-1) - mm - I_DROP_SLACK_V, 0.0)
-    rise = (drop * held).sum(axis=(1, 2)) / held.sum()
     step = round(I_SLOPE_S / BLOCK_S)
     at = np.arange(round(I_FROM_S / BLOCK_S) - 1, _blocks(pr.targets).shape[-1], step)
     du = np.diff(_blocks(out)[..., at], axis=-1)
     dt_ = np.diff(_blocks(pr.targets)[..., at], axis=-1)[None]
     slope = np.maximum(np.abs(du - dt_) - I_BAND * np.abs(dt_), 0.0).mean(axis=(1, 2))
-    return band + rise + slope
+    return band + rise + slope + large
+
+
+def _rise_cost(out: np.ndarray, sign: np.ndarray, held: np.ndarray) -> np.ndarray:
+    """Mean fall of the 10-tick moving mean (sign-fixed) below its running peak beyond
+    :data:`I_DROP_SLACK_V`, over the ticks where the error is held: (P,)."""
+    k = round(BLOCK_S / DT)
+    c = np.cumsum(out * sign, axis=-1)
+    mm = (c[..., k - 1:] - np.concatenate([np.zeros_like(c[..., :1]), c[..., :-k]], -1)) / k
+    h = held[None, :, k - 1:]
+    drop = np.maximum(np.maximum.accumulate(mm, axis=-1) - mm - I_DROP_SLACK_V, 0.0)
+    return (drop * h).sum(axis=(1, 2)) / h.sum()
 
 
 COSTS = {"pd": pd_cost, "i": i_cost}
