@@ -31,18 +31,19 @@ MODES: tuple[str, ...] = ("pid", "pd", "snn_pd", "pd_snn_i", "snn_full")
 DEFAULT_PD_FILE = "snn_pd_lif.json"
 """Shipped PD net of ``snn_pd``: PD LIF, imitation-trained on the behaviour datasets."""
 DEFAULT_I_FILE = "snn_i_iwta.json"
-"""Shipped integral net of ``pd_snn_i``: IWTA-LIF, imitation-trained on the behaviour
-datasets (beside the classic PD it holds the default blimp to about 4 cm)."""
+"""Shipped imitation integral net: IWTA-LIF, imitation-trained on the behaviour datasets
+(the fallback for an integral slot of a mode without a file of its own)."""
 SHIPPED: dict[str, dict[str, str]] = {
     "snn_pd": {"pd": DEFAULT_PD_FILE},
-    "pd_snn_i": {"i": DEFAULT_I_FILE},
+    "pd_snn_i": {"i": "pd_snn_i_iwta.json"},
     "snn_full": {"pd": "snn_full_pd_lif.json", "i": "snn_full_i_iwta.json"},
 }
 """The shipped files of each SNN mode, in params/ (docs/training.md says how each was made).
 
 Why ``snn_full`` has a pair of its own: its two nets were evolved together in closed loop
 on randomised blimps (``blimp-snn evolve``), so they are one controller; apart they are
-not the single nets the other modes use. Any file can be flown instead with the
+not the single nets the other modes use. ``pd_snn_i``'s integral net was evolved the same
+way beside the classic PD (from the imitation net), so it too is its own file. Any file can be flown instead with the
 controller node's ``pd_file`` / ``i_file`` parameters (params/paper/ holds the nets
 trained on the paper's data only).
 """

@@ -38,7 +38,7 @@ def test_paper_data_nets_are_kept_unchanged_under_params_paper(name):
 
 def test_every_snn_mode_has_its_shipped_files():
     assert SHIPPED["snn_pd"] == {"pd": DEFAULT_PD_FILE} == {"pd": "snn_pd_lif.json"}
-    assert SHIPPED["pd_snn_i"] == {"i": DEFAULT_I_FILE} == {"i": "snn_i_iwta.json"}
+    assert SHIPPED["pd_snn_i"] == {"i": "pd_snn_i_iwta.json"} and DEFAULT_I_FILE == "snn_i_iwta.json"
     for mode, files in SHIPPED.items():
         for kind, name in files.items():
             assert default_file(kind, mode) == params_dir() / name
@@ -54,12 +54,26 @@ def test_single_nets_are_imitation_nets_of_the_behaviour_datasets():
         assert "CMA-ES" in p["optimizer"]["algorithm"]
 
 
-def test_snn_full_pair_was_evolved_in_closed_loop_from_imitation_nets():
-    for kind, name in SHIPPED["snn_full"].items():
+@pytest.mark.parametrize("mode", ["snn_full", "pd_snn_i"])
+def test_evolved_nets_were_evolved_in_closed_loop_with_the_identity_cost(mode):
+    for kind, name in SHIPPED[mode].items():
         p = ControllerFile.load(params_dir() / name).provenance
-        assert p["method"].startswith("closed-loop evolution") and p["mode"] == "snn_full"
+        assert p["method"].startswith("closed-loop evolution") and p["mode"] == mode
         assert p["fitness"]["definition"].endswith("fitness.fitness")
         assert p["generations"] >= 1000, kind
+        assert p["behaviour_weight"] > 0 and p["imitation_weight"] == 0
+
+
+@pytest.mark.parametrize("mode", ["snn_full", "pd_snn_i"])
+def test_evolved_integral_nets_still_integrate_held_errors_of_both_signs(mode):
+    """60-140 % of Ki e t after 30 s at +-0.2 m, and a kept level after a pulse (the
+    moving-mean part of the rising check is not met: docs/training.md)."""
+    r = bh.inspect_file(params_dir() / SHIPPED[mode]["i"])
+    assert r.check("i_level_e=+0.2").passed and r.check("i_level_e=-0.2").passed
+    assert r.check("i_pulse_keeps").passed
+    for e in (0.1, 0.2, 0.3):  # rising from 10 s to 30 s, both signs
+        assert r.held_output(e, 30.0) > r.held_output(e, 10.0) + 0.2
+        assert r.held_output(-e, 30.0) < r.held_output(-e, 10.0) - 0.2
 
 
 def test_shipped_pd_net_keeps_the_sign_of_every_held_error():
@@ -84,12 +98,14 @@ def _fly(mode: str, case: str, seed: int = 0) -> dict:
 
 
 @pytest.mark.slow
-def test_pd_snn_i_flies_the_default_blimp_through_1m_steps():
-    """docs/training.md: ~4 cm mean steady state; its 1 m downward steps overshoot to a
-    brief floor touch (a target it misses, reported there); seed 0 with margin."""
-    row = _fly("pd_snn_i", "default")
-    assert row["ss_error_m"] < 0.07
-    assert row["contact_ticks"] < 10  # under 1 s on the floor over the 490 s flight
+@pytest.mark.parametrize("case", ["default", "buoyancy -10 g", "motor lag x3"])
+def test_pd_snn_i_flies_1m_steps_both_ways_without_contact(case):
+    """docs/training.md: 2.5 cm mean steady state on the default blimp, overshoot 16 / 17 cm
+    (PID 41 / 27), no contact in any case; seed 0 with margin."""
+    row = _fly("pd_snn_i", case)
+    assert row["contact_ticks"] == 0
+    assert row["ss_error_m"] < 0.045
+    assert row["max_overshoot_m"] < 0.35
 
 
 @pytest.mark.slow
