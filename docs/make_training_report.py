@@ -81,7 +81,8 @@ def ship() -> None:
     ev = STORE / EVOLVED
     for kind, name in SHIPPED["snn_full"].items():
         shutil.copy2(ev / f"snn_{kind}_{'lif' if kind == 'pd' else 'iwta'}.json", PARAMS / name)
-    shutil.copy2(STORE / IMITATION["pd"] / "snn_pd_lif.json", PARAMS / SHIPPED["snn_pd"]["pd"])
+    shutil.copy2(STORE / IMITATION["pd"] / "snn_pd_lif.json", PARAMS / DEFAULT_PD_FILE)
+    shutil.copy2(STORE / IMITATION["i"] / "snn_i_iwta.json", PARAMS / DEFAULT_I_FILE)
     shutil.copy2(STORE / PD_SNN_I / "snn_i_iwta.json", PARAMS / SHIPPED["pd_snn_i"]["i"])
 
 
@@ -92,7 +93,8 @@ def nets() -> dict[str, dict[str, Path]]:
                "imitation, behaviour data (shipped, snn_pd)": PARAMS / DEFAULT_PD_FILE,
                "snn_full pair, evolved in closed loop": PARAMS / SHIPPED["snn_full"]["pd"]},
         "i": {"imitation, paper data (params/paper)": PARAMS / "paper" / "snn_i_iwta.json",
-              "imitation, behaviour data (shipped, pd_snn_i)": PARAMS / DEFAULT_I_FILE,
+              "imitation, behaviour data (shipped imitation net)": PARAMS / DEFAULT_I_FILE,
+              "pd_snn_i, evolved beside the classic PD": PARAMS / SHIPPED["pd_snn_i"]["i"],
               "snn_full pair, evolved in closed loop": PARAMS / SHIPPED["snn_full"]["i"]},
     }  # fmt: skip
 
