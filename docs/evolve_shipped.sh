@@ -1,26 +1,36 @@
 #!/usr/bin/env bash
-# The closed-loop evolution behind the shipped params/snn_full_*.json (runs 7 -> 8 -> 9) and
-# params/pd_snn_i_iwta.json (run 10), docs/training.md. They start from the imitation nets in
-# docs/training_runs/evolve_start/ (seed 0 of docs/train_behaviour.sh at 8,673 / 5,371
-# generations, the state those runs were in when this chain began). Resumable: re-run after
-# a stop. Then: .venv/bin/python docs/make_training_report.py --ship
+# The closed-loop evolution runs of docs/training.md. Resumable: re-run after a stop; then
+#   .venv/bin/python docs/make_training_report.py --ship
 #   NUMBA_NUM_THREADS=1 bash docs/evolve_shipped.sh    (when other jobs share the cores)
+# Runs 1 and 6 made the shipped snn_full pair (params/snn_full_*.json, the best-flying
+# pair), run 10 the shipped pd_snn_i integral net (params/pd_snn_i_iwta.json); runs 7-9 and
+# 11 are the identity-cost experiments. All start from the imitation nets in
+# docs/training_runs/evolve_start/ (seed 0 of docs/train_behaviour.sh at 8,673 / 5,371
+# generations, the state those runs were in when this work began).
 set -eu
 B=.venv/bin/blimp-snn
 S=docs/training_runs/evolve_start
 R() { [ -f "$1/checkpoint.npz" ] && echo --resume || true; }
-ev() {  # out seed generations pd_file i_file [mode]
-  local mode=${6:-snn_full} pd=
-  [ "$mode" = snn_full ] && pd="--pd-file $4"
-  $B evolve --mode "$mode" $pd --i-file "$5" --imitation-weight 0 --behaviour-weight 1 \
-    --generations "$3" --seed "$2" --test-every 20 --checkpoint-every 20 --out "$1" --quiet $(R "$1")
+ev() {  # out seed generations pd_file i_file mode identity_weight [extra...]
+  local out=$1 seed=$2 gens=$3 pd=$4 i=$5 mode=$6 w=$7
+  shift 7
+  local pdarg=
+  [ -n "$pd" ] && pdarg="--pd-file $pd"
+  $B evolve --mode "$mode" $pdarg --i-file "$i" --imitation-weight 0 --behaviour-weight "$w" \
+    --generations "$gens" --seed "$seed" --test-every 20 --checkpoint-every 20 --out "$out" \
+    --quiet "$@" $(R "$out")
 }
-# Run 7 was made with identity cost v1 (commit dc9b545, no slope term); this script, on
-# the current code, runs it with v2.
-ev runs/evolve/beh_w1_s0 0 2000 $S/snn_pd_lif.json $S/snn_i_iwta.json      # run 7
-ev runs/evolve/beh2_w1_s0 1 2500 runs/evolve/beh_w1_s0/snn_pd_lif.json \
-  runs/evolve/beh_w1_s0/snn_i_iwta.json                                     # run 8
-ev runs/evolve/beh3_w1_s0 2 3000 runs/evolve/beh2_w1_s0/snn_pd_lif.json \
-  runs/evolve/beh2_w1_s0/snn_i_iwta.json                                    # run 9: snn_full
-ev runs/evolve/pdi_beh_w1_s0 0 2000 "" $S/snn_i_iwta.json pd_snn_i          # run 10: pd_snn_i
-# Runs 1-6 (the earlier experiments): see git history of this file (commit c8ca55b).
+E=runs/evolve
+# Run 1: joint PD + I, closed-loop cost only, 120 s flights with 15-25 s holds.
+ev $E/cl_only_s0 0 1424 $S/snn_pd_lif.json $S/snn_i_iwta.json snn_full 0 --flight-s 120 --hold-s 15 25
+# Run 6: from run 1's pair, 180 s flights with 15-50 s holds (the defaults): snn_full.
+ev $E/full_s0 1 2000 $E/cl_only_s0/snn_pd_lif.json $E/cl_only_s0/snn_i_iwta.json snn_full 0
+# Runs 7-9, 11: with the identity cost (training/probes.py). Run 7 was made with its v1
+# (commit dc9b545), runs 8-10 with v2 (ef86ec2), run 11 with v3 (3c77b65); on the current
+# code every run uses v3.
+ev $E/beh_w1_s0 0 2000 $S/snn_pd_lif.json $S/snn_i_iwta.json snn_full 1
+ev $E/beh2_w1_s0 1 2500 $E/beh_w1_s0/snn_pd_lif.json $E/beh_w1_s0/snn_i_iwta.json snn_full 1
+ev $E/beh3_w1_s0 2 3000 $E/beh2_w1_s0/snn_pd_lif.json $E/beh2_w1_s0/snn_i_iwta.json snn_full 1
+ev $E/beh3v3_w1_s0 3 3000 $E/beh2_w1_s0/snn_pd_lif.json $E/beh2_w1_s0/snn_i_iwta.json snn_full 1
+# Run 10: the integral net beside the classic PD: pd_snn_i.
+ev $E/pdi_beh_w1_s0 0 2000 "" $S/snn_i_iwta.json pd_snn_i 1

@@ -45,7 +45,7 @@ SEEDS = {"pd": [f"behaviour_pd_lif_s{s}" for s in range(3)],
 CHOICES = {"full + clip (defaults)": SEEDS["pd"],
            "separable + resample": [f"choices_50k_separable_resample_s{s}" for s in range(3)]}
 """docs/compare_cma_budget.sh: PD-LIF covariance and bounds at 50,000 generations."""
-EVOLVED = "evolve_beh3_w1_s0"
+EVOLVED = "evolve_full_s0"
 PD_SNN_I = "evolve_pdi_beh_w1_s0"
 EXPERIMENTS = {
     "evolve_cl_only_s0": "1. joint PD + I from the imitation pair, closed loop only, 120 s flights",
@@ -53,10 +53,13 @@ EXPERIMENTS = {
     "evolve_pd_w1_s0": "3. PD only (I frozen), imitation weight 1",
     "evolve_pd_w03_s0": "4. PD only (I frozen), imitation weight 0.3, step 0.05",
     "evolve_pd_w0_s0": "5. PD only (I frozen), closed-loop cost only, step 0.05",
-    "evolve_full_s0": "6. joint, closed-loop cost only, 180 s flights, from run 1's pair",
+    EVOLVED: "6. joint, closed-loop cost only, 180 s flights, from run 1's pair "
+             "(shipped snn_full: flies best)",
     "evolve_beh_w1_s0": "7. joint from the imitation pair, identity cost v1, weight 1",
     "evolve_beh2_w1_s0": "8. joint from run 7's pair, identity cost v2 (slopes), weight 1",
-    EVOLVED: "9. joint from run 8's pair, identity cost v2, weight 1 (shipped snn_full)",
+    "evolve_beh3_w1_s0": "9. joint from run 8's pair, identity cost v2, weight 1",
+    "evolve_beh3v3_w1_s0": "11. joint from run 8's pair, identity cost v3 (large errors), "
+                           "weight 1",
 }
 """The closed-loop evolution runs of snn_full, in the order they were made."""
 PAPER_TABLE_II = {"pd": 0.68}  # paper: PD LIF test loss (unit unstated)
