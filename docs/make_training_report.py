@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import csv
 import functools
+import gzip
 import shutil
 from pathlib import Path
 
@@ -81,6 +82,11 @@ def ship() -> None:
         for f in [*src.glob("*.json"), src / "log.csv", src / "curve.png"]:
             if f.exists():
                 shutil.copy2(f, dst / f.name)
+        log = dst / "log.csv"
+        if log.exists() and log.stat().st_size > 1_000_000:  # 50k-generation logs: ~5 MB
+            with log.open("rb") as a, gzip.open(dst / "log.csv.gz", "wb", mtime=0) as b:
+                shutil.copyfileobj(a, b)
+            log.unlink()
     ev = STORE / EVOLVED
     for kind, name in SHIPPED["snn_full"].items():
         shutil.copy2(ev / f"snn_{kind}_{'lif' if kind == 'pd' else 'iwta'}.json", PARAMS / name)
@@ -113,7 +119,8 @@ def open_loop_loss(cf: ControllerFile, seqs) -> float:
 
 def log_summary(run: str) -> tuple[int, float, float]:
     """Generations, wall seconds and best test figure of a committed run log."""
-    with (STORE / run / "log.csv").open() as f:
+    path = STORE / run / "log.csv"
+    with (path.open() if path.exists() else gzip.open(f"{path}.gz", "rt")) as f:
         rows = list(csv.DictReader(f))
     last = rows[-1]
     return int(last["generation"]), float(last["elapsed_s"]), float(last["best_test"])
@@ -240,13 +247,17 @@ def experiments_table() -> str:
     t = cost_terms(res, ts)
     lines.append(f"| reference PID | - | {t['cost'].mean():.3f} | {t['steady'].mean():.3f} | "
                  f"{t['contact'].mean():.3f} | - | - | - | - | - |")  # fmt: skip
-    pairs = [("imitation pair (the starts)", STORE / IMITATION["pd"] / "snn_pd_lif.json",
+    start = STORE / "evolve_start"
+    pairs = [("imitation pair, 8,673 / 5,371 generations (the start of runs 1-11)",
+              start / "snn_pd_lif.json", start / "snn_i_iwta.json", "-"),
+             ("imitation pair, 50,000 generations (the shipped imitation nets)",
+              STORE / IMITATION["pd"] / "snn_pd_lif.json",
               STORE / IMITATION["i"] / "snn_i_iwta.json", "-")]  # fmt: skip
     for run, label in EXPERIMENTS.items():
         g = log_summary(run)[0]
         pairs.append((label, STORE / run / "snn_pd_lif.json", STORE / run / "snn_i_iwta.json", g))
-    pairs.append(("imitation I beside the classic PD (pd_snn_i start)", None,
-                  STORE / IMITATION["i"] / "snn_i_iwta.json", "-"))  # fmt: skip
+    pairs.append(("imitation I (5,371 generations) beside the classic PD: run 10's start",
+                  None, start / "snn_i_iwta.json", "-"))  # fmt: skip
     pairs.append(("10. pd_snn_i, evolved I beside the classic PD", None,
                   STORE / PD_SNN_I / "snn_i_iwta.json", log_summary(PD_SNN_I)[0]))  # fmt: skip
     for label, pdf, idf, g in pairs:
