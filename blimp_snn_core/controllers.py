@@ -43,9 +43,9 @@ SHIPPED: dict[str, dict[str, str]] = {
 Why ``snn_full`` has a pair of its own: its two nets were evolved together in closed loop
 on randomised blimps (``blimp-snn evolve``), so they are one controller; apart they are
 not the single nets the other modes use. ``pd_snn_i``'s integral net was evolved the same
-way beside the classic PD (from the imitation net), so it too is its own file. Any file can be flown instead with the
-controller node's ``pd_file`` / ``i_file`` parameters (params/paper/ holds the nets
-trained on the paper's data only).
+way beside the classic PD (from the imitation net), so it too is its own file. Any file
+can be flown instead with the controller node's ``pd_file`` / ``i_file`` parameters
+(params/paper/ holds the nets trained on the paper's data only).
 """
 
 

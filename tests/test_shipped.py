@@ -38,7 +38,8 @@ def test_paper_data_nets_are_kept_unchanged_under_params_paper(name):
 
 def test_every_snn_mode_has_its_shipped_files():
     assert SHIPPED["snn_pd"] == {"pd": DEFAULT_PD_FILE} == {"pd": "snn_pd_lif.json"}
-    assert SHIPPED["pd_snn_i"] == {"i": "pd_snn_i_iwta.json"} and DEFAULT_I_FILE == "snn_i_iwta.json"
+    assert SHIPPED["pd_snn_i"] == {"i": "pd_snn_i_iwta.json"}
+    assert DEFAULT_I_FILE == "snn_i_iwta.json"
     for mode, files in SHIPPED.items():
         for kind, name in files.items():
             assert default_file(kind, mode) == params_dir() / name
