@@ -167,6 +167,17 @@ def test_a_run_shorter_than_test_every_writes_an_untested_controller(tmp_path, d
     assert tr.run(progress=False)
     cf = ControllerFile.load(tmp_path / "run" / "snn_pd_lif.json")
     assert cf.provenance["test_loss"] is None and cf.provenance["generations"] == 3
+    assert set(tr.outputs) == {"snn_pd_lif.json", "log", "curve"}
+
+
+def test_cli_says_untested_for_a_run_shorter_than_test_every(tmp_path, data, capsys):
+    from blimp_snn_ros.cli import main
+
+    data.save(tmp_path / "data")
+    rc = main(["train", "--net", "pd", "--hidden", "lif", "--data", str(tmp_path / "data"),
+               "--generations", "2", "--popsize", "6", "--test-every", "5", "--quiet",
+               "--out", str(tmp_path / "t")])  # fmt: skip
+    assert rc == 0 and "untested" in capsys.readouterr().out
 
 
 def test_same_seed_gives_identical_files(tmp_path, data):

@@ -145,12 +145,12 @@ def run_train(args: argparse.Namespace) -> int:
         trainer.resume()
         print(f"resumed at generation {trainer.generation}", file=sys.stderr)
     finished = trainer.run(progress=not args.quiet)
-    c = trainer.controller()
-    print(
-        f"{'finished' if finished else 'interrupted'} at generation {trainer.generation}: "
-        f"best test loss {c.provenance['test_loss']:.4f} (generation {trainer.best_generation})"
-    )
-    for name, path in trainer.write_outputs().items():
+    t = trainer.controller().provenance["test_loss"]
+    best = "untested (fewer generations than --test-every)" if t is None else \
+        f"best test loss {t:.4f} (generation {trainer.best_generation})"  # fmt: skip
+    print(f"{'finished' if finished else 'interrupted'} at generation {trainer.generation}: "
+          f"{best}")  # fmt: skip
+    for name, path in trainer.outputs.items():
         print(f"  {name}: {path}")
     return 0 if finished else 130
 
@@ -233,6 +233,6 @@ def run_evolve(args: argparse.Namespace) -> int:
     finished = tr.run(progress=not args.quiet)
     print(f"{'finished' if finished else 'interrupted'} at generation {tr.generation}: "
           f"best test cost {tr.best_test:.4f} m (generation {tr.best_generation})")  # fmt: skip
-    for name, path in tr.write_outputs().items():
+    for name, path in tr.outputs.items():
         print(f"  {name}: {path}")
     return 0 if finished else 130

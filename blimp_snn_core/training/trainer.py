@@ -229,7 +229,7 @@ class Session:
                 signal.signal(s, h)
             bar.close()
         self.checkpoint()
-        self.write_outputs()
+        self.outputs = self.write_outputs()
         return not self._stop
 
     def _request_stop(self, signum, frame) -> None:
