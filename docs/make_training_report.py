@@ -84,7 +84,7 @@ def ship() -> None:
                 shutil.copy2(f, dst / f.name)
         log = dst / "log.csv"
         if log.exists() and log.stat().st_size > 1_000_000:  # 50k-generation logs: ~5 MB
-            with log.open("rb") as a, gzip.open(dst / "log.csv.gz", "wb", mtime=0) as b:
+            with log.open("rb") as a, gzip.GzipFile(dst / "log.csv.gz", "wb", mtime=0) as b:
                 shutil.copyfileobj(a, b)
             log.unlink()
     ev = STORE / EVOLVED
@@ -330,8 +330,11 @@ docs/training_runs/.
 
 {seeds_table()}
 
-The shipped imitation nets are seed 0 of each (the lowest test loss, and the only PD seed
-that keeps the sign of every held error).
+The shipped imitation nets are seed 0 of each: for the PD net the seed with the lowest
+test loss and the only one that keeps the sign of every held error; for the integral net
+the seed every evolution run started from (runs 1-11 began from its 5,371-generation
+state), kept so the shipped files share one lineage even where another seed's test loss
+is lower.
 
 ### Covariance and bounds at the paper's budget
 
