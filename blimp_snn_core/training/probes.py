@@ -145,14 +145,11 @@ def i_cost(out: np.ndarray, pr: Probes) -> np.ndarray:
     wrong = np.maximum(I_MARGIN_V - _blocks(out[:, -n_large:] * sign[:, -n_large:]), 0.0)
     large = wrong[..., first:].mean(axis=(1, 2))
     rise = _rise_cost(out, sign, pr.held)  # every held probe, the large ones included
-    out, pr = out[:, :-n_large], Probes(pr.kind, pr.errors[:-n_large], pr.targets[:-n_large],
-                                         pr.held[:-n_large])  # fmt: skip
-    blk, tgt = _blocks(out)[..., first:], _blocks(pr.targets)[None, :, first:]
+    blk_all, tgt_all = _blocks(out[:, :-n_large]), _blocks(pr.targets[:-n_large])[None]
+    blk, tgt = blk_all[..., first:], tgt_all[..., first:]
     band = np.maximum(np.abs(blk - tgt) - I_BAND * np.abs(tgt), 0.0).mean(axis=(1, 2))
-    step = round(I_SLOPE_S / BLOCK_S)
-    at = np.arange(round(I_FROM_S / BLOCK_S) - 1, _blocks(pr.targets).shape[-1], step)
-    du = np.diff(_blocks(out)[..., at], axis=-1)
-    dt_ = np.diff(_blocks(pr.targets)[..., at], axis=-1)[None]
+    at = np.arange(first - 1, tgt_all.shape[-1], round(I_SLOPE_S / BLOCK_S))
+    du, dt_ = np.diff(blk_all[..., at], axis=-1), np.diff(tgt_all[..., at], axis=-1)
     slope = np.maximum(np.abs(du - dt_) - I_BAND * np.abs(dt_), 0.0).mean(axis=(1, 2))
     return band + rise + slope + large
 
