@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -101,6 +102,19 @@ PD_GROW_TOLERANCE_V = 0.05
 """Advisory: largest fall of a PD's held map between neighbouring (rising) errors, V."""
 I_KEEP = (0.5, 1.5)
 """Advisory: output after the pulse / target level, for an integrator."""
+TRIANGLE_M = 0.6
+"""Derivative probe: error from 0 up to this and back at a constant speed, m."""
+TRIANGLE_SPEEDS: tuple[float, ...] = (0.05, 0.1, 0.2)
+"""Speeds of the triangles, m/s: a blimp's approach to its setpoint after 0.3-1 m steps."""
+TRIANGLE_LEAD_S = 3.0
+"""Zero error before each triangle, s (the net starts from rest)."""
+D_MATCH_M = (0.2, 0.5)
+"""|e| range where the rising and the falling flank are compared, m (clear of the 0.6 m
+apex, whose 2-sample derivative the target smooths, and of the encoders' first levels)."""
+D_MIN_FRACTION = 0.4
+"""Advisory: a PD's apparent Kd on every triangle at least this share of the target's.
+Beside the evolved integral net, the classic PD with 0.5 Kd overshoots 1 m steps by
+35-37 cm (PID: 16-18 cm; Kd = 0: 58-76 cm)."""
 
 
 class Steppable(Protocol):
@@ -117,6 +131,17 @@ class HeldPoint:
     time_s: float
     output_v: float
     target_v: float
+
+
+@dataclass(frozen=True)
+class DerivativePoint:
+    """Apparent Kd on one error triangle: (rising - falling flank output at the same e)
+    / (2 speed), V s/m, as the net and as its target give it."""
+
+    speed_m_s: float
+    sign: float
+    kd_v_s_m: float
+    target_kd_v_s_m: float
 
 
 @dataclass(frozen=True)
@@ -190,6 +215,8 @@ class BehaviourReport:
     checks: list[Check]
     description: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
+    derivative: list[DerivativePoint] = field(default_factory=list)
+    """PD nets: :func:`derivative_map` (empty for integral nets)."""
 
     @property
     def passed(self) -> bool:
@@ -318,6 +345,42 @@ def ramp_response(
     return _response("ramp", e, run(ctl, e), target_of(kind, e, gains), dt)
 
 
+def triangle(speed: float, amp: float = TRIANGLE_M, lead_s: float = TRIANGLE_LEAD_S,
+             dt: float = 0.1) -> np.ndarray:  # fmt: skip
+    """Error 0 for ``lead_s``, to ``amp`` at ``speed`` m/s and back to 0 (m; amp's sign)."""
+    n_up = round(abs(amp) / speed / dt)
+    up = np.arange(1, n_up + 1) * (amp / n_up)
+    return np.concatenate([np.zeros(round(lead_s / dt)), up, up[-2::-1], [0.0]])
+
+
+def derivative_gain(u: np.ndarray, e: np.ndarray, speed: float,
+                    band: tuple[float, float] = D_MATCH_M) -> np.ndarray:  # fmt: skip
+    """Apparent Kd of outputs ``u`` (..., T) on a :func:`triangle` ``e`` (T,): the mean of
+    u(rising) - u(falling) at equal e with |e| in ``band``, over 2 speed (V s/m).
+
+    For u = Kp e + Kd de/dt this is Kd; a lag L in the net gives Kd - Kp L, so the figure
+    is the phase lead the loop gets, which is what damps it."""
+    a = int(np.argmax(np.abs(e)))
+    i = np.flatnonzero((np.abs(e[:a]) >= band[0] - 1e-12) & (np.abs(e[:a]) <= band[1] + 1e-12))
+    diff = (u[..., i] - u[..., 2 * a - i]).mean(axis=-1)
+    return diff * np.sign(e[a]) / (2.0 * speed)
+
+
+def derivative_map(
+    ctl: Steppable, kind: str = "pd", speeds: Sequence[float] = TRIANGLE_SPEEDS, *,
+    dt: float = 0.1, gains: PIDGains = REFERENCE_GAINS,
+) -> list[DerivativePoint]:  # fmt: skip
+    """Apparent Kd of a controller on error triangles of both signs at each speed."""
+    pts = []
+    for v in speeds:
+        for sign in (1.0, -1.0):
+            e = triangle(v, sign * TRIANGLE_M, dt=dt)
+            kd = float(derivative_gain(run(ctl, e), e, v))
+            kd_t = float(derivative_gain(target_of(kind, e, gains), e, v))
+            pts.append(DerivativePoint(v, sign, kd, kd_t))
+    return pts
+
+
 def pulse_memory(
     ctl: Steppable,
     kind: str,
@@ -398,8 +461,10 @@ def _fmt_e(values: list[float]) -> str:
     return ", ".join(f"{v:+g}" for v in values)
 
 
-def pd_checks(held: list[HeldPoint], pulse: PulseMemory) -> list[Check]:
-    """Sign of every held error (required); growth with e and decay after a pulse (advisory)."""
+def pd_checks(held: list[HeldPoint], pulse: PulseMemory,
+              derivative: Sequence[DerivativePoint] = ()) -> list[Check]:  # fmt: skip
+    """Sign of every held error (required); growth with e, decay after a pulse and
+    derivative action (advisory)."""
     checks = []
     for t in sorted({p.time_s for p in held}):
         pts = [p for p in held if p.time_s == t and abs(p.error_m) >= SIGN_MIN_ERROR_M - 1e-12]
@@ -440,6 +505,17 @@ def pd_checks(held: list[HeldPoint], pulse: PulseMemory) -> list[Check]:
             f"({'<=' if worst <= PD_DECAY_V else '>'} {PD_DECAY_V:g} V)",
         )
     )
+    if derivative:
+        ratio = min(p.kd_v_s_m / p.target_kd_v_s_m for p in derivative)
+        checks.append(
+            Check(
+                "pd_damps",
+                ratio >= D_MIN_FRACTION,
+                False,
+                f"apparent Kd on the triangles at least {ratio:.0%} of the target's "
+                f"({'>=' if ratio >= D_MIN_FRACTION else '<'} {D_MIN_FRACTION:.0%})",
+            )
+        )
     return checks
 
 
@@ -534,8 +610,9 @@ def inspect_controller(
     ramp = ramp_response(ctl, kind, dt=dt, gains=gains)
     pulse = pulse_memory(ctl, kind, dt=dt, gains=gains)
     activity = spike_activity(ctl, dt=dt)
+    derivative = derivative_map(ctl, kind, dt=dt, gains=gains) if kind == "pd" else []
     if kind == "pd":
-        checks = pd_checks(held, pulse)
+        checks = pd_checks(held, pulse, derivative)
     else:
         checks = []
         for e in (I_PROBE_M, -I_PROBE_M):
@@ -552,6 +629,7 @@ def inspect_controller(
         activity=activity,
         checks=checks,
         description=description,
+        derivative=derivative,
     )
 
 
@@ -604,6 +682,16 @@ def format_report(r: BehaviourReport, gains: PIDGains = REFERENCE_GAINS) -> str:
         f"MAE {rp.mae_v:.3f} V, Pearson {rp.pearson:.3f}, loss {rp.loss:.3f}, "
         f"max |error| {rp.max_abs_error_v:.3f} V"
     )
+    if r.derivative:
+        lo, hi = D_MATCH_M
+        lines.append(
+            f"Triangles 0 -> +-{TRIANGLE_M:g} m -> 0: apparent Kd (rising - falling flank at "
+            f"|e| {lo:g}-{hi:g} m, / 2 speed), V s/m:"
+        )
+        for v in sorted({p.speed_m_s for p in r.derivative}):
+            pts = [p for p in r.derivative if p.speed_m_s == v]
+            cells = " ".join(f"{'+' if p.sign > 0 else '-'}e {p.kd_v_s_m:+6.2f}" for p in pts)
+            lines.append(f"   {v:g} m/s: {cells} (target {pts[0].target_kd_v_s_m:+.2f})")
     pm = r.pulse
     lines.append(
         f"Pulse {pm.amplitude_m:g} m for {pm.duration_s:g} s, then 0: level at its end "

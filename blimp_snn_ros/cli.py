@@ -38,6 +38,10 @@ SUBCOMMANDS: dict[str, Subcommand] = {
     "dataset": ("build a PD or I training dataset", training.add_dataset, training.run_dataset),
     "train": ("evolve one SNN with CMA-ES", training.add_train, training.run_train),
     "sweep": ("many training sessions on Ray", training.add_sweep, training.run_sweep),
+    "design": (
+        "write the designed PD-LIF start (a P and a D path) for closed-loop evolution",
+        training.add_design, training.run_design,
+    ),
     "evolve": (
         "closed-loop CMA-ES of the nets on randomised blimps, from imitation nets",
         training.add_evolve, training.run_evolve,

@@ -4,6 +4,7 @@ sign-flipped PD and a leaky integrator fail; spike counts on a hand-made net."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -133,6 +134,36 @@ def test_leaky_integrator_fails_and_a_nearly_ideal_one_passes():
 def test_sign_flipped_integrator_fails():
     r = bh.inspect_controller(Flipped(Integral()), "i")
     assert required_failures(r) >= {"i_level_e=+0.2", "i_level_e=-0.2"}
+
+
+class Lagged:
+    """A controller whose output is its inner one's, ``n`` ticks late."""
+
+    def __init__(self, inner, n: int) -> None:
+        self.inner, self.n, self.q = inner, n, [0.0] * n
+
+    def reset(self) -> None:
+        self.inner.reset()
+        self.q = [0.0] * self.n
+
+    def step(self, error: float) -> float:
+        self.q.append(self.inner.step(error))
+        return self.q.pop(0)
+
+
+def test_derivative_probe_reads_kd_from_a_pd_zero_from_a_p_and_the_lag_as_negative():
+    g = target_gains("pd")
+    for p in bh.derivative_map(PD(g), "pd"):
+        assert p.kd_v_s_m == pytest.approx(g.kd, rel=1e-9)
+        assert p.target_kd_v_s_m == pytest.approx(g.kd, rel=1e-9)
+    p_only = PD(dataclasses.replace(g, kd=0.0))
+    assert all(abs(p.kd_v_s_m) < 1e-9 for p in bh.derivative_map(p_only, "pd"))
+    lag = bh.derivative_map(Lagged(p_only, 3), "pd")  # 0.3 s late: Kd_app = -Kp 0.3 s
+    assert all(p.kd_v_s_m == pytest.approx(-g.kp * 0.3, rel=1e-6) for p in lag)
+    r = bh.inspect_controller(p_only, "pd")
+    assert r.passed and not r.check("pd_damps").passed  # advisory: the sign still holds
+    half = bh.inspect_controller(PD(dataclasses.replace(g, kd=0.5 * g.kd)), "pd")
+    assert half.check("pd_damps").passed
 
 
 def test_pd_ramp_target_has_the_constant_derivative():

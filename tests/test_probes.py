@@ -11,6 +11,7 @@ import pytest
 pytest.importorskip("numba")
 
 from blimp_snn_core.behaviour import run
+from blimp_snn_core.dataset import target_gains, targets
 from blimp_snn_core.netfile import ControllerFile
 from blimp_snn_core.pid import REFERENCE_GAINS
 from blimp_snn_core.snn import SNN
@@ -42,11 +43,24 @@ def test_pd_cost_charges_a_wrong_sign_and_silence_but_not_another_gain():
     half_gain = 0.5 * pr.targets
     assert P.pd_cost(half_gain[None], pr)[0] == 0.0  # the gain is the loop's choice
     assert P.pd_cost(-pr.targets[None], pr)[0] > 0.5
-    assert P.pd_cost(np.zeros((1, *pr.errors.shape)), pr)[0] == pytest.approx(P.PD_MARGIN_V)
+    silent = P.PD_MARGIN_V + P.PD_KD_BAND[0] * target_gains("pd").kd * 2 * np.mean(pr.speeds)
+    assert P.pd_cost(np.zeros((1, *pr.errors.shape)), pr)[0] == pytest.approx(silent)
     # one wrong sign at -0.05 m only, everything else right: still charged
     bad = pr.targets.copy()
     bad[1] = -bad[1]
     assert P.pd_cost(bad[None], pr)[0] > 0.0
+
+
+def test_pd_cost_charges_a_pd_without_derivative_or_with_far_too_much():
+    """v4: every PD net imitation and evolution made had no D (apparent Kd ~ 0)."""
+    pr = P.probes("pd")
+    g = target_gains("pd")
+    p_only = np.stack([targets("pd", e, dataclasses.replace(g, kd=0.0)) for e in pr.errors])
+    assert P.pd_cost(p_only[None], pr)[0] > 0.3
+    low_d = np.stack([targets("pd", e, dataclasses.replace(g, kd=0.5 * g.kd)) for e in pr.errors])
+    assert P.pd_cost(low_d[None], pr)[0] == 0.0  # inside the band: the loop's choice
+    high_d = np.stack([targets("pd", e, dataclasses.replace(g, kd=3 * g.kd)) for e in pr.errors])
+    assert P.pd_cost(np.clip(high_d, -3.3, 3.3)[None], pr)[0] > 0.0
 
 
 def test_pd_cost_charges_an_output_that_falls_as_the_error_grows():

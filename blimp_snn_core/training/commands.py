@@ -236,3 +236,24 @@ def run_evolve(args: argparse.Namespace) -> int:
     for name, path in tr.outputs.items():
         print(f"  {name}: {path}")
     return 0 if finished else 130
+
+
+def add_design(p: argparse.ArgumentParser) -> None:
+    from blimp_snn_core.training.design import D_SCALE
+
+    p.add_argument("--out", type=Path, required=True, help="controller file to write")
+    p.add_argument("--d-scale", type=float, default=D_SCALE,
+                   help="derivative gain, x Kd per pulse-second (training/design.py)")  # fmt: skip
+
+
+def run_design(args: argparse.Namespace) -> int:
+    from blimp_snn_core.training.design import designed_pd
+
+    try:
+        cf = designed_pd(d_scale=args.d_scale)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"designed PD-LIF/pair start: {cf.save(args.out)} (evolve it: blimp-snn evolve "
+          f"--pd-file {args.out} ...)")  # fmt: skip
+    return 0

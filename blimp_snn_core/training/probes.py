@@ -13,6 +13,14 @@ gain free inside a band, on simple probes that have a known answer (those of
   30 s map must grow with e (a fall between neighbouring errors beyond
   :data:`PD_GROW_SLACK_V` is charged). The gain is not prescribed: the loop may want a
   lower or higher Kp than the imitated PID, and that is the loop's to choose.
+  And (v4) error triangles of both signs at 0.05, 0.1 and 0.2 m/s
+  (:func:`blimp_snn_core.behaviour.triangle`): the apparent Kd (rising minus falling
+  flank at equal e, over twice the speed) must lie within :data:`PD_KD_BAND` x Kd; the
+  hinge is charged in volts of the flank difference. Without it the D part is free to
+  vanish, and every PD net that imitation and evolution made had none (apparent Kd
+  -2.5 to +0.3 V s/m; beside the evolved integral net the classic PD overshoots 1 m
+  steps by 58-76 cm with Kd = 0 against 16-18 cm with Kd). The band is wide: the loop
+  chooses the damping, the cost only refuses a PD that has lost its D.
 * **Integral net**, held errors of +-0.1, +-0.2 and +-0.4 m for 30 s, and pulses of
   +-0.3 m for 10 s followed by 20 s of zero error. Each 1 s block mean from 5 s on must
   lie within +-:data:`I_BAND` of the integrator's answer Ki * integral(e) (clamped at
@@ -43,7 +51,8 @@ from functools import cache
 
 import numpy as np
 
-from blimp_snn_core.dataset import targets
+from blimp_snn_core.behaviour import TRIANGLE_M, TRIANGLE_SPEEDS, derivative_gain, triangle
+from blimp_snn_core.dataset import target_gains, targets
 from blimp_snn_core.population import simulate
 from blimp_snn_core.spec import NetSpec
 
@@ -58,6 +67,8 @@ PD_MARGIN_V = 0.05
 """Smallest output of the right sign a PD block mean must give, V."""
 PD_GROW_SLACK_V = 0.05
 """Largest fall of the PD's 30 s map between neighbouring errors that is free, V."""
+PD_KD_BAND = (0.4, 2.0)
+"""Free range of the PD's apparent Kd on the triangles, x the target's Kd."""
 I_ERRORS_M: tuple[float, ...] = (0.1, 0.2, 0.4)
 """Held errors for the integral net, m (each with its negative): band, slope and rise."""
 I_LARGE_ERRORS_M: tuple[float, ...] = (0.7, 1.0)
@@ -78,7 +89,7 @@ I_DROP_SLACK_V = 0.1
 """Free fall of the moving mean below its peak while e is held, V (spike jitter)."""
 I_SLOPE_S = 5.0
 """Spacing of the slope check, s."""
-VERSION = 3
+VERSION = 4
 """Definition version of the identity cost: part of an evolution run's identity, so a
 run made under another definition is not resumed under this one."""
 
@@ -92,6 +103,8 @@ class Probes:
     targets: np.ndarray
     held: np.ndarray
     """(S, T) True while the probe's error is held non-zero."""
+    speeds: tuple[float, ...] = ()
+    """PD: speeds of the triangle rows that follow the held rows (each + then -), m/s."""
 
 
 @cache
@@ -99,9 +112,15 @@ def probes(kind: str) -> Probes:
     """The probe set of a net kind (cached: the same arrays every generation)."""
     n = round(HOLD_S / DT)
     rows = []
+    speeds: tuple[float, ...] = ()
     if kind == "pd":
         for e in PD_ERRORS_M:
             rows += [np.full(n, e), np.full(n, -e)]
+        speeds = TRIANGLE_SPEEDS
+        for v in speeds:  # last: pd_cost finds them by count
+            for a in (TRIANGLE_M, -TRIANGLE_M):
+                tri = triangle(v, a, dt=DT)
+                rows.append(np.concatenate([tri, np.zeros(n - tri.size)]))
     elif kind == "i":
         for e in I_ERRORS_M:
             rows += [np.full(n, e), np.full(n, -e)]
@@ -116,7 +135,7 @@ def probes(kind: str) -> Probes:
         raise ValueError(f"no probes for net kind {kind!r}")
     err = np.stack(rows)
     tgt = np.stack([targets(kind, r) for r in rows])
-    return Probes(kind, err, tgt, err != 0.0)
+    return Probes(kind, err, tgt, err != 0.0, speeds)
 
 
 def _blocks(x: np.ndarray) -> np.ndarray:
@@ -126,15 +145,31 @@ def _blocks(x: np.ndarray) -> np.ndarray:
 
 
 def pd_cost(out: np.ndarray, pr: Probes) -> np.ndarray:
-    """Sign and growth hinges of PD outputs (P, S, T) on :func:`probes` ``("pd")``: (P,)."""
-    sign = np.sign(pr.errors[:, :1])  # (S, 1)
-    blk = _blocks(out * sign[None])[..., round(PD_FROM_S / BLOCK_S):]  # (P, S, B), sign-fixed
+    """Sign, growth and derivative hinges of PD outputs (P, S, T) on ``probes("pd")``: (P,)."""
+    n_tri = 2 * len(pr.speeds)
+    held = slice(0, out.shape[1] - n_tri)
+    sign = np.sign(pr.errors[held, :1])  # (S, 1)
+    blk = _blocks(out[:, held] * sign[None])[..., round(PD_FROM_S / BLOCK_S):]  # sign-fixed
     sign_cost = np.maximum(PD_MARGIN_V - blk, 0.0).mean(axis=(1, 2))
     last = blk[..., -1]  # (P, S): |output| at 30 s, order (+e1, -e1, +e2, -e2, ...)
     pos, neg = last[:, 0::2], last[:, 1::2]  # each rising with |e|
     fall = np.maximum(pos[:, :-1] - pos[:, 1:] - PD_GROW_SLACK_V, 0.0).mean(axis=1) + \
         np.maximum(neg[:, :-1] - neg[:, 1:] - PD_GROW_SLACK_V, 0.0).mean(axis=1)  # fmt: skip
-    return sign_cost + fall
+    return sign_cost + fall + _kd_cost(out, pr)
+
+
+def _kd_cost(out: np.ndarray, pr: Probes) -> np.ndarray:
+    """Mean hinge (V of flank difference) of the apparent Kd outside :data:`PD_KD_BAND`."""
+    if not pr.speeds:
+        return np.zeros(out.shape[0])
+    kd = target_gains("pd").kd
+    lo, hi = PD_KD_BAND
+    n0, cost = out.shape[1] - 2 * len(pr.speeds), 0.0
+    for j, v in enumerate(np.repeat(pr.speeds, 2)):
+        k = n0 + j
+        got = derivative_gain(out[:, k], pr.errors[k], v)  # (P,)
+        cost = cost + 2 * v * (np.maximum(lo * kd - got, 0.0) + np.maximum(got - hi * kd, 0.0))
+    return cost / (2 * len(pr.speeds))
 
 
 def i_cost(out: np.ndarray, pr: Probes) -> np.ndarray:
