@@ -7,6 +7,7 @@ The topic contract itself (names, types, QoS, units, endpoints) is one table in
 
 from __future__ import annotations
 
+import gc
 import importlib
 import os
 import re
@@ -277,6 +278,8 @@ def run(
             kind = "single"  # the EventsExecutor refuses guard conditions (the lidar's wake-up)
         executor = make_executor(context, kind)
         executor.add_node(node)
+        gc.collect()
+        gc.freeze()  # setup's objects (nets, params, rclpy entities) leave the collector's scans
         while not stop.set and context.ok():
             executor.spin_once(timeout_sec=SPIN_POLL_S)
     except BlimpSnnError as exc:
