@@ -104,6 +104,17 @@ def test_i_cost_charges_a_fall_while_the_error_is_held():
     assert P.i_cost(out, pr)[0] > clean
 
 
+def test_i_cost_charges_one_short_dip_beyond_the_check_but_not_jitter_inside_it():
+    """v5: the largest fall of the 10-tick moving mean per probe, as `inspect` judges it.
+    A 0.15 V dip for 1 s is what runs 10 and 13 did; a 0.05 V one is spike jitter."""
+    pr = P.probes("i")
+    clean = P.i_cost(i_like(), pr)[0]
+    for depth, charged in ((0.05, False), (0.15, True)):
+        out = i_like()
+        out[0, 2, 150:160] -= depth * np.sign(pr.errors[2, 0])  # +0.2 m held, at 15 s
+        assert bool(P.i_cost(out, pr)[0] > clean) is charged, depth
+
+
 @pytest.mark.parametrize("kind,hidden", [("pd", "lif"), ("i", "iwta")])
 def test_batched_cost_equals_the_numpy_net_on_the_same_probes(kind, hidden):
     spec = NetSpec.for_net(kind, hidden, n=6)

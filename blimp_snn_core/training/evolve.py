@@ -270,7 +270,7 @@ class ClosedLoopTrainer(Session):
             cf0 = self.start[kind]
             prov = {
                 "method": "closed-loop evolution (blimp_snn_core.training.evolve), "
-                          "warm-started from imitation",
+                          "warm-started from the start net (see start)",
                 "mode": self.cfg.mode,
                 "frozen": {k: getattr(self.cfg, f"{k}_file") for k in self.cfg.frozen},
                 "start": {"file": getattr(self.cfg, f"{kind}_file"),

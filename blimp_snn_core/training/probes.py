@@ -27,7 +27,8 @@ gain free inside a band, on simple probes that have a known answer (those of
   +-3.3 V), which asks for a ramp while the error is held and a kept level after it
   (a leaky integrator leaves a steady-state error); and a fall of the 10-tick moving mean
   below its running peak (against the sign of e) while e is held costs its excess over
-  :data:`I_DROP_SLACK_V`. The *slope* is judged on its own too: the rise over each 5 s
+  :data:`I_DROP_SLACK_V`, and its largest fall per probe its excess over
+  :data:`I_DRAWDOWN_SLACK_V` (v5). The *slope* is judged on its own too: the rise over each 5 s
   from 5 s on must be within +-:data:`I_BAND` of the target's rise (zero after a pulse,
   so a leak is charged), because a level inside the band at every time still lets a
   flat net through (measured: evolution run 7's net was 62-72 % of Ki e t at 30 s and
@@ -87,9 +88,14 @@ I_BAND = 0.4
 """Free band around the integrator's answer, as a fraction of it."""
 I_DROP_SLACK_V = 0.1
 """Free fall of the moving mean below its peak while e is held, V (spike jitter)."""
+I_DRAWDOWN_SLACK_V = 0.08
+"""Free *largest* fall of the moving mean below its peak per held probe, V (v5): the
+inspect check allows 0.1 V (``behaviour.RISE_TOLERANCE_V``) for the largest fall, and the
+mean-based term above let nets through whose largest fall was 0.13-0.18 V (runs 10, 13);
+0.08 leaves the check a margin."""
 I_SLOPE_S = 5.0
 """Spacing of the slope check, s."""
-VERSION = 4
+VERSION = 5
 """Definition version of the identity cost: part of an evolution run's identity, so a
 run made under another definition is not resumed under this one."""
 
@@ -196,8 +202,10 @@ def _rise_cost(out: np.ndarray, sign: np.ndarray, held: np.ndarray) -> np.ndarra
     c = np.cumsum(out * sign, axis=-1)
     mm = (c[..., k - 1:] - np.concatenate([np.zeros_like(c[..., :1]), c[..., :-k]], -1)) / k
     h = held[None, :, k - 1:]
-    drop = np.maximum(np.maximum.accumulate(mm, axis=-1) - mm - I_DROP_SLACK_V, 0.0)
-    return (drop * h).sum(axis=(1, 2)) / h.sum()
+    fall = (np.maximum.accumulate(mm, axis=-1) - mm) * h
+    drop = np.maximum(fall - I_DROP_SLACK_V, 0.0)
+    worst = np.maximum(fall.max(axis=-1) - I_DRAWDOWN_SLACK_V, 0.0)  # (P, S), v5
+    return drop.sum(axis=(1, 2)) / h.sum() + worst.mean(axis=1)
 
 
 COSTS = {"pd": pd_cost, "i": i_cost}
