@@ -2,10 +2,10 @@
 # The closed-loop evolution runs of docs/training.md. Resumable: re-run after a stop; then
 #   .venv/bin/python docs/make_training_report.py --ship
 #   NUMBA_NUM_THREADS=1 bash docs/evolve_shipped.sh    (when other jobs share the cores)
-# Runs 1 and 6 made the shipped snn_full pair (params/snn_full_*.json, the best-flying
-# pair), run 10 the shipped pd_snn_i integral net (params/pd_snn_i_iwta.json); runs 7-9 and
-# 11 are the identity-cost experiments. All start from the imitation nets in
-# docs/training_runs/evolve_start/ (seed 0 of docs/train_behaviour.sh at 8,673 / 5,371
+# Run 15 made the shipped snn_full pair (params/snn_full_*.json), run 10 the shipped
+# pd_snn_i integral net (params/pd_snn_i_iwta.json); runs 1 and 6 the previous snn_full
+# pair; runs 7-9 and 11 are the identity-cost experiments. Runs 1-11 start from the
+# imitation nets in docs/training_runs/evolve_start/ (seed 0 of docs/train_behaviour.sh at 8,673 / 5,371
 # generations, the state those runs were in when this work began).
 set -eu
 B=.venv/bin/blimp-snn
@@ -34,3 +34,17 @@ ev $E/beh3_w1_s0 2 3000 $E/beh2_w1_s0/snn_pd_lif.json $E/beh2_w1_s0/snn_i_iwta.j
 ev $E/beh3v3_w1_s0 3 3000 $E/beh2_w1_s0/snn_pd_lif.json $E/beh2_w1_s0/snn_i_iwta.json snn_full 1
 # Run 10: the integral net beside the classic PD: pd_snn_i.
 ev $E/pdi_beh_w1_s0 0 2000 "" $S/snn_i_iwta.json pd_snn_i 1
+# Runs 12 and 13: the 50,000-generation imitation PD net beside run 10's integral net,
+# the PD net alone (I frozen) and both jointly, stopped by hand at 2,031 / 1,786 of 3,000
+# generations (test cost 0.62 / 0.51 m against the PID's 0.29: no D term to tune).
+I10=docs/training_runs/evolve_pdi_beh_w1_s0/snn_i_iwta.json  # = params/pd_snn_i_iwta.json
+ev $E/pdfz_s0 0 2031 params/snn_pd_lif.json $I10 snn_full 1 --freeze i
+ev $E/jt50_s1 1 1786 params/snn_pd_lif.json $I10 snn_full 1
+# Runs 14 and 15: the designed PD start (training/design.py: a P and a D path; every PD
+# net above had no derivative action) beside run 10's integral net. Run 14 evolves the
+# PD net alone (I frozen), run 15 both nets jointly: the shipped snn_full pair. Runs 12-15
+# were made with identity cost v3 (commit e5da74b); on the current code they use v5.
+D=runs/design/pd_lif_d17.json
+[ -f $D ] || $B design --out $D
+ev $E/des_fz_s0 0 2000 $D $I10 snn_full 1 --freeze i
+ev $E/des_jt_s1 1 2000 $D $I10 snn_full 1

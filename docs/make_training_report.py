@@ -27,8 +27,10 @@ from blimp_snn_core.dataset import build
 from blimp_snn_core.evaluation import run_validation
 from blimp_snn_core.loss import loss
 from blimp_snn_core.netfile import ControllerFile
+from blimp_snn_core.training.design import designed_pd
 from blimp_snn_core.training.evolve import TEST_SEED
 from blimp_snn_core.training.fitness import sample_flights
+from blimp_snn_core.training.probes import VERSION as PROBES_VERSION
 
 ROOT = Path(__file__).resolve().parent.parent
 RUNS = ROOT / "runs"
@@ -46,7 +48,7 @@ SEEDS = {"pd": [f"behaviour_pd_lif_s{s}" for s in range(3)],
 CHOICES = {"full + clip (defaults)": SEEDS["pd"],
            "separable + resample": [f"choices_50k_separable_resample_s{s}" for s in range(3)]}
 """docs/compare_cma_budget.sh: PD-LIF covariance and bounds at 50,000 generations."""
-EVOLVED = "evolve_full_s0"
+EVOLVED = "evolve_des_jt_s1"
 PD_SNN_I = "evolve_pdi_beh_w1_s0"
 EXPERIMENTS = {
     "evolve_cl_only_s0": "1. joint PD + I from the imitation pair, closed loop only, 120 s flights",
@@ -54,13 +56,21 @@ EXPERIMENTS = {
     "evolve_pd_w1_s0": "3. PD only (I frozen), imitation weight 1",
     "evolve_pd_w03_s0": "4. PD only (I frozen), imitation weight 0.3, step 0.05",
     "evolve_pd_w0_s0": "5. PD only (I frozen), closed-loop cost only, step 0.05",
-    EVOLVED: "6. joint, closed-loop cost only, 180 s flights, from run 1's pair "
-             "(shipped snn_full: flies best)",
+    "evolve_full_s0": "6. joint, closed-loop cost only, 180 s flights, from run 1's pair "
+                      "(the previous snn_full)",
     "evolve_beh_w1_s0": "7. joint from the imitation pair, identity cost v1, weight 1",
     "evolve_beh2_w1_s0": "8. joint from run 7's pair, identity cost v2 (slopes), weight 1",
     "evolve_beh3_w1_s0": "9. joint from run 8's pair, identity cost v2, weight 1",
     "evolve_beh3v3_w1_s0": "11. joint from run 8's pair, identity cost v3 (large errors), "
                            "weight 1",
+    "evolve_pdfz_s0": "12. 50k imitation PD beside run 10's I net (frozen), PD evolved, "
+                      "identity cost v3, stopped",
+    "evolve_jt50_s1": "13. joint from the 50k imitation PD and run 10's I net, identity "
+                      "cost v3, stopped",
+    "evolve_des_fz_s0": "14. designed PD start beside run 10's I net (frozen), PD evolved, "
+                        "identity cost v3",
+    EVOLVED: "15. joint from the designed PD start and run 10's I net, identity cost v3 "
+             "(shipped snn_full)",
 }
 """The closed-loop evolution runs of snn_full, in the order they were made."""
 PAPER_TABLE_II = {"pd": 0.68}  # paper: PD LIF test loss (unit unstated)
@@ -76,6 +86,7 @@ def ship() -> None:
               for run in [*EXPERIMENTS, PD_SNN_I]}  # fmt: skip
     pairs = {k: v for k, v in pairs.items() if (v / "log.csv").exists()}
     pairs["evolve_start"] = RUNS / "evolve" / "start"  # the imitation nets runs 7 and 10 began from
+    designed_pd().save(STORE / "evolve_start" / "snn_pd_lif_designed.json")  # runs 14, 15
     for name, src in pairs.items():
         dst = STORE / name
         dst.mkdir(parents=True, exist_ok=True)
@@ -100,6 +111,8 @@ def nets() -> dict[str, dict[str, Path]]:
     return {
         "pd": {"imitation, paper data (params/paper)": PARAMS / "paper" / "snn_pd_lif.json",
                "imitation, behaviour data (shipped, snn_pd)": PARAMS / DEFAULT_PD_FILE,
+               "designed start (training/design.py)":
+                   STORE / "evolve_start" / "snn_pd_lif_designed.json",
                "snn_full pair, evolved in closed loop": PARAMS / SHIPPED["snn_full"]["pd"]},
         "i": {"imitation, paper data (params/paper)": PARAMS / "paper" / "snn_i_iwta.json",
               "imitation, behaviour data (shipped imitation net)": PARAMS / DEFAULT_I_FILE,
@@ -200,7 +213,8 @@ def behaviour_table() -> tuple[str, dict[str, bh.BehaviourReport]]:
     reports: dict[str, bh.BehaviourReport] = {}
     pd_e = (-1.0, -0.2, -0.05, 0.05, 0.2, 1.0)
     lines = ["| net | version | checks | " + " | ".join(f"e = {e:+g} m" for e in pd_e)
-             + " |", "|---|---|---|" + "---:|" * len(pd_e)]  # fmt: skip
+             + " | apparent Kd, 0.05 / 0.1 / 0.2 m/s |",
+             "|---|---|---|" + "---:|" * len(pd_e) + "---|"]  # fmt: skip
     ilines = [
         "| net | version | checks | +0.2 m at 30 s (of Ki e t) | -0.2 m at 30 s | "
         "rises 10-30 s (+0.2 m) | keeps level after pulse |",
@@ -215,6 +229,10 @@ def behaviour_table() -> tuple[str, dict[str, bh.BehaviourReport]]:
             if kind == "pd":
                 tgt = {e: bh.target_of("pd", np.array([e]))[0] for e in pd_e}
                 cells = [f"{r.held_output(e, 30.0):+.2f} ({tgt[e]:+.2f})" for e in pd_e]
+                kd = " / ".join("{:+.1f}, {:+.1f}".format(*[p.kd_v_s_m for p in r.derivative
+                                                            if p.speed_m_s == v])
+                                for v in bh.TRIANGLE_SPEEDS)  # fmt: skip
+                cells.append(kd)
                 lines.append(f"| PD LIF | {label} | {ok} | " + " | ".join(cells) + " |")
             else:
                 ki_t = 0.2 * 0.2475 * 30.0
@@ -224,7 +242,9 @@ def behaviour_table() -> tuple[str, dict[str, bh.BehaviourReport]]:
                 ilines.append(f"| I IWTA-LIF | {label} | {ok} | {100 * up / ki_t:.0f} % | "
                               f"{100 * dn / -ki_t:.0f} % | {'yes' if rise.passed else 'no'} | "
                               f"{100 * keep:.0f} % |")  # fmt: skip
-    pd_note = "Cells: held-error output at 30 s, V (target Kp e in brackets). "
+    pd_note = ("Cells: held-error output at 30 s, V (target Kp e in brackets); apparent Kd "
+               "on the error triangles of `blimp-snn inspect`, V s/m, for +e and -e at each "
+               "speed (target 4.62). ")
     return (pd_note + "\n\n" + "\n".join(lines) + "\n\n" + "\n".join(ilines)), reports
 
 
@@ -256,6 +276,8 @@ def experiments_table() -> str:
     for run, label in EXPERIMENTS.items():
         g = log_summary(run)[0]
         pairs.append((label, STORE / run / "snn_pd_lif.json", STORE / run / "snn_i_iwta.json", g))
+    pairs.append(("designed PD beside run 10's I net (the start of runs 14 and 15)",
+                  start / "snn_pd_lif_designed.json", STORE / PD_SNN_I / "snn_i_iwta.json", "-"))
     pairs.append(("imitation I (5,371 generations) beside the classic PD: run 10's start",
                   None, start / "snn_i_iwta.json", "-"))  # fmt: skip
     pairs.append(("10. pd_snn_i, evolved I beside the classic PD", None,
@@ -355,8 +377,9 @@ behaviour test set holds a randomised-blimp flight and a held-error sequence.
 
 The evolution runs of this session, each pair on the same 16 held-out randomised
 flights (180 s, holds 15-50 s; cost terms of `training/fitness.py`, mean per flight),
-with its imitation test losses on the behaviour datasets and the required behaviour
-checks passed (`blimp-snn inspect`):
+with its imitation test losses on the behaviour datasets, its identity cost under the
+current definition (`training/probes.py` v{PROBES_VERSION}; each run was made under the
+version its label gives) and the required behaviour checks passed (`blimp-snn inspect`):
 
 {experiments_table()}
 

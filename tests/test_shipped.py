@@ -19,6 +19,7 @@ from blimp_snn_core.controllers import (
 )
 from blimp_snn_core.evaluation import CASES, fly_case, run_row
 from blimp_snn_core.netfile import ControllerFile
+from blimp_snn_core.pid import REFERENCE_GAINS
 from blimp_snn_core.resources import params_dir
 from blimp_snn_core.schedule import VALIDATION_HOLD_S, VALIDATION_LEVELS_M
 from blimp_snn_core.spec import HIDDEN_TYPES
@@ -56,7 +57,7 @@ def test_single_nets_are_imitation_nets_of_the_behaviour_datasets():
 
 
 @pytest.mark.parametrize("mode", ["snn_full", "pd_snn_i"])
-def test_evolved_nets_were_evolved_in_closed_loop_from_imitation_nets(mode):
+def test_evolved_nets_were_evolved_in_closed_loop_from_their_start_nets(mode):
     for kind, name in SHIPPED[mode].items():
         p = ControllerFile.load(params_dir() / name).provenance
         assert p["method"].startswith("closed-loop evolution") and p["mode"] == mode
@@ -67,8 +68,7 @@ def test_evolved_nets_were_evolved_in_closed_loop_from_imitation_nets(mode):
 def test_pd_snn_i_integral_net_was_evolved_with_the_identity_cost_and_still_integrates():
     """60-140 % of Ki e t after 30 s at +-0.2 m, rising from 10 to 30 s at 0.1-0.3 m of
     both signs, and a kept level after a pulse (the moving-mean part of the rising check
-    is not met: docs/training.md). snn_full's pair, the best-flying one, has no such
-    guarantee: its integral net became a negative proportional term (docs/training.md)."""
+    is not met: docs/training.md)."""
     p = ControllerFile.load(params_dir() / SHIPPED["pd_snn_i"]["i"]).provenance
     assert p["behaviour_weight"] > 0 and p["imitation_weight"] == 0
     r = bh.inspect_file(params_dir() / SHIPPED["pd_snn_i"]["i"])
@@ -77,6 +77,25 @@ def test_pd_snn_i_integral_net_was_evolved_with_the_identity_cost_and_still_inte
     for e in (0.1, 0.2, 0.3):  # rising from 10 s to 30 s, both signs
         assert r.held_output(e, 30.0) > r.held_output(e, 10.0) + 0.2
         assert r.held_output(-e, 30.0) < r.held_output(-e, 10.0) - 0.2
+
+
+def test_snn_full_nets_are_still_a_pd_with_derivative_action_and_an_integrator():
+    """Run 15 (docs/training.md): the PD net keeps the sign of every held error and most of
+    Kd on the triangles; the integral net gives 60-140 % of Ki e t at +-0.2 m after 30 s,
+    rises from 10 to 30 s at 0.1-0.3 m of both signs and keeps its level after a pulse
+    (the moving-mean part of the rising check is not met: docs/training.md)."""
+    pd = bh.inspect_file(params_dir() / SHIPPED["snn_full"]["pd"])
+    assert pd.check("pd_sign_10s").passed and pd.check("pd_sign_30s").passed
+    assert pd.check("pd_grows").passed and pd.check("pd_damps").passed
+    assert min(p.kd_v_s_m for p in pd.derivative) > 0.4 * REFERENCE_GAINS.kd
+    p = ControllerFile.load(params_dir() / SHIPPED["snn_full"]["pd"]).provenance
+    assert p["start"]["provenance"]["d_scale"] > 0  # the designed start (training/design.py)
+    i = bh.inspect_file(params_dir() / SHIPPED["snn_full"]["i"])
+    assert i.check("i_level_e=+0.2").passed and i.check("i_level_e=-0.2").passed
+    assert i.check("i_pulse_keeps").passed
+    for e in (0.1, 0.2, 0.3):
+        assert i.held_output(e, 30.0) > i.held_output(e, 10.0) + 0.2
+        assert i.held_output(-e, 30.0) < i.held_output(-e, 10.0) - 0.2
 
 
 def test_shipped_pd_net_keeps_the_sign_of_every_held_error():
@@ -112,15 +131,12 @@ def test_pd_snn_i_flies_1m_steps_both_ways_without_contact(case):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("case", ["default", "neutral"])
+@pytest.mark.parametrize("case", ["default", "neutral", "buoyancy +1 g", "motor lag x3"])
 def test_snn_full_flies_1m_steps_both_ways_without_contact(case):
-    """docs/training.md's validation, seed 0, with margin."""
+    """docs/training.md's validation (means over 5 seeds: steady state 1.3 / 2.0 / 2.5 /
+    2.5 cm, overshoot up 19 / 14 / 14 / 31 cm, down 15 / 8 / 31 / 19 cm), seed 0, with
+    margin."""
     row = _fly("snn_full", case)
     assert row["contact_ticks"] == 0
-    assert row["ss_error_m"] < SNN_FULL_SS_M[case]
-    if case == "default":  # 42 cm up, 19 cm down (PID 41 / 27); neutral overshoots 1.4 m up
-        assert row["max_overshoot_m"] < 0.6
-
-
-SNN_FULL_SS_M = {"default": 0.045, "neutral": 0.15}
-"""Measured means over 5 seeds: 2.6 cm (default), 8.3 cm (neutral)."""
+    assert row["ss_error_m"] < 0.035
+    assert row["max_overshoot_m"] < 0.45
