@@ -81,37 +81,42 @@ def bench(
 ) -> list[dict]:  # fmt: skip
     rng = np.random.default_rng(0)
     errors = np.cumsum(rng.normal(0, 0.02, (1, steps)), axis=1)
-    rows = []
+    nets = []
     for connectivity in connectivities:
         for hidden in HIDDEN_TYPES:
             spec = NetSpec.for_net("pd", hidden, connectivity)
-            values = spec.random(rng, pop)
-            row = {"net": f"{hidden}/{connectivity}", "genes": spec.size}
-            for backend in ("numba", "torch"):
-                t = _median_time(
-                    lambda b=backend, s=spec, v=values: simulate(s, v, errors, backend=b),
-                    repeats,
-                )
-                row[backend] = pop * steps / t
-            d = dense(spec, spec.unflatten(values))
-            short = errors[:, :baseline_steps]
+            nets.append((f"{hidden}/{connectivity}", spec, spec.random(rng, pop)))
+    # numba first, for every net, before torch has run anything: torch's OpenMP threads
+    # keep spinning on both cores for a while after each of its parallel operations, and a
+    # numba call timed right after the torch baselines measured 17 M/s for LIF/pair on the
+    # quiet machine where the same call alone measures 32 M/s.
+    fast = {name: pop * steps / _median_time(
+        lambda s=spec, v=values: simulate(s, v, errors, backend="numba"), repeats)
+        for name, spec, values in nets}  # fmt: skip
+    rows = []
+    for name, spec, values in nets:
+        row = {"net": name, "genes": spec.size, "numba": fast[name]}
+        t = _median_time(lambda s=spec, v=values: simulate(s, v, errors, backend="torch"), repeats)
+        row["torch"] = pop * steps / t
+        d = dense(spec, spec.unflatten(values))
+        short = errors[:, :baseline_steps]
+        t = _median_time(
+            lambda d=d, s=spec, e=short: torch_backend.simulate(
+                d, s.recurrent, s.adaptive, e, naive=True
+            ),
+            max(1, repeats // 2),
+        )
+        row["baseline"] = pop * baseline_steps / t
+        row["snntorch"] = float("nan")
+        if _has_snntorch():
             t = _median_time(
-                lambda d=d, s=spec, e=short: torch_backend.simulate(
-                    d, s.recurrent, s.adaptive, e, naive=True
+                lambda d=d, s=spec, e=short: snntorch_population(
+                    d, s.recurrent, s.adaptive, e
                 ),
                 max(1, repeats // 2),
             )
-            row["baseline"] = pop * baseline_steps / t
-            row["snntorch"] = float("nan")
-            if _has_snntorch():
-                t = _median_time(
-                    lambda d=d, s=spec, e=short: snntorch_population(
-                        d, s.recurrent, s.adaptive, e
-                    ),
-                    max(1, repeats // 2),
-                )
-                row["snntorch"] = pop * baseline_steps / t
-            rows.append(row)
+            row["snntorch"] = pop * baseline_steps / t
+        rows.append(row)
     return rows
 
 
