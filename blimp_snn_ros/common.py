@@ -126,6 +126,13 @@ class Diagnostics:
 
     The callback returns ``(level, message, {key: value})``; it is called on the node's
     executor, so it may read the node's counters without locks.
+
+    ``timer=False``: no timer of its own; the node calls :meth:`maybe_publish` from its
+    periodic callback (controller, motor, setpoint). Why: on simulated time a 1 Hz timer
+    falls due on the same /clock message as a 10 or 50 Hz one once a second, and rclpy's
+    EventsExecutor then at times ran only one of the two: in lockstep the control tick
+    was lost and the sim waited out its 1 s timeout (0-7 times in 350 s, always at
+    t = x.2 s, the phase both timers shared; 0 in 7,000 ticks with one timer per node).
     """
 
     def __init__(
@@ -135,10 +142,22 @@ class Diagnostics:
         *,
         rate_hz: float = 1.0,
         hardware_id: str = "",
+        timer: bool = True,
     ) -> None:
         self.node, self.status, self.hardware_id = node, status, hardware_id
         self.pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.timer = node.create_timer(1.0 / rate_hz, self.publish)
+        self.period_ns = round(1e9 / rate_hz)
+        self._last_ns: int | None = None
+        self.timer = node.create_timer(1.0 / rate_hz, self.publish) if timer else None
+
+    def maybe_publish(self) -> None:
+        """Publish if a period of the node's clock has passed since the last one (or the
+        clock went back, as when a simulation restarts)."""
+        now = self.node.get_clock().now().nanoseconds
+        last = self._last_ns
+        if last is None or now < last or now - last >= self.period_ns - 1_000:
+            self._last_ns = now
+            self.publish()
 
     def publish(self) -> None:
         level, message, values = self.status()

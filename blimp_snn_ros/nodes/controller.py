@@ -101,7 +101,7 @@ class ControllerNode(Node):
         self.timer = self.create_timer(self.controller.dt, self.tick)
         self.add_on_set_parameters_callback(self.validate)
         self.add_post_set_parameters_callback(self.apply)
-        self.diagnostics = Diagnostics(self, self.status)
+        self.diagnostics = Diagnostics(self, self.status, timer=False)  # published by tick
         self.get_logger().info(f"mode {self.mode}, {1 / self.controller.dt:g} Hz")
 
     def _declare(self) -> None:
@@ -155,6 +155,12 @@ class ControllerNode(Node):
         )
 
     def tick(self) -> None:
+        try:
+            self._control()
+        finally:  # after the command: it goes out first
+            self.diagnostics.maybe_publish()
+
+    def _control(self) -> None:
         now = now_s(self)
         self.counts["ticks"] += 1
         verdict = self.gate.tick(now)

@@ -109,7 +109,8 @@ class MotorNode(Node):
         self.counts = dict(commands=0, bad_commands=0, watchdog_trips=0, output_errors=0)
         self.create_subscription(Float64, COMMAND_TOPIC, self.on_command, COMMAND_QOS)
         self.timer = self.create_timer(1.0 / self.output_rate_hz, self.on_timer)
-        self.diagnostics = Diagnostics(self, self.status, hardware_id=f"motor {self.backend_name}")
+        self.diagnostics = Diagnostics(self, self.status, hardware_id=f"motor {self.backend_name}",
+                                       timer=False)  # published by on_timer  # fmt: skip
         self._output()
 
     def _declare(self) -> None:
@@ -193,6 +194,7 @@ class MotorNode(Node):
     def on_timer(self) -> None:
         self._advance(now_s(self))
         self._output()
+        self.diagnostics.maybe_publish()
 
     def _effective(self, now: float) -> float:
         """The command in force: 0 V before the first one and while the watchdog holds."""

@@ -121,7 +121,7 @@ class SetpointNode(Node):
         self.timer = self.create_timer(DT_S, self.tick)
         self.add_on_set_parameters_callback(self.validate)
         self.add_post_set_parameters_callback(self.apply)
-        self.diagnostics = Diagnostics(self, self.status)
+        self.diagnostics = Diagnostics(self, self.status, timer=False)  # published by tick
         self._publish(float(self.schedule.reference[0]))
         self.get_logger().info(
             f"{self.values['schedule']} schedule, {self.schedule.duration_s:g} s, heights "
@@ -148,6 +148,7 @@ class SetpointNode(Node):
                 self.finished = True
                 self.get_logger().info(f"schedule finished; holding {self.current} m")
         self._publish(self.schedule.at(t))
+        self.diagnostics.maybe_publish()
 
     def validate(self, params: list[Parameter]):
         new = {p.name: p.value for p in params if p.name in SCHEDULE_PARAMS}
