@@ -55,3 +55,33 @@ def test_diagnostics_publish_status_and_values(context):
     st = got[-1].status[0]
     assert st.name == "diag_test" and st.message == "fine" and st.level == OK
     assert [(kv.key, kv.value) for kv in st.values] == [("frames_per_s", "100")]
+
+
+def test_diagnostics_without_a_timer_publish_once_per_period_of_the_node_clock(context):
+    """timer=False (controller, motor, setpoint): the node's periodic callback calls
+    maybe_publish, so the node has a single sim-time timer (docs/benchmarks.md: two timers
+    due on one /clock message cost lockstep ticks)."""
+    from rclpy.parameter import Parameter
+    from rclpy.time import Time
+
+    node = rclpy.create_node("diag_tick_test", context=context,
+                             parameter_overrides=[Parameter("use_sim_time", value=True)])
+    sent = []
+    diag = Diagnostics(node, lambda: (OK, "fine", {}), rate_hz=1.0, timer=False)
+    diag.publish = lambda: sent.append(node.get_clock().now().nanoseconds)
+    assert diag.timer is None and not list(node.timers)
+    clock = node.get_clock()
+
+    def at(t_s: float) -> None:
+        clock.set_ros_time_override(Time(nanoseconds=round(t_s * 1e9)))
+        diag.maybe_publish()
+
+    try:
+        clock._set_ros_time_is_active(True)
+        for k in range(31):  # 10 Hz ticks over 3 s: at 0, 1, 2 and 3 s
+            at(10.0 + 0.1 * k)
+        assert [round(t / 1e9, 3) for t in sent] == [10.0, 11.0, 12.0, 13.0]
+        at(0.5)  # the clock went back (a simulation restarted): publish at once
+        assert len(sent) == 5
+    finally:
+        node.destroy_node()
