@@ -46,7 +46,8 @@ Pass/fail, the issue's targets (``required``):
   jumps to a level and stays there would count as "non-decreasing").
 
 Advisory checks (reported, not part of the exit code): a PD net's held map grows with
-e, a PD net's output decays after the pulse, an integral net keeps its level after it.
+e, a PD net's output decays after the pulse and its triangles show derivative action, an
+integral net keeps its level after it, and neither pushes beyond the deadzone at e = 0.
 
 Works on anything with ``reset()`` and ``step(error_m) -> volts``: the numpy
 :class:`~blimp_snn_core.snn.SNN` and the classic controllers of
@@ -102,6 +103,9 @@ PD_GROW_TOLERANCE_V = 0.05
 """Advisory: largest fall of a PD's held map between neighbouring (rising) errors, V."""
 I_KEEP = (0.5, 1.5)
 """Advisory: output after the pulse / target level, for an integrator."""
+ZERO_V = 0.1
+"""Advisory: |output| with e = 0 held from reset, at most this (the motor deadzone); more
+is a hidden bias, neither a PD nor an integral term."""
 TRIANGLE_M = 0.6
 """Derivative probe: error from 0 up to this and back at a constant speed, m."""
 TRIANGLE_SPEEDS: tuple[float, ...] = (0.05, 0.1, 0.2)
@@ -519,6 +523,15 @@ def pd_checks(held: list[HeldPoint], pulse: PulseMemory,
     return checks
 
 
+def zero_check(held: list[HeldPoint]) -> Check:
+    """Advisory, both kinds: no output beyond the deadzone while e = 0 is held from reset."""
+    pts = [p for p in held if p.error_m == 0.0]
+    worst = max((abs(p.output_v) for p in pts), default=0.0)
+    return Check("zero_at_rest", worst <= ZERO_V, False,
+                 f"|output| with e = 0 held at most {worst:.3f} V "
+                 f"({'<=' if worst <= ZERO_V else '>'} {ZERO_V:g} V)")  # fmt: skip
+
+
 def _moving_mean(x: np.ndarray, n: int = 10) -> np.ndarray:
     c = np.cumsum(np.concatenate([[0.0], x]))
     return (c[n:] - c[:-n]) / n
@@ -619,6 +632,7 @@ def inspect_controller(
             u, tg = traces[e]
             checks += integral_hold_checks(e, u, tg, dt=dt, gains=gains)
         checks.append(integral_pulse_check(pulse))
+    checks.append(zero_check(held))
     return BehaviourReport(
         kind=kind,
         source=source,

@@ -303,3 +303,20 @@ def test_the_report_runs_on_every_shipped_net(name):
     assert r.activity is not None and all(a.synops_per_tick >= 0 for a in r.activity)
     assert all(np.isfinite(p.output_v) for p in r.held)
     assert isinstance(r.passed, bool)
+
+
+def test_a_bias_at_zero_error_is_flagged_for_either_kind():
+    class Biased:
+        def __init__(self, inner, bias: float) -> None:
+            self.inner, self.bias = inner, bias
+
+        def reset(self) -> None:
+            self.inner.reset()
+
+        def step(self, error: float) -> float:
+            return self.inner.step(error) + self.bias
+
+    for inner, kind in ((PD(), "pd"), (Integral(), "i")):
+        assert bh.inspect_controller(inner, kind).check("zero_at_rest").passed
+        r = bh.inspect_controller(Biased(inner, 0.35), kind)
+        assert not r.check("zero_at_rest").passed and "0.350" in r.check("zero_at_rest").detail

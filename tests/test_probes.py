@@ -20,6 +20,13 @@ from blimp_snn_core.training import probes as P
 
 KI = REFERENCE_GAINS.ki  # V per m s: the integral target is Ki * integral(e dt)
 KP = REFERENCE_GAINS.kp
+P0 = 1 + 2 * len(P.I_ERRORS_M)
+"""Index of the first integral pulse probe (row 0 is the zero probe, then the held pairs)."""
+
+
+def row(pr: P.Probes, e: float) -> int:
+    """Index of the probe holding error ``e`` throughout."""
+    return int(np.flatnonzero(np.all(np.isclose(pr.errors, e), axis=1))[0])
 
 
 def i_like(gain: float = 1.0, leak_s: float = np.inf) -> np.ndarray:
@@ -47,7 +54,7 @@ def test_pd_cost_charges_a_wrong_sign_and_silence_but_not_another_gain():
     assert P.pd_cost(np.zeros((1, *pr.errors.shape)), pr)[0] == pytest.approx(silent)
     # one wrong sign at -0.05 m only, everything else right: still charged
     bad = pr.targets.copy()
-    bad[1] = -bad[1]
+    bad[row(pr, -0.05)] = -bad[row(pr, -0.05)]
     assert P.pd_cost(bad[None], pr)[0] > 0.0
 
 
@@ -79,7 +86,7 @@ def test_i_cost_accepts_the_band_and_refuses_what_evolution_made():
     leaky = i_like(1.0, leak_s=10.0)  # keeps rising while held only near the start
     assert P.i_cost(leaky, pr)[0] > 0.1
     latch = np.sign(pr.errors) * 0.74  # jumps to a level and stays
-    latch[6:] = np.sign(pr.errors[6:, :1]) * 0.74  # pulses: held after the pulse too
+    latch[P0:] = np.sign(pr.errors[P0:, :1]) * 0.74  # pulses: held after the pulse too
     assert P.i_cost(latch[None], pr)[0] > 0.1
 
 
@@ -99,7 +106,7 @@ def test_i_cost_charges_a_fall_while_the_error_is_held():
     pr = P.probes("i")
     out = i_like()
     n = out.shape[-1]
-    out[0, 0, n // 2:] -= 0.3  # +0.1 m held: drops 0.3 V half way
+    out[0, row(pr, 0.1), n // 2:] -= 0.3  # +0.1 m held: drops 0.3 V half way
     clean = P.i_cost(i_like(), pr)[0]
     assert P.i_cost(out, pr)[0] > clean
 
@@ -111,8 +118,23 @@ def test_i_cost_charges_one_short_dip_beyond_the_check_but_not_jitter_inside_it(
     clean = P.i_cost(i_like(), pr)[0]
     for depth, charged in ((0.05, False), (0.15, True)):
         out = i_like()
-        out[0, 2, 150:160] -= depth * np.sign(pr.errors[2, 0])  # +0.2 m held, at 15 s
+        out[0, row(pr, 0.2), 150:160] -= depth  # +0.2 m held, at 15 s
         assert bool(P.i_cost(out, pr)[0] > clean) is charged, depth
+
+
+@pytest.mark.parametrize("kind", ["pd", "i"])
+def test_a_bias_at_zero_error_is_charged_beyond_the_deadzone(kind):
+    """v6: run 18's integral net gave +0.34-0.38 V with e = 0 held from reset."""
+    pr = P.probes(kind)
+    assert pr.errors[0].tolist() == [0.0] * pr.errors.shape[1]
+    ok = pr.targets.copy()
+    for bias, charged in ((0.08, False), (0.35, True)):
+        out = ok.copy()
+        out[0] += bias
+        assert bool(P.COSTS[kind](out[None], pr)[0] > 0.0) is charged, bias
+    out = ok.copy()
+    out[0] += 0.35
+    assert P.COSTS[kind](out[None], pr)[0] == pytest.approx(0.35 - P.ZERO_SLACK_V)
 
 
 @pytest.mark.parametrize("kind,hidden", [("pd", "lif"), ("i", "iwta")])
@@ -133,9 +155,9 @@ def test_i_cost_charges_a_flattening_output_that_stays_inside_the_band():
     pr = P.probes("i")
     t = P.DT * np.arange(1, pr.errors.shape[1] + 1)
     out = pr.targets * (1.4 - 0.8 * t / P.HOLD_S)  # 140 % at 0 s down to 60 % at 30 s
-    out[6:] = i_like()[0, 6:]  # the pulses integrate correctly
+    out[P0:] = i_like()[0, P0:]  # the pulses integrate correctly
     first = round(P.I_FROM_S / P.BLOCK_S)
-    blk, tgt = P._blocks(out)[:6, first:], P._blocks(pr.targets)[:6, first:]
+    blk, tgt = P._blocks(out)[1:P0, first:], P._blocks(pr.targets)[1:P0, first:]
     assert np.all(np.abs(blk - tgt) <= P.I_BAND * np.abs(tgt) + 1e-12)  # inside the band
     assert P.i_cost(out[None], pr)[0] > 0.02  # measured 0.049 V; the integrator: 0
 

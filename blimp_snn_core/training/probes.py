@@ -39,6 +39,9 @@ gain free inside a band, on simple probes that have a known answer (those of
   up to 0.4 m, gave +0.65 V at e = -0.5 m, pushing the blimp further up after every
   upward step (its 1 m steps overshot 55-85 cm against the PID's 22-55).
 
+Both nets (v6): e = 0 held from reset must give |output| <= :data:`ZERO_SLACK_V` in every
+1 s block: no hidden bias.
+
 Everything is in volts: mean hinge excess per probe, averaged over the net's probes.
 :class:`~blimp_snn_core.training.evolve.ClosedLoopTrainer` adds ``behaviour_weight`` (m/V)
 times the sum over the evolved nets to the closed-loop cost (m). A net that passes its
@@ -95,7 +98,12 @@ mean-based term above let nets through whose largest fall was 0.13-0.18 V (runs 
 0.08 leaves the check a margin."""
 I_SLOPE_S = 5.0
 """Spacing of the slope check, s."""
-VERSION = 5
+ZERO_SLACK_V = 0.1
+"""Free |output| of either net while e = 0 is held from reset, V (v6): the motor deadzone.
+A net that pushes at zero error carries a hidden bias, not a PD or an integral term:
+measured, evolution run 18's integral net gave +0.34-0.38 V at e = 0 (it helps a heavy
+blimp and hurts a light one), which nothing charged before v6."""
+VERSION = 6
 """Definition version of the identity cost: part of an evolution run's identity, so a
 run made under another definition is not resumed under this one."""
 
@@ -119,6 +127,7 @@ def probes(kind: str) -> Probes:
     n = round(HOLD_S / DT)
     rows = []
     speeds: tuple[float, ...] = ()
+    rows.append(np.zeros(n))  # row 0: e = 0 from reset (v6), both kinds
     if kind == "pd":
         for e in PD_ERRORS_M:
             rows += [np.full(n, e), np.full(n, -e)]
@@ -153,7 +162,7 @@ def _blocks(x: np.ndarray) -> np.ndarray:
 def pd_cost(out: np.ndarray, pr: Probes) -> np.ndarray:
     """Sign, growth and derivative hinges of PD outputs (P, S, T) on ``probes("pd")``: (P,)."""
     n_tri = 2 * len(pr.speeds)
-    held = slice(0, out.shape[1] - n_tri)
+    held = slice(1, out.shape[1] - n_tri)  # row 0 is the zero probe
     sign = np.sign(pr.errors[held, :1])  # (S, 1)
     blk = _blocks(out[:, held] * sign[None])[..., round(PD_FROM_S / BLOCK_S):]  # sign-fixed
     sign_cost = np.maximum(PD_MARGIN_V - blk, 0.0).mean(axis=(1, 2))
@@ -161,7 +170,13 @@ def pd_cost(out: np.ndarray, pr: Probes) -> np.ndarray:
     pos, neg = last[:, 0::2], last[:, 1::2]  # each rising with |e|
     fall = np.maximum(pos[:, :-1] - pos[:, 1:] - PD_GROW_SLACK_V, 0.0).mean(axis=1) + \
         np.maximum(neg[:, :-1] - neg[:, 1:] - PD_GROW_SLACK_V, 0.0).mean(axis=1)  # fmt: skip
-    return sign_cost + fall + _kd_cost(out, pr)
+    return sign_cost + fall + _kd_cost(out, pr) + _zero_cost(out)
+
+
+def _zero_cost(out: np.ndarray) -> np.ndarray:
+    """Mean excess of the 1 s block means' |output| over :data:`ZERO_SLACK_V` on the
+    zero probe (row 0): (P,)."""
+    return np.maximum(np.abs(_blocks(out[:, 0])) - ZERO_SLACK_V, 0.0).mean(axis=-1)
 
 
 def _kd_cost(out: np.ndarray, pr: Probes) -> np.ndarray:
@@ -186,13 +201,14 @@ def i_cost(out: np.ndarray, pr: Probes) -> np.ndarray:
     wrong = np.maximum(I_MARGIN_V - _blocks(out[:, -n_large:] * sign[:, -n_large:]), 0.0)
     large = wrong[..., first:].mean(axis=(1, 2))
     rise = _rise_cost(out, sign, pr.held)  # every held probe, the large ones included
-    blk_all, tgt_all = _blocks(out[:, :-n_large]), _blocks(pr.targets[:-n_large])[None]
+    # band and slope on the held errors and pulses (row 0, the zero probe, has its own term)
+    blk_all, tgt_all = _blocks(out[:, 1:-n_large]), _blocks(pr.targets[1:-n_large])[None]
     blk, tgt = blk_all[..., first:], tgt_all[..., first:]
     band = np.maximum(np.abs(blk - tgt) - I_BAND * np.abs(tgt), 0.0).mean(axis=(1, 2))
     at = np.arange(first - 1, tgt_all.shape[-1], round(I_SLOPE_S / BLOCK_S))
     du, dt_ = np.diff(blk_all[..., at], axis=-1), np.diff(tgt_all[..., at], axis=-1)
     slope = np.maximum(np.abs(du - dt_) - I_BAND * np.abs(dt_), 0.0).mean(axis=(1, 2))
-    return band + rise + slope + large
+    return band + rise + slope + large + _zero_cost(out)
 
 
 def _rise_cost(out: np.ndarray, sign: np.ndarray, held: np.ndarray) -> np.ndarray:
