@@ -43,8 +43,24 @@ ev $E/jt50_s1 1 1786 params/snn_pd_lif.json $I10 snn_full 1
 # Runs 14 and 15: the designed PD start (training/design.py: a P and a D path; every PD
 # net above had no derivative action) beside run 10's integral net. Run 14 evolves the
 # PD net alone (I frozen), run 15 both nets jointly: the shipped snn_full pair. Runs 12-15
-# were made with identity cost v3 (commit e5da74b); on the current code they use v5.
+# were made with identity cost v3 (commit e5da74b); on the current code every run uses
+# the current version (training/probes.py VERSION).
 D=runs/design/pd_lif_d17.json
 [ -f $D ] || $B design --out $D
 ev $E/des_fz_s0 0 2000 $D $I10 snn_full 1 --freeze i
 ev $E/des_jt_s1 1 2000 $D $I10 snn_full 1
+# Runs 16-20: identity cost v5 (the integral net's largest moving-mean fall is charged).
+# 16 and 19 continue the snn_full pair (from run 15's, then 16's); 17, 18 and 20 evolve a
+# pd_snn_i integral net beside the classic PD, from run 10's net (17: weight 1; 18: 0.3,
+# the shipped pd_snn_i) and from run 16's (20).
+ev $E/des_jt2_s2 2 1500 $E/des_jt_s1/snn_pd_lif.json $E/des_jt_s1/snn_i_iwta.json snn_full 1
+ev $E/pdi_v5_s1 1 1500 "" $I10 pd_snn_i 1
+ev $E/pdi_v5w03_s2 2 1500 "" $I10 pd_snn_i 0.3
+ev $E/des_jt3_s3 3 1500 $E/des_jt2_s2/snn_pd_lif.json $E/des_jt2_s2/snn_i_iwta.json snn_full 1
+ev $E/pdi_from16_s4 4 1500 "" $E/des_jt2_s2/snn_i_iwta.json pd_snn_i 1
+# Runs 21 and 22: the snn_full pair with a lighter identity weight (0.3), from run 15's
+# and from run 16's pair (v5). Run 23: pd_snn_i from run 10's net, weight 0.3, with
+# identity cost v6 (no output at e = 0: run 18's net had learnt a +0.38 V bias).
+ev $E/des_w03_s5 5 1500 $E/des_jt_s1/snn_pd_lif.json $E/des_jt_s1/snn_i_iwta.json snn_full 0.3
+ev $E/des16_w03_s6 6 1500 $E/des_jt2_s2/snn_pd_lif.json $E/des_jt2_s2/snn_i_iwta.json snn_full 0.3
+ev $E/pdi_v6w03_s7 7 1500 "" $I10 pd_snn_i 0.3
