@@ -2,9 +2,9 @@
 # The closed-loop evolution runs of docs/training.md. Resumable: re-run after a stop; then
 #   .venv/bin/python docs/make_training_report.py --ship
 #   NUMBA_NUM_THREADS=1 bash docs/evolve_shipped.sh    (when other jobs share the cores)
-# Run 15 made the shipped snn_full pair (params/snn_full_*.json), run 10 the shipped
+# Run 15 made the shipped snn_full pair (params/snn_full_*.json), run 23 the shipped
 # pd_snn_i integral net (params/pd_snn_i_iwta.json); runs 1 and 6 the previous snn_full
-# pair; runs 7-9 and 11 are the identity-cost experiments. Runs 1-11 start from the
+# pair, run 10 the previous pd_snn_i net; the others are experiments (docs/training.md). Runs 1-11 start from the
 # imitation nets in docs/training_runs/evolve_start/ (seed 0 of docs/train_behaviour.sh at 8,673 / 5,371
 # generations, the state those runs were in when this work began).
 set -eu
@@ -64,3 +64,11 @@ ev $E/pdi_from16_s4 4 1500 "" $E/des_jt2_s2/snn_i_iwta.json pd_snn_i 1
 ev $E/des_w03_s5 5 1500 $E/des_jt_s1/snn_pd_lif.json $E/des_jt_s1/snn_i_iwta.json snn_full 0.3
 ev $E/des16_w03_s6 6 1500 $E/des_jt2_s2/snn_pd_lif.json $E/des_jt2_s2/snn_i_iwta.json snn_full 0.3
 ev $E/pdi_v6w03_s7 7 1500 "" $I10 pd_snn_i 0.3
+# Runs 24 and 25: the snn_full pair from run 15's, weight 0.3, identity cost v6 (runs 21
+# and 22's PD nets had learnt a +0.23-0.27 V bias at e = 0), seeds 8 and 9.
+ev $E/des_v6_s8 8 1500 $E/des_jt_s1/snn_pd_lif.json $E/des_jt_s1/snn_i_iwta.json snn_full 0.3
+ev $E/des_v6_s9 9 1500 $E/des_jt_s1/snn_pd_lif.json $E/des_jt_s1/snn_i_iwta.json snn_full 0.3
+# Runs 26 and 27: run 16's integral net (the one that passes every integral check) frozen,
+# the PD net evolved beside it (v6, weight 1): from run 16's PD net and from the designed start.
+ev $E/fz16_s10 10 2000 $E/des_jt2_s2/snn_pd_lif.json $E/des_jt2_s2/snn_i_iwta.json snn_full 1 --freeze i
+ev $E/fz16d_s11 11 2000 $D $E/des_jt2_s2/snn_i_iwta.json snn_full 1 --freeze i

@@ -49,7 +49,19 @@ CHOICES = {"full + clip (defaults)": SEEDS["pd"],
            "separable + resample": [f"choices_50k_separable_resample_s{s}" for s in range(3)]}
 """docs/compare_cma_budget.sh: PD-LIF covariance and bounds at 50,000 generations."""
 EVOLVED = "evolve_des_jt_s1"
-PD_SNN_I = "evolve_pdi_beh_w1_s0"
+RUN10 = "evolve_pdi_beh_w1_s0"
+"""Run 10's integral net: the previous pd_snn_i, and the integral start of runs 12-20."""
+PD_SNN_I = "evolve_pdi_v6w03_s7"
+PDI_RUNS = {
+    RUN10: "10. pd_snn_i: I net beside the classic PD, identity cost v2 (the previous pd_snn_i)",
+    "evolve_pdi_v5_s1": "17. pd_snn_i from run 10's I net, identity cost v5, weight 1",
+    "evolve_pdi_v5w03_s2": "18. pd_snn_i from run 10's I net, identity cost v5, weight 0.3 "
+                           "(a +0.38 V bias at e = 0)",
+    "evolve_pdi_from16_s4": "20. pd_snn_i from run 16's I net, identity cost v5, weight 1",
+    PD_SNN_I: "23. pd_snn_i from run 10's I net, identity cost v6, weight 0.3 (shipped "
+              "pd_snn_i)",
+}
+"""The closed-loop evolution runs of pd_snn_i (the integral net beside the classic PD)."""
 EXPERIMENTS = {
     "evolve_cl_only_s0": "1. joint PD + I from the imitation pair, closed loop only, 120 s flights",
     "evolve_joint_reg_s0": "2. joint PD + I, imitation weight 1, 180 s flights",
@@ -71,6 +83,16 @@ EXPERIMENTS = {
                         "identity cost v3",
     EVOLVED: "15. joint from the designed PD start and run 10's I net, identity cost v3 "
              "(shipped snn_full)",
+    "evolve_des_jt2_s2": "16. joint from run 15's pair, identity cost v5, weight 1",
+    "evolve_des_jt3_s3": "19. joint from run 16's pair, identity cost v5, weight 1",
+    "evolve_des_w03_s5": "21. joint from run 15's pair, identity cost v5, weight 0.3",
+    "evolve_des16_w03_s6": "22. joint from run 16's pair, identity cost v5, weight 0.3",
+    "evolve_des_v6_s8": "24. joint from run 15's pair, identity cost v6, weight 0.3",
+    "evolve_des_v6_s9": "25. joint from run 15's pair, identity cost v6, weight 0.3",
+    "evolve_fz16_s10": "26. run 16's PD net beside its I net (frozen), PD evolved, identity "
+                       "cost v6",
+    "evolve_fz16d_s11": "27. designed PD start beside run 16's I net (frozen), PD evolved, "
+                        "identity cost v6",
 }
 """The closed-loop evolution runs of snn_full, in the order they were made."""
 PAPER_TABLE_II = {"pd": 0.68}  # paper: PD LIF test loss (unit unstated)
@@ -83,7 +105,7 @@ def ship() -> None:
     pairs |= {run: RUNS / "choices_50k" / run.removeprefix("choices_50k_")
               for run in CHOICES["separable + resample"]}  # fmt: skip
     pairs |= {run: RUNS / "evolve" / run.removeprefix("evolve_")
-              for run in [*EXPERIMENTS, PD_SNN_I]}  # fmt: skip
+              for run in [*EXPERIMENTS, *PDI_RUNS]}  # fmt: skip
     pairs = {k: v for k, v in pairs.items() if (v / "log.csv").exists()}
     pairs["evolve_start"] = RUNS / "evolve" / "start"  # the imitation nets runs 7 and 10 began from
     designed_pd().save(STORE / "evolve_start" / "snn_pd_lif_designed.json")  # runs 14, 15
@@ -152,8 +174,9 @@ def budget_table() -> str:
         g, s, b = log_summary(run)
         lines.append(f"| imitation, separable + resample | PD LIF, seed {run[-1]} | behaviour "
                      f"dataset (V) | {g:,} | {s / 60:.0f} min | {b:.3f} |")  # fmt: skip
-    for run, label in [*EXPERIMENTS.items(), (PD_SNN_I, "10. pd_snn_i: I net beside the "
-                                              "classic PD, identity cost v2 (shipped pd_snn_i)")]:
+    for run, label in [*EXPERIMENTS.items(), *PDI_RUNS.items()]:
+        if not (STORE / run).exists():
+            continue
         g, s, b = log_summary(run)
         lines.append(f"| closed-loop evolution | {label} | 8 randomised flights per "
                      f"generation, cost in m | {g:,} | {s / 60:.0f} min | {b:.3f} |")  # fmt: skip
@@ -274,14 +297,17 @@ def experiments_table() -> str:
               STORE / IMITATION["pd"] / "snn_pd_lif.json",
               STORE / IMITATION["i"] / "snn_i_iwta.json", "-")]  # fmt: skip
     for run, label in EXPERIMENTS.items():
+        if not (STORE / run).exists():
+            continue
         g = log_summary(run)[0]
         pairs.append((label, STORE / run / "snn_pd_lif.json", STORE / run / "snn_i_iwta.json", g))
     pairs.append(("designed PD beside run 10's I net (the start of runs 14 and 15)",
-                  start / "snn_pd_lif_designed.json", STORE / PD_SNN_I / "snn_i_iwta.json", "-"))
+                  start / "snn_pd_lif_designed.json", STORE / RUN10 / "snn_i_iwta.json", "-"))
     pairs.append(("imitation I (5,371 generations) beside the classic PD: run 10's start",
                   None, start / "snn_i_iwta.json", "-"))  # fmt: skip
-    pairs.append(("10. pd_snn_i, evolved I beside the classic PD", None,
-                  STORE / PD_SNN_I / "snn_i_iwta.json", log_summary(PD_SNN_I)[0]))  # fmt: skip
+    for run, label in PDI_RUNS.items():
+        if (STORE / run).exists():
+            pairs.append((label, None, STORE / run / "snn_i_iwta.json", log_summary(run)[0]))
     for label, pdf, idf, g in pairs:
         i = ControllerFile.load(idf)
         pd = ControllerFile.load(pdf) if pdf else None

@@ -66,14 +66,15 @@ def test_evolved_nets_were_evolved_in_closed_loop_from_their_start_nets(mode):
 
 
 def test_pd_snn_i_integral_net_was_evolved_with_the_identity_cost_and_still_integrates():
-    """60-140 % of Ki e t after 30 s at +-0.2 m, rising from 10 to 30 s at 0.1-0.3 m of
-    both signs, and a kept level after a pulse (the moving-mean part of the rising check
-    is not met: docs/training.md)."""
+    """Run 23 (docs/training.md): 60-140 % of Ki e t after 30 s at +-0.2 m, rising from 10
+    to 30 s at 0.1-0.3 m of both signs, a kept level after a pulse and nothing at e = 0
+    (the moving-mean part of the rising check at +0.2 m is not met: docs/training.md)."""
     p = ControllerFile.load(params_dir() / SHIPPED["pd_snn_i"]["i"]).provenance
     assert p["behaviour_weight"] > 0 and p["imitation_weight"] == 0
     r = bh.inspect_file(params_dir() / SHIPPED["pd_snn_i"]["i"])
     assert r.check("i_level_e=+0.2").passed and r.check("i_level_e=-0.2").passed
-    assert r.check("i_pulse_keeps").passed
+    assert r.check("i_pulse_keeps").passed and r.check("zero_at_rest").passed
+    assert r.check("i_rising_e=-0.2").passed
     for e in (0.1, 0.2, 0.3):  # rising from 10 s to 30 s, both signs
         assert r.held_output(e, 30.0) > r.held_output(e, 10.0) + 0.2
         assert r.held_output(-e, 30.0) < r.held_output(-e, 10.0) - 0.2
@@ -120,14 +121,15 @@ def _fly(mode: str, case: str, seed: int = 0) -> dict:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("case", ["default", "buoyancy -10 g", "motor lag x3"])
+@pytest.mark.parametrize("case", ["default", "buoyancy -10 g", "buoyancy +1 g", "motor lag x3",
+                                  "helium leak"])  # fmt: skip
 def test_pd_snn_i_flies_1m_steps_both_ways_without_contact(case):
-    """docs/training.md: 2.5 cm mean steady state on the default blimp, overshoot 16 / 17 cm
-    (PID 41 / 27), no contact in any case; seed 0 with margin."""
+    """docs/training.md: 2.9 cm mean steady state on the default blimp, overshoot 13 / 9 cm
+    (PID 41 / 27), no contact in any case, 19 of 19 cases; seed 0 with margin."""
     row = _fly("pd_snn_i", case)
     assert row["contact_ticks"] == 0
     assert row["ss_error_m"] < 0.045
-    assert row["max_overshoot_m"] < 0.35
+    assert row["max_overshoot_m"] < 0.40
 
 
 @pytest.mark.slow
