@@ -37,9 +37,11 @@ Choices:
 
   - ``behaviour_weight`` (m/V) x the nets' identity cost
     (:mod:`blimp_snn_core.training.probes`): held errors and pulses with a known answer,
-    charged only where the PD loses the sign of e or stops growing with it, or the
-    integrator leaves a +-40 % band around Ki * integral(e), or its 5 s rises leave the
-    band around the target's. The gain stays free inside the band, so the loop may tune
+    charged only where the PD loses the sign of e, stops growing with it or loses its
+    derivative action (apparent Kd outside 0.4-2 Kd on error triangles), or the
+    integrator leaves a +-40 % band around Ki * integral(e), its 5 s rises leave the
+    band around the target's or its moving mean falls back, or either net pushes at
+    e = 0. The gain stays free inside the band, so the loop may tune
     the nets without changing what they are. A net that passes costs 0. At 1 m/V the
     run-6 integral net (a negative P, 1.7 V) would cost 1.7 m, six times the pair's whole
     flight cost, while the imitation start costs 0.16 m.
