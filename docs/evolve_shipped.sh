@@ -72,3 +72,15 @@ ev $E/des_v6_s9 9 1500 $E/des_jt_s1/snn_pd_lif.json $E/des_jt_s1/snn_i_iwta.json
 # the PD net evolved beside it (v6, weight 1): from run 16's PD net and from the designed start.
 ev $E/fz16_s10 10 2000 $E/des_jt2_s2/snn_pd_lif.json $E/des_jt2_s2/snn_i_iwta.json snn_full 1 --freeze i
 ev $E/fz16d_s11 11 2000 $D $E/des_jt2_s2/snn_i_iwta.json snn_full 1 --freeze i
+# Runs 28 and 29: from run 16's pair with its integral net's decoder weights x1.15 (the
+# smallest hand scale that flew -10 g, docs/training.md), v6, weights 1 and 0.3.
+I115=runs/design/i16_dec115.json
+[ -f $I115 ] || .venv/bin/python -c "
+import sys, numpy as np
+from blimp_snn_core.netfile import ControllerFile as C
+c = C.load(sys.argv[1]); p = c.spec.unflatten(c.values.copy())
+p['dec_w'][...] = np.clip(p['dec_w'] * 1.15, -1, 1)
+C(c.net, c.spec, c.spec.flatten(p), c.dt, {'scaled': 1.15}).save(sys.argv[2])" \
+  $E/des_jt2_s2/snn_i_iwta.json $I115
+ev $E/d115_s12 12 1200 $E/des_jt2_s2/snn_pd_lif.json $I115 snn_full 1
+ev $E/d115_s13 13 1200 $E/des_jt2_s2/snn_pd_lif.json $I115 snn_full 0.3

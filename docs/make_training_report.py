@@ -93,6 +93,9 @@ EXPERIMENTS = {
                        "cost v6",
     "evolve_fz16d_s11": "27. designed PD start beside run 16's I net (frozen), PD evolved, "
                         "identity cost v6",
+    "evolve_d115_s12": "28. run 16's pair, I decoder x1.15 by hand, identity cost v6, weight 1",
+    "evolve_d115_s13": "29. run 16's pair, I decoder x1.15 by hand, identity cost v6, "
+                       "weight 0.3",
 }
 """The closed-loop evolution runs of snn_full, in the order they were made."""
 PAPER_TABLE_II = {"pd": 0.68}  # paper: PD LIF test loss (unit unstated)
