@@ -39,7 +39,7 @@ SUBCOMMANDS: dict[str, Subcommand] = {
     "train": ("evolve one SNN with CMA-ES", training.add_train, training.run_train),
     "sweep": ("many training sessions on Ray", training.add_sweep, training.run_sweep),
     "design": (
-        "write the designed PD-LIF start (a P and a D path) for closed-loop evolution",
+        "write a designed start for closed-loop evolution (PD-LIF or integral net)",
         training.add_design, training.run_design,
     ),
     "evolve": (

@@ -1,4 +1,4 @@
-"""The designed PD-LIF start (training/design.py): a spiking PD within the paper's
+"""The designed starts (training/design.py): a spiking PD within the paper's
 architecture and bounds, whose held map follows Kp e and whose triangles show Kd."""
 
 from __future__ import annotations
@@ -10,9 +10,15 @@ from blimp_snn_core import behaviour as bh
 from blimp_snn_core.errors import ConfigError
 from blimp_snn_core.netfile import ControllerFile
 from blimp_snn_core.pid import REFERENCE_GAINS
-from blimp_snn_core.training.design import D_LEVELS_M, P_LEVELS_M, designed_pd
+from blimp_snn_core.training.design import (
+    D_LEVELS_M,
+    P_LEVELS_M,
+    WIDE_D_LEVELS_M,
+    designed_i,
+    designed_pd,
+)
 
-KP, KD = REFERENCE_GAINS.kp, REFERENCE_GAINS.kd
+KP, KD, KI = REFERENCE_GAINS.kp, REFERENCE_GAINS.kd, REFERENCE_GAINS.ki
 
 
 @pytest.fixture(scope="module")
@@ -66,3 +72,112 @@ def test_cli_writes_the_designed_file_and_refuses_a_gain_beyond_the_bounds(tmp_p
     assert np.array_equal(ControllerFile.load(out).values, designed_pd().values)
     assert main(["design", "--out", str(tmp_path / "x.json"), "--d-scale", "10"]) == 2
     assert "bounds" in capsys.readouterr().err and not (tmp_path / "x.json").exists()
+
+
+# -- the designed integral net ---------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def i_report(tmp_path_factory):
+    path = tmp_path_factory.mktemp("design") / "i.json"
+    designed_i().save(path)
+    return bh.inspect_file(path)
+
+
+def _integral_net():
+    from blimp_snn_core.snn import SNN
+
+    cf = designed_i()
+    return SNN(cf.spec, cf.spec.unflatten(cf.values))
+
+
+def test_the_designed_integral_net_is_a_valid_iwta_pair_file(tmp_path):
+    cf = designed_i()
+    spec = cf.spec
+    assert (cf.net, spec.hidden, spec.connectivity, spec.n_hid) == ("i", "iwta", "pair", 40)
+    assert np.all(cf.values >= cf.spec.low) and np.all(cf.values <= cf.spec.high)
+    back = ControllerFile.load(cf.save(tmp_path / "i.json"))
+    assert np.array_equal(back.values, cf.values)
+
+
+def test_the_integral_net_integrates_and_keeps_rising_on_both_signs(i_report):
+    assert i_report.passed  # level 60-140 % at 30 s and a moving mean that never falls back
+    for sign in (1.0, -1.0):
+        got = i_report.held_output(sign * 0.2, 30.0)
+        assert got == pytest.approx(sign * KI * 0.2 * 30.0, rel=0.1)
+        rising = i_report.check(f"i_rising_e={sign * 0.2:+g}")
+        assert "falls at most 0.0" in rising.detail  # below 0.1 V: a tenth of the allowance
+    assert i_report.held_output(0.0, 30.0) == 0.0
+    # An integrator keeps its level once the error is back to 0.
+    assert all(0.9 <= u / i_report.pulse.target_level_v <= 1.15 for u in i_report.pulse.output_v)
+
+
+def test_the_integral_net_follows_the_pids_integral_and_is_odd_in_the_error():
+    from blimp_snn_core.behaviour import run
+    from blimp_snn_core.pid import Integral
+
+    rng = np.random.default_rng(0)
+    e = np.repeat(rng.uniform(-0.6, 0.6, 40), 25) + rng.normal(0, 0.03, 1000)
+    net = _integral_net()
+    u = run(net, e)
+    net.reset()
+    assert np.array_equal(run(net, -e), -u)  # the pairs mirror each other exactly
+    pid = Integral()
+    ui = np.array([pid.step(x) for x in e])
+    assert np.ptp(ui) > 1.5  # the sequence sweeps the integral over a wide range
+    assert np.abs(u - ui).max() < 0.3 and np.sqrt(np.mean((u - ui) ** 2)) < 0.12
+
+
+def test_the_integral_net_holds_its_count_exactly_at_zero_error():
+    net = _integral_net()
+    for _ in range(150):
+        net.step(0.3)
+    current = net.i_hid.copy()
+    held = np.array([net.step(0.0) for _ in range(600)])
+    assert np.array_equal(net.i_hid, current)  # the count is held exactly: no leak at all
+    # A level whose current lies between theta and 2 theta fires every other tick: the
+    # output repeats every 2 ticks after the decoder settles, so its mean is held too.
+    assert np.array_equal(held[52:], held[50:-2]) and np.mean(held[-10:]) > 1.0
+
+
+def test_beside_the_classic_pd_it_flies_the_default_blimp_like_the_pid():
+    from blimp_snn_core import evaluation as ev
+    from blimp_snn_core.controllers import SpikingController, SumController
+    from blimp_snn_core.pid import PD, PID
+
+    rows = {}
+    for name in ("pid", "net"):
+        out = []
+        for seed in (0, 1):
+            if name == "pid":
+                c = PID(REFERENCE_GAINS)
+            else:
+                parts = [PD(REFERENCE_GAINS), SpikingController(_integral_net(), "i")]
+                c = SumController(parts, REFERENCE_GAINS.u_max)
+            r = ev.fly_case(c, "default", seed)
+            out.append(ev.run_row(r, ev.CASES["default"].params()))
+        rows[name] = {k: np.mean([o[k] for o in out]) for k in ("ss_error_m", "max_overshoot_m")}
+        assert all(o["contact_ticks"] == 0 for o in out)
+    assert rows["net"]["ss_error_m"] <= rows["pid"]["ss_error_m"] + 0.01
+    assert rows["net"]["max_overshoot_m"] <= 1.25 * rows["pid"]["max_overshoot_m"]
+
+
+def test_cli_writes_the_designed_integral_file(tmp_path):
+    from blimp_snn_ros.cli import main
+
+    out = tmp_path / "i.json"
+    assert main(["design", "--net", "i", "--out", str(out)]) == 0
+    assert np.array_equal(ControllerFile.load(out).values, designed_i().values)
+
+
+def test_uneven_derivative_levels_weigh_each_pulse_by_its_range(tmp_path):
+    from blimp_snn_ros.cli import main
+
+    levels = "0.05,0.15,0.3,0.5,0.75"
+    out = tmp_path / "pd.json"
+    assert main(["design", "--out", str(out), "--d-levels", levels]) == 0
+    cf = ControllerFile.load(out)
+    assert np.array_equal(cf.values, designed_pd(d_levels=WIDE_D_LEVELS_M).values)
+    dec = cf.spec.unflatten(cf.values)["dec_w"]
+    fast = np.abs(dec[2 * len(P_LEVELS_M) :: 4])  # the +e fast copy of each D level
+    assert fast / fast[0] == pytest.approx([1.0, 1.25, 1.75, 2.25, 2.5])  # widths 0.1-0.25 m

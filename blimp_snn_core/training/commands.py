@@ -239,21 +239,41 @@ def run_evolve(args: argparse.Namespace) -> int:
 
 
 def add_design(p: argparse.ArgumentParser) -> None:
-    from blimp_snn_core.training.design import D_SCALE
+    from blimp_snn_core.training.design import D_LEVELS_M, D_SCALE, I_RIDGE
 
     p.add_argument("--out", type=Path, required=True, help="controller file to write")
+    p.add_argument("--net", choices=("pd", "i"), default="pd",
+                   help="pd: the PD-LIF/pair start (a P and a D path); i: the IWTA-LIF/pair "
+                   "integral start (a count of e read out by a staircase)")  # fmt: skip
     p.add_argument("--d-scale", type=float, default=D_SCALE,
-                   help="derivative gain, x Kd per pulse-second (training/design.py)")  # fmt: skip
+                   help="pd: derivative gain, x Kd per pulse-second")
+    p.add_argument("--d-levels", type=_levels, default=D_LEVELS_M,
+                   help="pd: the derivative levels, m, comma-separated (default "
+                   + ",".join(f"{c:g}" for c in D_LEVELS_M) + ")")  # fmt: skip
+    p.add_argument("--ridge", type=float, default=I_RIDGE,
+                   help="i: ridge on the decoder fit (training/design.py)")  # fmt: skip
+
+
+def _levels(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(c) for c in text.split(","))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"not a comma-separated list of metres: {text!r}") from exc
 
 
 def run_design(args: argparse.Namespace) -> int:
-    from blimp_snn_core.training.design import designed_pd
+    from blimp_snn_core.training.design import designed_i, designed_pd
 
     try:
-        cf = designed_pd(d_scale=args.d_scale)
+        if args.net == "pd":
+            cf = designed_pd(d_scale=args.d_scale, d_levels=args.d_levels)
+        else:
+            cf = designed_i(ridge=args.ridge)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(f"designed PD-LIF/pair start: {cf.save(args.out)} (evolve it: blimp-snn evolve "
-          f"--pd-file {args.out} ...)")  # fmt: skip
+    flag = "--pd-file" if args.net == "pd" else "--i-file"
+    name = "PD-LIF/pair" if args.net == "pd" else "integral IWTA-LIF/pair"
+    print(f"designed {name} start: {cf.save(args.out)} "
+          f"(evolve it: blimp-snn evolve {flag} {args.out} ...)")  # fmt: skip
     return 0

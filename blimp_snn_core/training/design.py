@@ -1,4 +1,9 @@
-"""A designed start for the PD-LIF net: a proportional and a derivative path, built by hand.
+"""Designed starts for closed-loop evolution, built by hand within the paper's architectures
+and bounds: the PD-LIF net (a proportional and a derivative path) and the IWTA-LIF
+integral net (a count of the error read out by a staircase), ``blimp-snn design``.
+
+PD net
+------
 
 Why (measured, docs/training.md "Why the PD nets had no derivative"): no PD net that
 imitation or closed-loop evolution made had derivative action. On error triangles (0.6 m
@@ -35,6 +40,43 @@ imitation net plays in ``blimp-snn evolve``); evolution then tunes every paramet
 Measured beside the evolved integral net (``pd_snn_i_iwta.json``), default blimp, 2 seeds,
 before any evolution: steady state 3.1 cm, overshoot 36 / 32 cm (PID 39 / 29); the
 imitation PD net in the same place: 25 cm and 92 / 60 cm with floor contact.
+
+Derivative levels: the default (0.05-0.45 m, 0.1 m apart) is run 15's start. Beside a
+true integrator (the classic one or :func:`designed_i`) it overshoots the 1 m steps by
+57-68 cm (PID 39), because it brakes only in the last 0.45 m of a step; the wider set
+:data:`WIDE_D_LEVELS_M` brakes from 0.75 m on and keeps a level at 0.05 m for the hover:
+41 / 56 cm on the default blimp / servo 1.0 s, 3 seeds (0.1-0.9 m: 39 / 53 cm, but 4.6-6.4
+cm steady state: nothing damps the hover). Uneven levels weigh each pulse by the e-range
+it stands for (:func:`_widths`).
+
+Integral net
+------------
+Why (measured, docs/training.md): every evolved integral net was a coarse staircase of
+few spikes; those whose 10-tick moving mean never fell back topped out at 1.5-1.9 V after
+30 s, short of the ~1.6 V a -10 g blimp needs held, and scaling their decoders up brought
+the fall back: range and smoothness came from the same few spikes. :func:`designed_i`
+separates them:
+
+* **Counting: rate encoders** (tau_mem = 1, soft reset, bias b = theta / 2). Pair k fires
+  at 0.5 +- W e / theta per tick, a sigma-delta modulator: N+ - N- is 2 W / theta x the
+  sum of e to within a spike, for |e| <= 1 m. At e = 0 both fire on the same ticks.
+* **Integrating: tau_syn = 1.** Hidden 2k reads (+w, -w) from its pair, so its current is
+  w (N+ - N-): the integral itself, held exactly while e = 0 (no leak, so no steady-state
+  error); 2k + 1 reads (-w, +w), the negative side.
+* **Reading out: a staircase.** tau_mem = 0, so v = i - s_prev theta: a neuron is silent
+  below its threshold, fires every other tick up to twice it, then every tick; the 20
+  thresholds step evenly up to the current at the PID's clamp (3.3 V), and the decoder
+  weights are the ridge least-squares fit of the staircase to Ki x the count. No neuron
+  dithers between levels except where the count itself toggles, so the moving mean never
+  falls by more than a step.
+
+Measured (``blimp-snn inspect``): 101 % of Ki e t after 30 s at +-0.2 m, largest fall of
+the moving mean 0.009 V, output(-e) = -output(e) exactly, 0 V at rest; within 0.26 V of
+the PID's integral term on a random error sequence. Beside the classic PD it flies like
+the PID (default blimp 2.5 cm / 43 cm against 2.2 / 39, 3 seeds); beside the designed PD
+with :data:`WIDE_D_LEVELS_M` at 2.2 cm / 44 cm with no evolution. What it does not do:
+clamp. Its count keeps growing past the clamp while the error holds (its output stops at
+3.3 V), so a long saturation winds up as an unclamped integral would.
 """
 
 from __future__ import annotations
@@ -51,7 +93,9 @@ from blimp_snn_core.spec import NetSpec
 P_LEVELS_M: tuple[float, ...] = (0.025, 0.075, 0.125, 0.175, 0.25, 0.35, 0.45, 0.6, 0.8, 1.0)
 """Proportional levels, m: 5 cm apart near 0 (where the loop hovers), wider beyond."""
 D_LEVELS_M: tuple[float, ...] = (0.05, 0.15, 0.25, 0.35, 0.45)
-"""Derivative levels, m (each for both signs): the braking range of a 1 m step."""
+"""Derivative levels, m (each for both signs): run 15's start."""
+WIDE_D_LEVELS_M: tuple[float, ...] = (0.05, 0.15, 0.3, 0.5, 0.75)
+"""Derivative levels that brake over most of a 1 m step (the start of runs 30 on)."""
 D_SCALE = 1.7
 """Derivative gain as a multiple of Kd x spacing per pulse-second (see the docstring)."""
 ENC_THETA = 0.05
@@ -69,6 +113,21 @@ def _encoder(level: float) -> tuple[float, float]:
     """(W, b) of an encoder pair that fires on every tick while |e| > level (W e > 2 theta - b)."""
     w = 2.0 if level <= 0.5 else 1.0  # b in [-1, 1] reaches levels up to 0.55 / 1.1 m
     return w, 2.0 * ENC_THETA - w * level
+
+
+def _widths(levels: list[float]) -> list[float]:
+    """The e-range each level stands for: from the midpoint below it (0 for the first) to
+    the midpoint above it (as wide again for the last). Evenly spaced levels get their
+    spacing itself, exactly (the rule run 15's start was made with, bit for bit)."""
+    steps = np.diff(levels)
+    if len(levels) > 1 and np.allclose(steps, steps[0]) and np.isclose(levels[0], steps[0] / 2):
+        return [levels[1] - levels[0]] * len(levels)
+    out = []
+    for j, c in enumerate(levels):
+        lo = 0.0 if j == 0 else (levels[j - 1] + c) / 2
+        hi = (c + levels[j + 1]) / 2 if j + 1 < len(levels) else 2 * c - lo
+        out.append(hi - lo)
+    return out
 
 
 def designed_pd(
@@ -96,8 +155,8 @@ def designed_pd(
         w = gains.kp * (hi - lo) * g
         x["hid_w"][2 * k], x["hid_w"][2 * k + 1] = (2.0, 0.0), (0.0, 2.0)
         x["dec_w"][2 * k], x["dec_w"][2 * k + 1] = w, -w
-    spacing = d[1] - d[0] if len(d) > 1 else d[0]
     for j, c in enumerate(d):
+        spacing = _widths(d)[j]  # the e-range whose crossing this level's pulse stands for
         for side, sign in ((0, 1.0), (1, -1.0)):
             k = len(p) + 2 * j + side
             x["enc_w"][k], x["enc_b"][k] = _encoder(c)
@@ -115,3 +174,60 @@ def designed_pd(
     prov = {"source": "designed (blimp_snn_core.training.design)", "d_scale": d_scale,
             "p_levels_m": p, "d_levels_m": d, "gains_v": {"kp": gains.kp, "kd": gains.kd}}
     return ControllerFile("pd", spec, values, gains.dt, prov)
+
+
+# -- the integral net ------------------------------------------------------------------
+
+I_ENC_W, I_ENC_B, I_ENC_THETA = 1.0, 1.0, 2.0
+"""Rate encoders (tau_mem = 1, soft reset: sigma-delta modulators): the pair fires at
+0.5 +- W e / theta per tick, so the count difference N+ - N- is 2 W / theta x the sum of
+e to within one spike, for |e| <= (theta - b) / W = 1 m. At e = 0 both fire on the same
+ticks, so nothing reaches the integrator."""
+I_HID_W = 0.07
+"""Hidden weight per count (tau_syn = 1: the current is I_HID_W (N+ - N-)); with the
+thresholds at most 10 (the bound), the clamp's count (133 at the reference Ki) maps to a
+current of 9.33."""
+I_RIDGE = 100.0
+"""Ridge on the decoder weights in the staircase fit: spreads the output over all 20
+levels (smaller steps, less dither where one toggles); 1 leaves 6 levels unused and
+doubles the moving mean's largest fall (0.019 against 0.009 V, measured)."""
+I_DEC_TAU = 0.3
+"""Decoder leak: the integral net's bound, the most smoothing it allows."""
+
+
+def _staircase(i: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """Spike rate of tau_mem = 0 neurons with soft reset under a held current ``i``:
+    v = i - s_prev theta, so 0 up to theta, every other tick up to 2 theta, then every tick."""
+    i, theta = i[:, None], theta[None, :]
+    return 0.5 * (i > theta) + 0.5 * (i > 2 * theta)
+
+
+def designed_i(gains: PIDGains = REFERENCE_GAINS, *, n: int = 40,
+               ridge: float = I_RIDGE) -> ControllerFile:  # fmt: skip
+    """The designed IWTA-LIF/pair integral net: a count of e held in synaptic currents,
+    read out by a staircase of thresholds up to the PID's clamp (see the module's end)."""
+    pairs = n // 2
+    spec = NetSpec.for_net("i", "iwta", "pair", n)
+    x = {b.name: np.zeros(b.shape) for b in spec.blocks}
+    x["enc_w"][:], x["enc_b"][:] = I_ENC_W, I_ENC_B
+    x["enc_tau_mem"][:], x["enc_theta"][:] = 1.0, I_ENC_THETA
+    volts_per_count = gains.ki * gains.dt * I_ENC_THETA / (2.0 * I_ENC_W)
+    i_max = I_HID_W * gains.i_clamp / volts_per_count  # current at the clamp
+    theta = i_max * np.arange(1, pairs + 1) / pairs  # first steps evenly up to the clamp
+    grid = np.linspace(0.0, 1.3 * i_max, 800)
+    rates = _staircase(grid, theta)
+    target = np.minimum(grid / I_HID_W * volts_per_count, gains.i_clamp) * (1.0 - I_DEC_TAU)
+    d = np.linalg.solve(rates.T @ rates + ridge * np.eye(pairs), rates.T @ target)
+    for k in range(pairs):
+        x["hid_w"][2 * k], x["hid_w"][2 * k + 1] = (I_HID_W, -I_HID_W), (-I_HID_W, I_HID_W)
+        x["hid_theta"][2 * k : 2 * k + 2] = theta[k]
+        x["dec_w"][2 * k], x["dec_w"][2 * k + 1] = d[k], -d[k]
+    x["hid_tau_syn"][:] = 1.0
+    x["dec_tau_mem"][0] = I_DEC_TAU
+    values = spec.flatten(x)
+    if np.any(values < spec.low) or np.any(values > spec.high) or np.any(d <= 0.0):
+        raise ConfigError("designed integral", "gains", "a parameter leaves the spec's "
+                          "bounds (Ki or the clamp too large for 20 levels)")  # fmt: skip
+    prov = {"source": "designed (blimp_snn_core.training.design)", "ridge": ridge,
+            "gains_v": {"ki": gains.ki, "i_clamp": gains.i_clamp}}
+    return ControllerFile("i", spec, values, gains.dt, prov)
