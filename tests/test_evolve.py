@@ -156,3 +156,29 @@ def test_a_frozen_net_flies_unchanged_and_only_the_other_evolves(starts, tmp_pat
     with pytest.raises(ConfigError, match="frozen"):
         EvolveConfig(mode="snn_full", pd_file="a", i_file="b", frozen=("pd", "i"),
                      imitation_weight=0.0)  # fmt: skip
+
+
+def test_frozen_blocks_keep_their_start_values_and_the_rest_evolves(starts, tmp_path):
+    from blimp_snn_core.training.evolve import INTEGRATOR_BLOCKS, free_mask
+
+    i0 = ControllerFile.load(starts["i"])
+    kw = dict(frozen_blocks=INTEGRATOR_BLOCKS, generations=2, imitation_weight=0.0,
+              behaviour_weight=0.1)  # fmt: skip
+    tr = ClosedLoopTrainer(cfg(starts, **kw), tmp_path / "run")
+    free = free_mask(i0.spec, "i", INTEGRATOR_BLOCKS)
+    kept = {b.name for b in i0.spec.blocks if not free[b.start]}
+    assert kept == {"enc_w", "enc_b", "enc_tau_mem", "enc_theta", "hid_w", "hid_tau_syn",
+                    "hid_tau_th", "hid_w_th"}  # fmt: skip
+    pd0 = ControllerFile.load(starts["pd"])
+    assert tr.searcher.m.numel() == pd0.spec.size + int(free.sum())
+    np.testing.assert_allclose(tr.nets(tr.searcher.m.numpy())["i"][1][0], i0.values, atol=1e-12)
+    tr.run(progress=False)
+    i = ControllerFile.load(tr.write_outputs()["snn_i_iwta.json"])
+    np.testing.assert_array_equal(i.values[~free], i0.values[~free])  # bit for bit
+    assert not np.allclose(i.values[free], i0.values[free])  # the readout did evolve
+    assert i.provenance["frozen_blocks"] == list(INTEGRATOR_BLOCKS)
+    assert "frozen_blocks" in tr.identity()
+    assert "frozen_blocks" not in ClosedLoopTrainer(cfg(starts), tmp_path / "b").identity()
+    for bad in (("x:enc_*",), ("i",), ("i:*",)):
+        with pytest.raises(ConfigError, match="frozen_blocks"):
+            ClosedLoopTrainer(cfg(starts, frozen_blocks=bad), tmp_path / "c")

@@ -209,9 +209,22 @@ def add_evolve(p: argparse.ArgumentParser) -> None:
                    help="m of cost per V of the nets' identity cost (training.probes); 0 = off")
     p.add_argument("--freeze", default="", choices=("", "pd", "i"),
                    help="a net that flies but does not evolve")  # fmt: skip
+    p.add_argument("--freeze-blocks", default="",
+                   help="parameter blocks that keep their start values, comma-separated "
+                   "net:pattern (e.g. i:enc_*,i:hid_w), or 'integrator' for the designed "
+                   "integral net's counting blocks (training/evolve.py INTEGRATOR_BLOCKS)")
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz")
     p.add_argument("--quiet", action="store_true")
+
+
+def _blocks(text: str) -> tuple[str, ...]:
+    from blimp_snn_core.training.evolve import INTEGRATOR_BLOCKS
+
+    out: list[str] = []
+    for item in filter(None, (t.strip() for t in text.split(","))):
+        out.extend(INTEGRATOR_BLOCKS if item == "integrator" else (item,))
+    return tuple(out)
 
 
 def run_evolve(args: argparse.Namespace) -> int:
@@ -225,6 +238,7 @@ def run_evolve(args: argparse.Namespace) -> int:
         stdev=args.stdev, test_every=args.test_every, checkpoint_every=args.checkpoint_every,
         pd_data=args.pd_data, i_data=args.i_data, imitation_weight=args.imitation_weight,
         behaviour_weight=args.behaviour_weight, frozen=(args.freeze,) if args.freeze else (),
+        frozen_blocks=_blocks(args.freeze_blocks),
     )  # fmt: skip
     tr = ClosedLoopTrainer(cfg, args.out)
     if args.resume:

@@ -56,6 +56,9 @@ Choices:
   imitation already made it a good integrator (measured: the imitation IWTA-LIF net with
   the classic PD holds the default blimp to 4.4 cm) and only the PD net needs the loop:
   the search space shrinks from ~2,400 genes to 361, small enough for a full covariance.
+* *Frozen blocks* (``frozen_blocks``): parts of a net keep their start values while the
+  rest evolves, e.g. :data:`INTEGRATOR_BLOCKS` for the designed integral net, whose
+  integration rests on exact pairings that a CMA-ES step would break.
 * *Selection*: as in imitation, the mean and the generation's best are tested every
   ``test_every`` generations on a fixed, held-out set of ``test_flights`` flights, and the
   controller kept is the one with the lowest test cost.
@@ -66,8 +69,10 @@ Reproducibility and resume are those of :class:`~blimp_snn_core.training.trainer
 from __future__ import annotations
 
 import dataclasses
+import fnmatch
 import hashlib
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -79,6 +84,7 @@ from blimp_snn_core.errors import ConfigError
 from blimp_snn_core.loss import loss
 from blimp_snn_core.netfile import ControllerFile
 from blimp_snn_core.population import simulate
+from blimp_snn_core.spec import NetSpec
 from blimp_snn_core.training.fitness import FitnessWeights, evaluate, sample_flights
 from blimp_snn_core.training.probes import VERSION as PROBES_VERSION
 from blimp_snn_core.training.probes import identity_cost
@@ -88,6 +94,27 @@ EVOLVED_NETS = {"snn_full": ("pd", "i"), "pd_snn_i": ("i",), "snn_pd": ("pd",)}
 """The nets each mode evolves, in genome order."""
 TEST_SEED = 1_000_003
 """Second seed word of the held-out test flights (never a generation's draw)."""
+
+
+INTEGRATOR_BLOCKS: tuple[str, ...] = ("i:enc_*", "i:hid_w", "i:hid_tau_syn", "i:hid_tau_th",
+                                     "i:hid_w_th")  # fmt: skip
+"""The blocks that make the designed integral net (training/design.py) an integrator:
+its rate encoders, their exact (+w, -w) pairing into the hidden currents and tau_syn = 1.
+Why freeze them: the count N+ - N- cancels at e = 0 only while the pair is exact, so a
+CMA-ES step of 0.02 of the range (0.08 on a hidden weight of 0.07) turns the integrator
+into a drift at rest (measured: a joint run from the designed pair started at a cost of
+0.75 against 0.25 with the integral net frozen). With them frozen its thresholds, leaks
+and decoder weights still evolve: how the count is read out, not whether it is kept."""
+
+
+def free_mask(spec: NetSpec, kind: str, frozen_blocks: Sequence[str]) -> np.ndarray:
+    """Boolean mask over a ``kind`` net's flat parameters: True where the value evolves."""
+    free = np.ones(spec.size, dtype=bool)
+    patterns = [p.partition(":")[2] for p in frozen_blocks if p.partition(":")[0] == kind]
+    for b in spec.blocks:
+        if any(fnmatch.fnmatchcase(b.name, p) for p in patterns):
+            free[b.start : b.stop] = False
+    return free
 
 
 @dataclass(frozen=True)
@@ -119,6 +146,10 @@ class EvolveConfig:
     The defaults are those of the shipped snn_full and pd_snn_i (docs/training.md)."""
     frozen: tuple[str, ...] = ()
     """Nets that fly but do not evolve (e.g. ``("i",)``: the integral net stays as trained)."""
+    frozen_blocks: tuple[str, ...] = ()
+    """Parameter blocks that keep their start values, as ``"net:pattern"`` (fnmatch on the
+    block names of :mod:`blimp_snn_core.spec`, e.g. ``"i:enc_*"``); the rest of that net
+    evolves. See :data:`INTEGRATOR_BLOCKS`."""
 
     def __post_init__(self) -> None:
         src = "evolution config"
@@ -145,6 +176,11 @@ class EvolveConfig:
             nets = ", ".join(EVOLVED_NETS[self.mode])
             raise ConfigError(src, "frozen", f"{list(self.frozen)}: freeze some of the nets "
                               f"of {self.mode} ({nets}), not all")  # fmt: skip
+        for item in self.frozen_blocks:
+            kind, _, pattern = item.partition(":")
+            if kind not in EVOLVED_NETS[self.mode] or kind in self.frozen or not pattern:
+                raise ConfigError(src, "frozen_blocks", f"{item!r}: need net:pattern with a "
+                                  f"net {self.mode} evolves ({', '.join(EVOLVED_NETS[self.mode])})")
         for kind in EVOLVED_NETS[self.mode]:
             if kind not in self.frozen and self.imitation_weight > 0 and \
                     not getattr(self, f"{kind}_data"):
@@ -176,13 +212,19 @@ class ClosedLoopTrainer(Session):
             self.start[kind] = cf
         self.flying = EVOLVED_NETS[cfg.mode]
         self.kinds = tuple(k for k in self.flying if k not in cfg.frozen)
+        self.free = {k: free_mask(self.start[k].spec, k, cfg.frozen_blocks) for k in self.kinds}
+        for kind, m in self.free.items():
+            if not m.any():
+                raise ConfigError("evolution config", "frozen_blocks", f"every block of the "
+                                  f"{kind!r} net is frozen: use frozen=({kind!r},)")  # fmt: skip
         self.slices: dict[str, slice] = {}
         at = 0
         for kind in self.kinds:
-            n = self.start[kind].spec.size
+            n = int(self.free[kind].sum())
             self.slices[kind] = slice(at, at + n)
             at += n
-        starts = [self.start[k].spec.to_genes(self.start[k].values) for k in self.kinds]
+        starts = [self.start[k].spec.to_genes(self.start[k].values)[self.free[k]]
+                  for k in self.kinds]  # fmt: skip
         center = np.clip(np.concatenate(starts), 0.0, 1.0)
         self.test_set = sample_flights((cfg.seed, TEST_SEED), cfg.test_flights, cfg.flight_s,
                                        hold_range_s=cfg.hold_s)  # fmt: skip
@@ -206,6 +248,8 @@ class ClosedLoopTrainer(Session):
         for k in self.flying:
             h.update(np.ascontiguousarray(self.start[k].values).tobytes())
         d["start_sha256"] = h.hexdigest()
+        if not d["frozen_blocks"]:
+            d.pop("frozen_blocks")  # runs from before block freezing resume as they were
         d["weights"] = dataclasses.asdict(self.weights)
         if self.cfg.behaviour_weight > 0:
             d["identity_cost_version"] = PROBES_VERSION
@@ -223,8 +267,16 @@ class ClosedLoopTrainer(Session):
     def nets(self, genes: np.ndarray) -> dict[str, tuple[Any, np.ndarray]]:
         """(spec, values (P, size)) per evolved net for rows of genes."""
         g = np.atleast_2d(genes)
-        out = {k: (self.start[k].spec, self.start[k].spec.from_genes(g[:, self.slices[k]]))
-               for k in self.kinds}  # fmt: skip
+        out = {}
+        for k in self.kinds:
+            cf, free = self.start[k], self.free[k]
+            if free.all():
+                out[k] = (cf.spec, cf.spec.from_genes(g[:, self.slices[k]]))
+                continue
+            lo, hi = cf.spec.low[free], cf.spec.high[free]
+            values = np.repeat(cf.values[None], g.shape[0], axis=0)
+            values[:, free] = lo + g[:, self.slices[k]] * (hi - lo)  # as spec.from_genes
+            out[k] = (cf.spec, values)
         for k in self.cfg.frozen:
             cf = self.start[k]
             out[k] = (cf.spec, np.repeat(cf.values[None], g.shape[0], axis=0))
@@ -275,6 +327,7 @@ class ClosedLoopTrainer(Session):
                           "warm-started from the start net (see start)",
                 "mode": self.cfg.mode,
                 "frozen": {k: getattr(self.cfg, f"{k}_file") for k in self.cfg.frozen},
+                "frozen_blocks": [b for b in self.cfg.frozen_blocks if b.startswith(kind + ":")],
                 "start": {"file": getattr(self.cfg, f"{kind}_file"),
                           "provenance": cf0.provenance},
                 "generations": self.generation,
