@@ -182,3 +182,12 @@ def test_frozen_blocks_keep_their_start_values_and_the_rest_evolves(starts, tmp_
     for bad in (("x:enc_*",), ("i",), ("i:*",)):
         with pytest.raises(ConfigError, match="frozen_blocks"):
             ClosedLoopTrainer(cfg(starts, frozen_blocks=bad), tmp_path / "c")
+
+
+def test_cli_freeze_blocks_names_patterns_or_the_integrator():
+    from blimp_snn_core.training.commands import _blocks
+    from blimp_snn_core.training.evolve import INTEGRATOR_BLOCKS
+
+    assert _blocks("") == ()
+    assert _blocks("integrator") == INTEGRATOR_BLOCKS
+    assert _blocks("i:enc_*, pd:dec_w") == ("i:enc_*", "pd:dec_w")
