@@ -52,10 +52,16 @@ class SNN:
         self.hid_tau_syn, self.hid_tau = c(d["hid_tau_syn"]), c(d["hid_tau"])
         self.hid_theta = c(d["hid_theta"])
         self.w_rec = c(d["w_rec"]) if spec.recurrent else None
-        self.tau_th = c(d["tau_th"]) if spec.adaptive else None
-        self.w_th = c(d["w_th"]) if spec.adaptive else None
         self.dec_w, self.dec_tau = c(d["dec_w"]), float(d["dec_tau"])
         self.th_floor = float(d["th_floor"])
+        # With W^th = 0 and every base at or above the floor, the threshold stays at its
+        # base exactly (theta + tau_th (theta - theta) + 0 = theta, max(theta, floor) =
+        # theta), so the update is skipped: the same spikes, 6 numpy calls a tick fewer
+        # (the designed integral net, training/design.py, has W^th = 0).
+        adaptive = spec.adaptive and bool(np.any(d["w_th"] != 0.0)
+                                          or np.any(self.hid_theta < self.th_floor))  # fmt: skip
+        self.tau_th = c(d["tau_th"]) if adaptive else None
+        self.w_th = c(d["w_th"]) if adaptive else None
         ne, nh = spec.n_enc, spec.n_hid
         # State and scratch buffers, allocated once.
         self.v_enc, self.s_enc = np.zeros(ne), np.zeros(ne)

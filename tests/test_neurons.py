@@ -155,3 +155,22 @@ def test_population_backends_apply_the_same_clamp(backend):
             net.reset()
             ref = [net.step(x) for x in errors[b]]
             np.testing.assert_allclose(out[i, b], ref, rtol=0, atol=1e-9)
+
+def test_an_iwta_net_without_threshold_weights_skips_the_update_with_the_same_spikes():
+    """W^th = 0: the threshold stays at its base exactly, so SNN drops the update."""
+    from blimp_snn_core.population import simulate
+    from blimp_snn_core.training.design import designed_i
+
+    cf = designed_i()
+    p = cf.spec.unflatten(cf.values.copy())
+    p["hid_tau_th"][:] = np.linspace(0.0, 1.0, p["hid_tau_th"].size)  # irrelevant without W^th
+    values = cf.spec.flatten(p)
+    net = SNN(cf.spec, cf.spec.unflatten(values))
+    assert net.w_th is None and net.tau_th is None
+    rng = np.random.default_rng(3)
+    e = np.repeat(rng.uniform(-1, 1, 30), 20)
+    u = np.array([net.step(x) for x in e])
+    ref = simulate(cf.spec, values[None], e[None]).output[0, 0]
+    np.testing.assert_array_equal(u, ref)
+    p["hid_w_th"][3, 5] = 0.01  # one weight: adaptive again
+    assert SNN(cf.spec, p).w_th is not None
