@@ -91,10 +91,12 @@ def _integral_net():
     return SNN(cf.spec, cf.spec.unflatten(cf.values))
 
 
-def test_the_designed_integral_net_is_a_valid_iwta_pair_file(tmp_path):
-    cf = designed_i()
+@pytest.mark.parametrize("limit", [True, False])
+def test_the_designed_integral_net_is_a_valid_pair_file(tmp_path, limit):
+    cf = designed_i(limit=limit)
     spec = cf.spec
-    assert (cf.net, spec.hidden, spec.connectivity, spec.n_hid) == ("i", "iwta", "pair", 40)
+    hidden = "rlif" if limit else "iwta"
+    assert (cf.net, spec.hidden, spec.connectivity, spec.n_hid) == ("i", hidden, "pair", 40)
     assert np.all(cf.values >= cf.spec.low) and np.all(cf.values <= cf.spec.high)
     back = ControllerFile.load(cf.save(tmp_path / "i.json"))
     assert np.array_equal(back.values, cf.values)
@@ -126,6 +128,34 @@ def test_the_integral_net_follows_the_pids_integral_and_is_odd_in_the_error():
     ui = np.array([pid.step(x) for x in e])
     assert np.ptp(ui) > 1.5  # the sequence sweeps the integral over a wide range
     assert np.abs(u - ui).max() < 0.3 and np.sqrt(np.mean((u - ui) ** 2)) < 0.12
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_the_integral_net_stops_at_the_clamp_and_comes_back_at_once(sign):
+    """A minute at +-1 m: the count stops at the clamp (as the PID's clamped integral),
+    so the output starts back the moment the error reverses; without the limiters it
+    stays at the clamp for as long as it wound up."""
+    from blimp_snn_core.snn import SNN
+
+    held = np.full(600, sign * 1.0)
+    back = np.full(150, -sign * 0.3)
+    e = np.concatenate([held, back])
+    out, count = {}, {}
+    for limit in (True, False):
+        cf = designed_i(limit=limit)
+        net = SNN(cf.spec, cf.spec.unflatten(cf.values))
+        out[limit] = sign * np.array([net.step(x) for x in e[:600]])
+        count[limit] = sign * net.i_hid[0] / 0.07  # hidden 0's current / its weight
+        out[limit] = np.concatenate([out[limit], sign * np.array([net.step(x) for x in back])])
+    lim, free = out[True], out[False]
+    clamp = REFERENCE_GAINS.i_clamp
+    at_clamp = clamp / (REFERENCE_GAINS.ki * REFERENCE_GAINS.dt)  # 133 counts
+    assert abs(count[True] - at_clamp) <= 3 and count[False] > 4 * at_clamp
+    assert lim[550:600].mean() == pytest.approx(clamp, abs=0.25)  # the staircase's top
+    # 5 s of -0.3 m takes the PID's integral back by Ki 0.3 5 = 0.37 V
+    drop = lim[595:600].mean() - lim[645:650].mean()
+    assert drop == pytest.approx(REFERENCE_GAINS.ki * 0.3 * 5.0, abs=0.12)
+    assert free[645:650].mean() >= free[595:600].mean() >= clamp  # still wound up
 
 
 def test_the_integral_net_holds_its_count_exactly_at_zero_error():

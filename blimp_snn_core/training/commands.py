@@ -266,6 +266,8 @@ def add_design(p: argparse.ArgumentParser) -> None:
                    + ",".join(f"{c:g}" for c in D_LEVELS_M) + ")")  # fmt: skip
     p.add_argument("--ridge", type=float, default=I_RIDGE,
                    help="i: ridge on the decoder fit (training/design.py)")  # fmt: skip
+    p.add_argument("--no-limit", action="store_true",
+                   help="i: no limiter neurons (IWTA-LIF; winds up past the clamp)")
 
 
 def _levels(text: str) -> tuple[float, ...]:
@@ -282,12 +284,13 @@ def run_design(args: argparse.Namespace) -> int:
         if args.net == "pd":
             cf = designed_pd(d_scale=args.d_scale, d_levels=args.d_levels)
         else:
-            cf = designed_i(ridge=args.ridge)
+            cf = designed_i(ridge=args.ridge, limit=not args.no_limit)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     flag = "--pd-file" if args.net == "pd" else "--i-file"
-    name = "PD-LIF/pair" if args.net == "pd" else "integral IWTA-LIF/pair"
+    hidden = {"lif": "LIF", "iwta": "IWTA-LIF", "rlif": "R-LIF", "riwta": "R-IWTA-LIF"}
+    name = f"{'PD' if args.net == 'pd' else 'integral'} {hidden[cf.spec.hidden]}/pair"
     print(f"designed {name} start: {cf.save(args.out)} "
           f"(evolve it: blimp-snn evolve {flag} {args.out} ...)")  # fmt: skip
     return 0

@@ -1,6 +1,6 @@
 """Designed starts for closed-loop evolution, built by hand within the paper's architectures
-and bounds: the PD-LIF net (a proportional and a derivative path) and the IWTA-LIF
-integral net (a count of the error read out by a staircase), ``blimp-snn design``.
+and bounds: the PD-LIF net (a proportional and a derivative path) and the R-LIF integral
+net (a clamped count of the error read out by a staircase), ``blimp-snn design``.
 
 PD net
 ------
@@ -60,23 +60,34 @@ separates them:
 * **Counting: rate encoders** (tau_mem = 1, soft reset, bias b = theta / 2). Pair k fires
   at 0.5 +- W e / theta per tick, a sigma-delta modulator: N+ - N- is 2 W / theta x the
   sum of e to within a spike, for |e| <= 1 m. At e = 0 both fire on the same ticks.
+  Every pair is the same coder, so every pair counts the same.
 * **Integrating: tau_syn = 1.** Hidden 2k reads (+w, -w) from its pair, so its current is
   w (N+ - N-): the integral itself, held exactly while e = 0 (no leak, so no steady-state
   error); 2k + 1 reads (-w, +w), the negative side.
 * **Reading out: a staircase.** tau_mem = 0, so v = i - s_prev theta: a neuron is silent
-  below its threshold, fires every other tick up to twice it, then every tick; the 20
+  below its threshold, fires every other tick up to twice it, then every tick; 19
   thresholds step evenly up to the current at the PID's clamp (3.3 V), and the decoder
   weights are the ridge least-squares fit of the staircase to Ki x the count. No neuron
   dithers between levels except where the count itself toggles, so the moving mean never
   falls by more than a step.
+* **Clamping: two limiters** (the last pair, R-LIF's recurrent weights). They read the
+  count like the others with their threshold at the clamp; each spike takes two counts
+  off every hidden current (or puts them back, for the negative side), so at the clamp
+  the count stops growing, as the PID's clamped integral does, and every neuron keeps
+  reading the same count. Why not IWTA-LIF (the paper's integral type): nothing in it
+  reaches back from the readout to the count, and without a clamp a blimp held on the
+  floor for 30-60 s with a 1 m setpoint overshoots 163-200 cm on release, ceiling
+  contact included (``limit=False``, measured beside the designed PD; PID: 112 cm). A
+  clamp in the adaptive thresholds instead (th = theta - w N clamped at the floor)
+  saturates each level at its own count, so a level that saturated forgets its offset:
+  25 cm steady state, tried and dropped.
 
-Measured (``blimp-snn inspect``): 101 % of Ki e t after 30 s at +-0.2 m, largest fall of
-the moving mean 0.009 V, output(-e) = -output(e) exactly, 0 V at rest; within 0.26 V of
-the PID's integral term on a random error sequence. Beside the classic PD it flies like
-the PID (default blimp 2.5 cm / 43 cm against 2.2 / 39, 3 seeds); beside the designed PD
-with :data:`WIDE_D_LEVELS_M` at 2.2 cm / 44 cm with no evolution. What it does not do:
-clamp. Its count keeps growing past the clamp while the error holds (its output stops at
-3.3 V), so a long saturation winds up as an unclamped integral would.
+Measured (``blimp-snn inspect``): 107 % of Ki e t after 30 s at +-0.2 m, largest fall of
+the moving mean 0.010 V, output(-e) = -output(e) exactly, 0 V at rest. Beside the
+classic PD it flies like the PID (default blimp 2.9 cm / 43 cm against 2.2 / 39, 3
+seeds), and held on the floor 30-60 s it overshoots 116-119 cm on release (PID 112);
+beside the designed PD with :data:`WIDE_D_LEVELS_M`, 2.1 cm / 47 cm, and 92-95 cm,
+before any evolution.
 """
 
 from __future__ import annotations
@@ -202,12 +213,20 @@ def _staircase(i: np.ndarray, theta: np.ndarray) -> np.ndarray:
     return 0.5 * (i > theta) + 0.5 * (i > 2 * theta)
 
 
-def designed_i(gains: PIDGains = REFERENCE_GAINS, *, n: int = 40,
-               ridge: float = I_RIDGE) -> ControllerFile:  # fmt: skip
-    """The designed IWTA-LIF/pair integral net: a count of e held in synaptic currents,
-    read out by a staircase of thresholds up to the PID's clamp (see the module's end)."""
-    pairs = n // 2
-    spec = NetSpec.for_net("i", "iwta", "pair", n)
+I_LIMIT_W = 2.0
+"""Recurrent weight of a limiter spike, x I_HID_W: two counts off every hidden current,
+so a limiter firing every other tick takes back one count a tick, the most an error
+(|e| >= 1 m) can add: the count stops at the clamp."""
+
+
+def designed_i(gains: PIDGains = REFERENCE_GAINS, *, n: int = 40, ridge: float = I_RIDGE,
+               limit: bool = True) -> ControllerFile:  # fmt: skip
+    """The designed integral net: a count of e held in synaptic currents, read out by a
+    staircase fitted to Ki x the count, clamped at the PID's clamp by two limiter neurons
+    (R-LIF/pair); ``limit=False``: without them (IWTA-LIF/pair, the first design, runs
+    30-33: it winds up). See the module's docstring."""
+    pairs = n // 2 if not limit else n // 2 - 1  # readout pairs; the last pair limits
+    spec = NetSpec.for_net("i", "rlif" if limit else "iwta", "pair", n)
     x = {b.name: np.zeros(b.shape) for b in spec.blocks}
     x["enc_w"][:], x["enc_b"][:] = I_ENC_W, I_ENC_B
     x["enc_tau_mem"][:], x["enc_theta"][:] = 1.0, I_ENC_THETA
@@ -218,16 +237,27 @@ def designed_i(gains: PIDGains = REFERENCE_GAINS, *, n: int = 40,
     rates = _staircase(grid, theta)
     target = np.minimum(grid / I_HID_W * volts_per_count, gains.i_clamp) * (1.0 - I_DEC_TAU)
     d = np.linalg.solve(rates.T @ rates + ridge * np.eye(pairs), rates.T @ target)
-    for k in range(pairs):
+    for k in range(n // 2):
         x["hid_w"][2 * k], x["hid_w"][2 * k + 1] = (I_HID_W, -I_HID_W), (-I_HID_W, I_HID_W)
+    for k in range(pairs):
         x["hid_theta"][2 * k : 2 * k + 2] = theta[k]
         x["dec_w"][2 * k], x["dec_w"][2 * k + 1] = d[k], -d[k]
     x["hid_tau_syn"][:] = 1.0
+    if limit:
+        # Hidden 2k reads +count, 2k + 1 -count. The limiters (the last pair) fire above
+        # the count at the clamp; each spike takes I_LIMIT_W counts off (or back onto)
+        # every current alike, so every neuron keeps reading the same, clamped, count.
+        lp, ln = n - 2, n - 1
+        x["hid_theta"][lp], x["hid_theta"][ln] = i_max, i_max
+        r = I_LIMIT_W * I_HID_W
+        x["hid_w_rec"][0::2, lp], x["hid_w_rec"][1::2, lp] = -r, r
+        x["hid_w_rec"][0::2, ln], x["hid_w_rec"][1::2, ln] = r, -r
     x["dec_tau_mem"][0] = I_DEC_TAU
     values = spec.flatten(x)
     if np.any(values < spec.low) or np.any(values > spec.high) or np.any(d <= 0.0):
         raise ConfigError("designed integral", "gains", "a parameter leaves the spec's "
                           "bounds (Ki or the clamp too large for 20 levels)")  # fmt: skip
     prov = {"source": "designed (blimp_snn_core.training.design)", "ridge": ridge,
-            "gains_v": {"ki": gains.ki, "i_clamp": gains.i_clamp}}
+            "limit": limit, "gains_v": {"ki": gains.ki, "i_clamp": gains.i_clamp}}
     return ControllerFile("i", spec, values, gains.dt, prov)
+

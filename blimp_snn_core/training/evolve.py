@@ -96,10 +96,11 @@ TEST_SEED = 1_000_003
 """Second seed word of the held-out test flights (never a generation's draw)."""
 
 
-INTEGRATOR_BLOCKS: tuple[str, ...] = ("i:enc_*", "i:hid_w", "i:hid_tau_syn", "i:hid_tau_th",
-                                     "i:hid_w_th")  # fmt: skip
+INTEGRATOR_BLOCKS: tuple[str, ...] = ("i:enc_*", "i:hid_w", "i:hid_w_rec", "i:hid_tau_syn",
+                                     "i:hid_tau_th", "i:hid_w_th")  # fmt: skip
 """The blocks that make the designed integral net (training/design.py) an integrator:
-its rate encoders, their exact (+w, -w) pairing into the hidden currents and tau_syn = 1.
+its rate encoders, their exact (+w, -w) pairing into the hidden currents, tau_syn = 1
+and the limiters' recurrent weights (the clamp); W^th where the net has it.
 Why freeze them: the count N+ - N- cancels at e = 0 only while the pair is exact, so a
 CMA-ES step of 0.02 of the range (0.08 on a hidden weight of 0.07) turns the integrator
 into a drift at rest (measured: a joint run from the designed pair started at a cost of
