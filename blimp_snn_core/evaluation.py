@@ -122,6 +122,18 @@ class Step:
         return self.delta_g if t >= self.start_s - 1e-9 else 0.0
 
 
+@dataclass(frozen=True)
+class Hold:
+    """An offset (grams-force) of ``delta_g`` until ``end_s``, 0 from then on: a hand or a
+    tether holding the blimp, then letting go."""
+
+    delta_g: float
+    end_s: float
+
+    def __call__(self, t: float) -> float:
+        return self.delta_g if t < self.end_s - 1e-9 else 0.0
+
+
 class DrivenBlimp:
     """A :class:`Blimp` whose net buoyancy and disturbance force follow functions of time.
 
@@ -195,7 +207,7 @@ class Case:
     buoyancy: str = "negative"
     change: Callable[[BlimpParams], BlimpParams] = _same
     buoyancy_offset: Ramp | Step | None = None
-    disturbance: Ramp | Step | None = None
+    disturbance: Ramp | Step | Hold | None = None
     unseen: bool = False
     """True for a blimp no training run's randomisation covers."""
 
@@ -229,6 +241,12 @@ _DESCRIPTIONS = {
 LEAK = Ramp(delta_g=-3.0, start_s=0.0, duration_s=300.0)
 STEP_FORCE = Step(delta_g=-2.0, start_s=105.0)
 """Mid-way through the 1.0 m hold, 25 s before its steady-state window."""
+HELD_DOWN = Hold(delta_g=-40.0, end_s=30.0)
+"""40 gf down for the first 30 s (more than the rotors' 31 gf): the blimp stays on the
+floor while the controller runs, then is let go. It asks for a clamped integrator: one
+that winds up meanwhile overshoots the first setpoint on release (an unclamped spiking
+integrator: 163-200 cm with ceiling contact; the PID's clamped one 112 cm, from 0.5 m
+with a 1 m setpoint, docs/training.md)."""
 
 CASES: dict[str, Case] = {
     "default": Case("default", "negatively buoyant blimp (params/blimp.yaml, -5 gf)"),
@@ -245,6 +263,8 @@ CASES: dict[str, Case] = {
                         "then held", buoyancy_offset=LEAK, unseen=True),
     "step force": Case("step force", "downward force of 2 gf from t = 105 s on",
                        disturbance=STEP_FORCE, unseen=True),
+    "held down 30 s": Case("held down 30 s", "held on the floor by 40 gf for the first 30 s, "
+                           "then let go", disturbance=HELD_DOWN, unseen=True),
     "sensor delay +2": Case("sensor delay +2", "two extra samples of lidar delay",
                             change=lambda p: _lid(p, delay_samples=p.lidar.delay_samples + 2),
                             unseen=True),

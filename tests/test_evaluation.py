@@ -103,7 +103,7 @@ def test_cases_cover_both_presets_every_variation_and_the_unseen_blimps():
     assert set(VARIANTS) - {"default"} <= set(CASES)
     unseen = {n for n, c in CASES.items() if c.unseen}
     assert unseen == {"thrust exponent 1.2", "thrust exponent 2.0", "motor lag x3",
-                      "helium leak", "step force", "sensor delay +2"}  # fmt: skip
+                      "helium leak", "step force", "held down 30 s", "sensor delay +2"}  # fmt: skip
     assert not any(CASES[n].unseen for n in VARIANTS if n != "default")
 
 
@@ -144,6 +144,17 @@ def test_helium_leak_lowers_buoyancy_linearly_over_300_s_then_holds():
     assert np.all(np.diff(seen) <= 1e-15)
     plant.reset(1.0)  # a new run starts with the preset's buoyancy again
     assert plant.blimp.net_buoyancy_n == pytest.approx(base)
+
+
+def test_held_down_keeps_the_blimp_on_the_floor_then_lets_go():
+    case = CASES["held down 30 s"]
+    run = fly_case(build_controller("pid"), case, 0)
+    dist = run.plant_state["disturbance_n"]
+    k = round(case.disturbance.end_s / 0.1)
+    assert dist[:k] == pytest.approx(-40.0 * GRAM_FORCE_N) and np.all(dist[k:] == 0.0)
+    floor = case.params().dynamics.floor_m
+    assert np.all(run.altitude[:k] <= floor + 1e-9)  # the rotors (31 gf) cannot lift it
+    assert run.altitude[k + 100 :].max() > 0.5  # let go, it climbs to its setpoint
 
 
 def test_step_force_pulls_down_from_its_start_and_the_plain_blimp_is_unchanged():
