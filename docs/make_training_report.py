@@ -27,7 +27,7 @@ from blimp_snn_core.dataset import build
 from blimp_snn_core.evaluation import run_validation
 from blimp_snn_core.loss import loss
 from blimp_snn_core.netfile import ControllerFile
-from blimp_snn_core.training.design import designed_pd
+from blimp_snn_core.training.design import WIDE_D_LEVELS_M, designed_i, designed_pd
 from blimp_snn_core.training.evolve import TEST_SEED
 from blimp_snn_core.training.fitness import sample_flights
 from blimp_snn_core.training.probes import VERSION as PROBES_VERSION
@@ -112,6 +112,8 @@ def ship() -> None:
     pairs = {k: v for k, v in pairs.items() if (v / "log.csv").exists()}
     pairs["evolve_start"] = RUNS / "evolve" / "start"  # the imitation nets runs 7 and 10 began from
     designed_pd().save(STORE / "evolve_start" / "snn_pd_lif_designed.json")  # runs 14, 15
+    designed_pd(d_levels=WIDE_D_LEVELS_M).save(STORE / "evolve_start" / "snn_pd_lif_wide.json")
+    designed_i().save(STORE / "evolve_start" / "snn_i_rlif_designed.json")  # runs 34-36
     for name, src in pairs.items():
         dst = STORE / name
         dst.mkdir(parents=True, exist_ok=True)
@@ -123,12 +125,19 @@ def ship() -> None:
             with log.open("rb") as a, gzip.GzipFile(dst / "log.csv.gz", "wb", mtime=0) as b:
                 shutil.copyfileobj(a, b)
             log.unlink()
-    ev = STORE / EVOLVED
     for kind, name in SHIPPED["snn_full"].items():
-        shutil.copy2(ev / f"snn_{kind}_{'lif' if kind == 'pd' else 'iwta'}.json", PARAMS / name)
+        shutil.copy2(net_file(EVOLVED, kind), PARAMS / name)
     shutil.copy2(STORE / IMITATION["pd"] / "snn_pd_lif.json", PARAMS / DEFAULT_PD_FILE)
     shutil.copy2(STORE / IMITATION["i"] / "snn_i_iwta.json", PARAMS / DEFAULT_I_FILE)
-    shutil.copy2(STORE / PD_SNN_I / "snn_i_iwta.json", PARAMS / SHIPPED["pd_snn_i"]["i"])
+    shutil.copy2(net_file(PD_SNN_I, "i"), PARAMS / SHIPPED["pd_snn_i"]["i"])
+
+
+def net_file(run: str, kind: str) -> Path:
+    """The ``kind`` net a stored run wrote (``snn_i_iwta.json``, ``snn_i_rlif.json``...)."""
+    found = sorted((STORE / run).glob(f"snn_{kind}_*.json"))
+    if len(found) != 1:
+        raise FileNotFoundError(f"{STORE / run}: need one snn_{kind}_*.json, found {found}")
+    return found[0]
 
 
 def nets() -> dict[str, dict[str, Path]]:
@@ -229,10 +238,16 @@ def loss_table() -> str:
             a = open_loop_loss(cf, data["paper"][kind])
             b = open_loop_loss(cf, data["behaviour"][kind])
             ref = PAPER_TABLE_II.get(kind) if "paper data" in label else None
-            name = "PD LIF" if kind == "pd" else "I IWTA-LIF"
+            name = type_name(cf)
             lines.append(f"| {name} | {label} | {a:.3f} | {b:.3f} | "
                          f"{'' if ref is None else f'{ref:.2f}'} |")  # fmt: skip
     return "\n".join(lines)
+
+
+def type_name(cf: ControllerFile) -> str:
+    """``PD LIF``, ``I IWTA-LIF``, ``I R-LIF``: the net's kind and hidden type."""
+    hidden = {"lif": "LIF", "iwta": "IWTA-LIF", "rlif": "R-LIF", "riwta": "R-IWTA-LIF"}
+    return f"{'PD' if cf.net == 'pd' else 'I'} {hidden[cf.spec.hidden]}"
 
 
 def behaviour_table() -> tuple[str, dict[str, bh.BehaviourReport]]:
@@ -265,7 +280,8 @@ def behaviour_table() -> tuple[str, dict[str, bh.BehaviourReport]]:
                 up, dn = r.held_output(0.2, 30.0), r.held_output(-0.2, 30.0)
                 rise = r.check("i_rising_e=+0.2")
                 keep = r.pulse.output_v[-1] / r.pulse.level_v if r.pulse.level_v else float("nan")
-                ilines.append(f"| I IWTA-LIF | {label} | {ok} | {100 * up / ki_t:.0f} % | "
+                ilines.append(f"| {type_name(ControllerFile.load(path))} | {label} | {ok} | "
+                              f"{100 * up / ki_t:.0f} % | "
                               f"{100 * dn / -ki_t:.0f} % | {'yes' if rise.passed else 'no'} | "
                               f"{100 * keep:.0f} % |")  # fmt: skip
     pd_note = ("Cells: held-error output at 30 s, V (target Kp e in brackets); apparent Kd "
@@ -303,14 +319,19 @@ def experiments_table() -> str:
         if not (STORE / run).exists():
             continue
         g = log_summary(run)[0]
-        pairs.append((label, STORE / run / "snn_pd_lif.json", STORE / run / "snn_i_iwta.json", g))
+        pairs.append((label, net_file(run, "pd"), net_file(run, "i"), g))
     pairs.append(("designed PD beside run 10's I net (the start of runs 14 and 15)",
                   start / "snn_pd_lif_designed.json", STORE / RUN10 / "snn_i_iwta.json", "-"))
+    pairs.append(("designed PD (wide D levels) beside the designed integral net (the start of "
+                  "runs 34 and 35)", start / "snn_pd_lif_wide.json",
+                  start / "snn_i_rlif_designed.json", "-"))
+    pairs.append(("designed integral net beside the classic PD (the start of run 36)",
+                  None, start / "snn_i_rlif_designed.json", "-"))
     pairs.append(("imitation I (5,371 generations) beside the classic PD: run 10's start",
                   None, start / "snn_i_iwta.json", "-"))  # fmt: skip
     for run, label in PDI_RUNS.items():
         if (STORE / run).exists():
-            pairs.append((label, None, STORE / run / "snn_i_iwta.json", log_summary(run)[0]))
+            pairs.append((label, None, net_file(run, "i"), log_summary(run)[0]))
     for label, pdf, idf, g in pairs:
         i = ControllerFile.load(idf)
         pd = ControllerFile.load(pdf) if pdf else None
