@@ -232,7 +232,7 @@ def designed_i(gains: PIDGains = REFERENCE_GAINS, *, n: int = 40, ridge: float =
     x["enc_tau_mem"][:], x["enc_theta"][:] = 1.0, I_ENC_THETA
     volts_per_count = gains.ki * gains.dt * I_ENC_THETA / (2.0 * I_ENC_W)
     i_max = I_HID_W * gains.i_clamp / volts_per_count  # current at the clamp
-    theta = i_max * np.arange(1, pairs + 1) / pairs  # first steps evenly up to the clamp
+    theta = i_max * (np.arange(1, pairs + 1) - 0.5) / pairs  # first steps evenly, centred
     grid = np.linspace(0.0, 1.3 * i_max, 800)
     rates = _staircase(grid, theta)
     target = np.minimum(grid / I_HID_W * volts_per_count, gains.i_clamp) * (1.0 - I_DEC_TAU)
