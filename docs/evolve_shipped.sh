@@ -84,18 +84,19 @@ C(c.net, c.spec, c.spec.flatten(p), c.dt, {'scaled': 1.15}).save(sys.argv[2])" \
   $E/des_jt2_s2/snn_i_iwta.json $I115
 ev $E/d115_s12 12 1200 $E/des_jt2_s2/snn_pd_lif.json $I115 snn_full 1
 ev $E/d115_s13 13 1200 $E/des_jt2_s2/snn_pd_lif.json $I115 snn_full 0.3
-# Runs 34-36: the designed integral start (blimp-snn design --net i: rate encoders count e,
-# tau_syn = 1 holds the count, a staircase reads it out, two limiter neurons clamp it)
-# beside the designed PD start with derivative levels that brake over most of a 1 m step.
-# Run 34 evolves the PD net alone (I frozen whole), run 35 the PD net and the integral
-# net's readout (its counting blocks frozen: --freeze-blocks integrator), run 36 the
-# readout beside the classic PD (pd_snn_i). Runs 30-33, the same from the first design
-# (--no-limit: no clamp), were stopped at 320-900 generations when a blimp held on the
-# floor showed its wind-up (docs/training.md), and are not replayed.
-DL=runs/design/i_limited.json
+# Runs 37-39: the designed integral start (blimp-snn design --net i: rate encoders count e,
+# tau_syn = 1 holds the count, a centred staircase reads it out, two limiter neurons clamp
+# it) beside the designed PD start with derivative levels that brake over most of a 1 m
+# step. Run 37 evolves the PD net alone (I frozen whole), run 38 the PD net and the
+# integral net's readout (its counting blocks frozen: --freeze-blocks integrator), run 39
+# the readout beside the classic PD (pd_snn_i). Earlier variants of the integral design,
+# not replayed (docs/training.md): runs 30-33 without the limiters (wound up; stopped at
+# 320-900 generations), runs 34-36 with the limiters but uncentred thresholds (a 0.18 V
+# first step; the -10 g blimp fell back onto the floor after take-off).
+DL=runs/design/i_rlif.json
 DA=runs/design/pd_lif_dA.json
 [ -f $DL ] || $B design --net i --out $DL
 [ -f $DA ] || $B design --d-levels 0.05,0.15,0.3,0.5,0.75 --out $DA
-ev $E/dsl_fz_s34 34 1500 $DA $DL snn_full 1 --freeze i
-ev $E/dsl_fb_s35 35 1500 $DA $DL snn_full 1 --freeze-blocks integrator
-ev $E/pdl_fb_s36 36 1500 "" $DL pd_snn_i 1 --freeze-blocks integrator
+ev $E/dsc_fz_s37 37 2000 $DA $DL snn_full 1 --freeze i
+ev $E/dsc_fb_s38 38 2000 $DA $DL snn_full 1 --freeze-blocks integrator
+ev $E/pdc_fb_s39 39 2000 "" $DL pd_snn_i 1 --freeze-blocks integrator

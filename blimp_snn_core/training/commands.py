@@ -264,8 +264,8 @@ def add_design(p: argparse.ArgumentParser) -> None:
     p.add_argument("--d-levels", type=_levels, default=D_LEVELS_M,
                    help="pd: the derivative levels, m, comma-separated (default "
                    + ",".join(f"{c:g}" for c in D_LEVELS_M) + ")")  # fmt: skip
-    p.add_argument("--ridge", type=float, default=I_RIDGE,
-                   help="i: ridge on the decoder fit (training/design.py)")  # fmt: skip
+    p.add_argument("--ridge", type=float, default=None,
+                   help=f"i: ridge on the decoder fit (default {I_RIDGE:g}; training/design.py)")
     p.add_argument("--no-limit", action="store_true",
                    help="i: no limiter neurons (IWTA-LIF; winds up past the clamp)")
 

@@ -66,8 +66,11 @@ separates them:
   error); 2k + 1 reads (-w, +w), the negative side.
 * **Reading out: a staircase.** tau_mem = 0, so v = i - s_prev theta: a neuron is silent
   below its threshold, fires every other tick up to twice it, then every tick; 19
-  thresholds step evenly up to the current at the PID's clamp (3.3 V), and the decoder
-  weights are the ridge least-squares fit of the staircase to Ki x the count. No neuron
+  thresholds step evenly up to the current at the PID's clamp (3.3 V), centred (the
+  count rounds to the nearest level: the first step at 0.09 V; uncentred, 0.18 V, and a
+  -10 g blimp bounced back onto the floor at take-off), and the decoder weights are the
+  least-squares fit of the staircase to Ki x the count up to the clamp (they come out
+  nearly equal, 0.157-0.165; within 0.09 V of Ki x the count everywhere). No neuron
   dithers between levels except where the count itself toggles, so the moving mean never
   falls by more than a step.
 * **Clamping: two limiters** (the last pair, R-LIF's recurrent weights). They read the
@@ -82,12 +85,13 @@ separates them:
   saturates each level at its own count, so a level that saturated forgets its offset:
   25 cm steady state, tried and dropped.
 
-Measured (``blimp-snn inspect``): 107 % of Ki e t after 30 s at +-0.2 m, largest fall of
-the moving mean 0.010 V, output(-e) = -output(e) exactly, 0 V at rest. Beside the
-classic PD it flies like the PID (default blimp 2.9 cm / 43 cm against 2.2 / 39, 3
-seeds), and held on the floor 30-60 s it overshoots 116-119 cm on release (PID 112);
-beside the designed PD with :data:`WIDE_D_LEVELS_M`, 2.1 cm / 47 cm, and 92-95 cm,
-before any evolution.
+Measured (``blimp-snn inspect``): 98 % of Ki e t after 30 s at +-0.2 m (the held map
+within 0.04 V of Ki e t from 5 cm to 1 m), 98 % kept after a pulse, largest fall of the
+moving mean 0.012 V, output(-e) = -output(e) exactly, 0 V at rest, 3.24 V at the clamp.
+The limited design before centring flew beside the classic PD like the PID (default
+blimp 2.9 cm / 43 cm against 2.2 / 39, 3 seeds) and, held on the floor 30-60 s,
+overshot 116-119 cm on release (PID 112; beside the designed PD with
+:data:`WIDE_D_LEVELS_M`, 92-95 cm).
 """
 
 from __future__ import annotations
@@ -198,10 +202,14 @@ I_HID_W = 0.07
 """Hidden weight per count (tau_syn = 1: the current is I_HID_W (N+ - N-)); with the
 thresholds at most 10 (the bound), the clamp's count (133 at the reference Ki) maps to a
 current of 9.33."""
-I_RIDGE = 100.0
-"""Ridge on the decoder weights in the staircase fit: spreads the output over all 20
-levels (smaller steps, less dither where one toggles); 1 leaves 6 levels unused and
-doubles the moving mean's largest fall (0.019 against 0.009 V, measured)."""
+I_RIDGE = 1.0
+"""Ridge on the decoder weights in the staircase fit. With centred thresholds fitted up to
+the clamp the least-squares weights come out nearly equal (0.157-0.165) and the staircase
+within 0.09 V of Ki x the count over the whole range, reaching 3.24 V at the clamp; a
+ridge of 100 would pull the top down to 2.91 V."""
+I_RIDGE_FIRST = 100.0
+"""The first design's ridge (uncentred thresholds fitted to 1.3 x the clamp, where 1
+left 6 levels unused and doubled the moving mean's largest fall: 0.019 against 0.009 V)."""
 I_DEC_TAU = 0.3
 """Decoder leak: the integral net's bound, the most smoothing it allows."""
 
@@ -219,7 +227,7 @@ so a limiter firing every other tick takes back one count a tick, the most an er
 (|e| >= 1 m) can add: the count stops at the clamp."""
 
 
-def designed_i(gains: PIDGains = REFERENCE_GAINS, *, n: int = 40, ridge: float = I_RIDGE,
+def designed_i(gains: PIDGains = REFERENCE_GAINS, *, n: int = 40, ridge: float | None = None,
                limit: bool = True) -> ControllerFile:  # fmt: skip
     """The designed integral net: a count of e held in synaptic currents, read out by a
     staircase fitted to Ki x the count, clamped at the PID's clamp by two limiter neurons
@@ -232,8 +240,16 @@ def designed_i(gains: PIDGains = REFERENCE_GAINS, *, n: int = 40, ridge: float =
     x["enc_tau_mem"][:], x["enc_theta"][:] = 1.0, I_ENC_THETA
     volts_per_count = gains.ki * gains.dt * I_ENC_THETA / (2.0 * I_ENC_W)
     i_max = I_HID_W * gains.i_clamp / volts_per_count  # current at the clamp
-    theta = i_max * (np.arange(1, pairs + 1) - 0.5) / pairs  # first steps evenly, centred
-    grid = np.linspace(0.0, 1.3 * i_max, 800)
+    if limit:
+        # First steps evenly, centred (the count rounds to the nearest level), fitted over
+        # what the count can reach: up to the clamp.
+        theta = i_max * (np.arange(1, pairs + 1) - 0.5) / pairs
+        grid = np.linspace(0.0, i_max, 800)
+    else:  # the first design (runs 30-33), as it was
+        theta = i_max * np.arange(1, pairs + 1) / pairs
+        grid = np.linspace(0.0, 1.3 * i_max, 800)
+    if ridge is None:
+        ridge = I_RIDGE if limit else I_RIDGE_FIRST
     rates = _staircase(grid, theta)
     target = np.minimum(grid / I_HID_W * volts_per_count, gains.i_clamp) * (1.0 - I_DEC_TAU)
     d = np.linalg.solve(rates.T @ rates + ridge * np.eye(pairs), rates.T @ target)
