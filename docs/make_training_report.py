@@ -60,6 +60,8 @@ PDI_RUNS = {
     "evolve_pdi_from16_s4": "20. pd_snn_i from run 16's I net, identity cost v5, weight 1",
     PD_SNN_I: "23. pd_snn_i from run 10's I net, identity cost v6, weight 0.3 (shipped "
               "pd_snn_i)",
+    "evolve_pdc_fb_s39": "39. pd_snn_i from the designed integral net (counting blocks "
+                         "frozen, readout evolved), identity cost v6, weight 1",
 }
 """The closed-loop evolution runs of pd_snn_i (the integral net beside the classic PD)."""
 EXPERIMENTS = {
@@ -96,6 +98,10 @@ EXPERIMENTS = {
     "evolve_d115_s12": "28. run 16's pair, I decoder x1.15 by hand, identity cost v6, weight 1",
     "evolve_d115_s13": "29. run 16's pair, I decoder x1.15 by hand, identity cost v6, "
                        "weight 0.3",
+    "evolve_dsc_fz_s37": "37. designed PD start (wide D levels) beside the designed integral "
+                         "net (frozen), PD evolved, identity cost v6",
+    "evolve_dsc_fb_s38": "38. the same, with the integral net's readout evolved too (its "
+                         "counting blocks frozen)",
 }
 """The closed-loop evolution runs of snn_full, in the order they were made."""
 PAPER_TABLE_II = {"pd": 0.68}  # paper: PD LIF test loss (unit unstated)
@@ -356,6 +362,39 @@ def experiments_table() -> str:
     return "\n".join(lines)
 
 
+DESIGNED_RUNS = [
+    ("run 37 snn_full", "snn_full", {"pd_file": STORE / "evolve_dsc_fz_s37" / "snn_pd_lif.json",
+                                     "i_file": STORE / "evolve_dsc_fz_s37" / "snn_i_rlif.json"}),
+    ("run 38 snn_full", "snn_full", {"pd_file": STORE / "evolve_dsc_fb_s38" / "snn_pd_lif.json",
+                                     "i_file": STORE / "evolve_dsc_fb_s38" / "snn_i_rlif.json"}),
+    ("run 39 pd_snn_i", "pd_snn_i", {"i_file": STORE / "evolve_pdc_fb_s39" / "snn_i_rlif.json"}),
+]  # fmt: skip
+"""Evolved pairs with the designed integral net, validated beside the shipped ones."""
+
+
+def designed_table(v) -> str:
+    """Cases passed and each controller's figures on the cases any of them fails."""
+    names = [n for n in v.controllers if n != "pid"]
+    lines = ["| | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    verdicts = {n: v.verdict(n) for n in names}
+    lines.append("| cases passed | " + " | ".join(
+        f"{verdicts[n]['passed']} of {verdicts[n]['cases']}" for n in names) + " |")
+    bad = [c.name for c in v.cases if any(c.name in verdicts[n]["failed"] for n in names)]
+    for case in ["default", *[b for b in bad if b != "default"]]:
+        cells = []
+        for n in names:
+            s = v.summary[(n, case)]
+            fail = verdicts[n]["failed"].get(case)
+            cells.append(f"{100 * s['ss_error_m']:.1f} cm, {100 * s['max_overshoot_m']:.0f} cm"
+                         f", contact {s['contact_runs']}/{len(v.seeds)}"
+                         + (f" (FAIL {', '.join(fail)})" if fail else ""))
+        p = v.summary[("pid", case)]
+        lines.append(f"| {case} (PID {100 * p['ss_error_m']:.1f} cm, "
+                     f"{100 * p['max_overshoot_m']:.0f} cm) | " + " | ".join(cells) + " |")
+    return ("Cells: steady state, largest overshoot, runs with contact.\n\n"
+            + "\n".join(lines))  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ship", action="store_true")
@@ -375,6 +414,10 @@ def main(argv: list[str] | None = None) -> int:
 
     def cm(x: float) -> str:
         return f"{100 * x:.1f}"
+
+    designed = {label: functools.partial(build_controller, mode, **files)
+                for label, mode, files in DESIGNED_RUNS}  # fmt: skip
+    dv = run_validation(designed, seeds=tuple(range(a.seeds)), processes=2)
 
     paper = "\n".join([
         "| figure | paper, real blimp | PID here | pd_snn_i here | snn_full here |",
@@ -443,6 +486,13 @@ cases, snn_full {verdict["snn_full"]["passed"]} of {verdict["snn_full"]["cases"]
 ```
 
 ![Figs. 9 and 10](img/{fig.name})
+
+### The designed integral net's runs (37-39, not shipped)
+
+Same validation, same seeds, for the evolved pairs whose integral net is the designed
+one (`training/design.py`; every open-loop check passes):
+
+{designed_table(dv)}
 
 ## Beside the paper's real-blimp figures
 
