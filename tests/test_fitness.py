@@ -106,3 +106,16 @@ def test_fitness_ranks_pid_above_pd_above_a_silent_net(flights):
     res = fly("snn_pd", flights, pd=(spec, spec.flatten(silent)), record=False)
     terms = cost_terms(res, flights)
     assert terms["contact"].max() >= FitnessWeights().touched  # a touch costs at least 0.5 m
+
+
+def test_takeoff_starts_that_fraction_of_flights_on_the_floor_and_changes_nothing_else():
+    from blimp_snn_core.population.flight import PLANT_FIELDS
+
+    a = sample_flights((3, 1), 8, 60.0)
+    b = sample_flights((3, 1), 8, 60.0, takeoff=0.5)
+    h0 = PLANT_FIELDS.index("h0")
+    assert np.array_equal(a.reference, b.reference)
+    assert np.array_equal(np.delete(a.plant, h0, axis=1), np.delete(b.plant, h0, axis=1))
+    assert np.array_equal(a.plant[:, h0], a.reference[:, 0])  # in the air at the setpoint
+    on_floor = b.plant[:, h0] == 0.0
+    assert on_floor.sum() == 4 and np.array_equal(b.plant[~on_floor, h0], b.reference[~on_floor, 0])

@@ -296,9 +296,35 @@ def reference_features(h, u, ref, params, tail_ticks) -> dict[str, float]:
         "max_overshoot": max(overs, default=0.0),
         "effort": np.abs(u).sum(),
         "chatter": du.sum(),
-        "floor_ticks": (h <= d.floor_m).sum(),
+        "floor_ticks": _floor_ticks(h, d.floor_m),
         "ceiling_ticks": ((h >= ceiling) & (h > d.floor_m)).sum(),
     }
+
+
+def _floor_ticks(h: np.ndarray, floor: float) -> int:
+    """Ticks at the floor after take-off (the first tick 1e-6 above it, as metrics.contact);
+    all if it never leaves."""
+    up = np.flatnonzero(h > floor + 1e-6)
+    return int(h.size if up.size == 0 else (h[up[0] :] <= floor).sum())
+
+
+def test_floor_contact_counts_from_take_off_as_metrics_contact():
+    from blimp_snn_core.metrics import contact
+
+    params = VARIANTS["default"]
+    starts = [params.dynamics.floor_m, 0.8]
+    flights = prepare_flights(params, [4, 5], DOWN_UP, h0=starts, tail_s=2.0)
+    pd, i = random_nets("lif", "iwta", "pair", 4, seed=3)
+    res = fly("snn_full", flights, pd=pd, i=i)
+    for p in range(4):
+        for k in range(2):
+            h = res.altitude[p, k]
+            c = contact(h, params.dynamics.floor_m, params.dynamics.ceiling_m)
+            got = res.features[p, k, FEATURES.index("floor_ticks")]
+            assert got == _floor_ticks(h, params.dynamics.floor_m)
+            assert (got == 0) == (c.floor_ticks == 0)  # touched or not: as validate says
+            if k == 0:
+                assert c.takeoff_index != 0  # it started on the floor (-1: never left it)
 
 
 def test_features_and_assignment():

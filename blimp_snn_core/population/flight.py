@@ -75,7 +75,9 @@ altitude h_k at tick k:
 * ``overshoot``, ``max_overshoot``: per setpoint change, the largest excursion past the
   new setpoint in the step's direction (>= 0); their sum and maximum, m;
 * ``effort``: sum |u_k| (V); ``chatter``: sum |u_k - u_{k-1}| (V);
-* ``floor_ticks``, ``ceiling_ticks``: ticks with h_k at the floor / at the ceiling;
+* ``floor_ticks``, ``ceiling_ticks``: ticks with h_k at the floor / at the ceiling after
+  take-off (the first tick above the floor; a flight that never takes off counts every
+  tick), as :func:`blimp_snn_core.metrics.contact`;
 * ``reversals``: servo direction changes commanded (each costs a turn without thrust).
 """
 _NF = len(FEATURES)
@@ -166,6 +168,7 @@ def _kernel(
         f_abs, f_sq, f_tail, f_tail_n, f_os, f_os_max = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
         f_eff, f_chat, f_floor, f_ceil, f_rev = 0.0, 0.0, 0.0, 0.0, 0.0
         seg_dir, seg_max, u_prev = 0.0, 0.0, 0.0
+        airborne = False
         for k in range(n_t):
             rk = ref[r, k]
             e = rk - y
@@ -276,8 +279,11 @@ def _kernel(
             if k > 0:
                 f_chat += abs(u - u_prev)
             u_prev = u
+            if h > floor + 1e-6:  # take-off: metrics.contact's tolerance
+                airborne = True
             if h <= floor:
-                f_floor += 1.0
+                if airborne:  # on the floor before take-off is not contact
+                    f_floor += 1.0
             elif h >= ceiling:
                 f_ceil += 1.0
             if record:
@@ -335,6 +341,8 @@ def _kernel(
         f_os_max = max(f_os_max, seg_max)
         fo = feats[p, kk]
         fo[0], fo[1], fo[2], fo[3], fo[4], fo[5] = f_abs, f_sq, f_tail, f_tail_n, f_os, f_os_max
+        if not airborne:  # never took off: every tick on the floor (as metrics.contact)
+            f_floor = float(n_t)
         fo[6], fo[7], fo[8], fo[9], fo[10] = f_eff, f_chat, f_floor, f_ceil, f_rev
 
 

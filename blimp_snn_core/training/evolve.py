@@ -131,6 +131,11 @@ class EvolveConfig:
     flight_s: float = 180.0
     hold_s: tuple[float, float] = (15.0, 50.0)
     test_flights: int = 16
+    takeoff: float = 0.0
+    """Fraction of each generation's and of the test flights that start on the floor and
+    take off (``sample_flights``). Why: validation and a real flight start on the floor,
+    and with 0 no run ever flew a take-off; run 38's readout learnt one that drops a
+    blimp back onto the floor for 3 s (5 of 5 seeds on 15 of 20 cases)."""
     seed: int = 0
     stdev: float = 0.02
     test_every: int = 25
@@ -164,6 +169,7 @@ class EvolveConfig:
             "flight_s": self.flight_s >= 10.0,
             "hold_s": 0 < self.hold_s[0] <= self.hold_s[1],
             "test_flights": self.test_flights >= 1,
+            "takeoff": 0.0 <= self.takeoff <= 1.0,
             "stdev": 0 < self.stdev <= 0.5,
             "test_every": self.test_every >= 1,
             "checkpoint_every": self.checkpoint_every >= 1,
@@ -228,7 +234,7 @@ class ClosedLoopTrainer(Session):
                   for k in self.kinds]  # fmt: skip
         center = np.clip(np.concatenate(starts), 0.0, 1.0)
         self.test_set = sample_flights((cfg.seed, TEST_SEED), cfg.test_flights, cfg.flight_s,
-                                       hold_range_s=cfg.hold_s)  # fmt: skip
+                                       hold_range_s=cfg.hold_s, takeoff=cfg.takeoff)  # fmt: skip
         self._flights = self.test_set
         self.data: dict[str, Dataset] = {}
         if cfg.imitation_weight > 0:
@@ -251,6 +257,8 @@ class ClosedLoopTrainer(Session):
         d["start_sha256"] = h.hexdigest()
         if not d["frozen_blocks"]:
             d.pop("frozen_blocks")  # runs from before block freezing resume as they were
+        if not d["takeoff"]:
+            d.pop("takeoff")  # likewise
         d["weights"] = dataclasses.asdict(self.weights)
         if self.cfg.behaviour_weight > 0:
             d["identity_cost_version"] = PROBES_VERSION
@@ -260,7 +268,8 @@ class ClosedLoopTrainer(Session):
     def next_case(self) -> int:
         case = int(self.pick.integers(2**31))
         self._flights = sample_flights((self.cfg.seed, case), self.cfg.blimps, self.cfg.flight_s,
-                                       hold_range_s=self.cfg.hold_s)  # fmt: skip
+                                       hold_range_s=self.cfg.hold_s,
+                                       takeoff=self.cfg.takeoff)  # fmt: skip
         for k, ds in self.data.items():  # one imitation sequence per net, from the same case
             self._seqs[k] = ds.train[case % len(ds.train)]
         return case
@@ -344,7 +353,8 @@ class ClosedLoopTrainer(Session):
                             "weights": dataclasses.asdict(self.weights),
                             "flights_per_generation": self.cfg.blimps,
                             "flight_s": self.cfg.flight_s,
-                            "test_flights": self.cfg.test_flights},
+                            "test_flights": self.cfg.test_flights,
+                            "takeoff": self.cfg.takeoff},
                 "optimizer": {"algorithm": "CMA-ES (evotorch)", "popsize": self.cfg.popsize,
                               "covariance": "separable" if self.separable else "full",
                               "bounds": self.cfg.bounds, "stdev_init": self.cfg.stdev},

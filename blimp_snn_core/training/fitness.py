@@ -30,6 +30,7 @@ The weights and why, see :class:`FitnessWeights`.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
@@ -159,18 +160,27 @@ def sample_flights(
     dt: float = 0.1,
     tail_s: float = 10.0,
     hold_range_s: tuple[float, float] = (15.0, 25.0),
+    takeoff: float = 0.0,
 ) -> Flights:
     """``count`` randomised flights (blimp, schedule, noise seed), all from ``seed``.
 
     ``seed`` may be a sequence, e.g. ``(run_seed, generation)``: one generation's flights
     are then fixed by the run and the generation, whatever else was drawn before.
+    ``takeoff``: the fraction of flights (rounded up) that start at rest on the floor
+    and take off, as a real flight and ``blimp-snn validate`` do; the others start at
+    rest at their first setpoint. 0 draws nothing more (flights as before it existed).
     """
     rng = np.random.default_rng(np.random.SeedSequence(seed))
     blimps = sample_blimps(rng, count, ranges, base)
     schedules = [sample_schedule(rng, duration_s, dt=dt, hold_range_s=hold_range_s)
                  for _ in range(count)]  # fmt: skip
     noise_seeds = rng.integers(0, 2**63 - 1, count).tolist()
-    return prepare_flights(blimps, noise_seeds, schedules, dt=dt, tail_s=tail_s)
+    h0 = None
+    if takeoff > 0:
+        floor = rng.permutation(count) < math.ceil(takeoff * count)
+        h0 = [b.dynamics.floor_m if f else float(s.reference[0])
+              for b, s, f in zip(blimps, schedules, floor, strict=True)]  # fmt: skip
+    return prepare_flights(blimps, noise_seeds, schedules, h0=h0, dt=dt, tail_s=tail_s)
 
 
 @dataclass(frozen=True)
