@@ -100,3 +100,9 @@ DA=runs/design/pd_lif_dA.json
 ev $E/dsc_fz_s37 37 2000 $DA $DL snn_full 1 --freeze i
 ev $E/dsc_fb_s38 38 2000 $DA $DL snn_full 1 --freeze-blocks integrator
 ev $E/pdc_fb_s39 39 2000 "" $DL pd_snn_i 1 --freeze-blocks integrator
+# Runs 40-42: runs 37-39 again with half of the flights starting on the floor (--takeoff
+# 0.5): no run before flew a take-off, which validation and a real flight start with
+# (run 38's readout learnt one that drops the blimp back onto the floor for 3 s).
+ev $E/dto_fz_s40 40 2000 $DA $DL snn_full 1 --freeze i --takeoff 0.5
+ev $E/dto_fb_s41 41 2000 $DA $DL snn_full 1 --freeze-blocks integrator --takeoff 0.5
+ev $E/pdto_fb_s42 42 2000 "" $DL pd_snn_i 1 --freeze-blocks integrator --takeoff 0.5
