@@ -62,6 +62,7 @@ PDI_RUNS = {
               "pd_snn_i)",
     "evolve_pdc_fb_s39": "39. pd_snn_i from the designed integral net (counting blocks "
                          "frozen, readout evolved), identity cost v6, weight 1",
+    "evolve_pdto_fb_s42": "42. run 39 with half of the flights taking off from the floor",
 }
 """The closed-loop evolution runs of pd_snn_i (the integral net beside the classic PD)."""
 EXPERIMENTS = {
@@ -102,6 +103,8 @@ EXPERIMENTS = {
                          "net (frozen), PD evolved, identity cost v6",
     "evolve_dsc_fb_s38": "38. the same, with the integral net's readout evolved too (its "
                          "counting blocks frozen)",
+    "evolve_dto_fz_s40": "40. run 37 with half of the flights taking off from the floor",
+    "evolve_dto_fb_s41": "41. run 38 with half of the flights taking off from the floor",
 }
 """The closed-loop evolution runs of snn_full, in the order they were made."""
 PAPER_TABLE_II = {"pd": 0.68}  # paper: PD LIF test loss (unit unstated)
@@ -368,6 +371,11 @@ DESIGNED_RUNS = [
     ("run 38 snn_full", "snn_full", {"pd_file": STORE / "evolve_dsc_fb_s38" / "snn_pd_lif.json",
                                      "i_file": STORE / "evolve_dsc_fb_s38" / "snn_i_rlif.json"}),
     ("run 39 pd_snn_i", "pd_snn_i", {"i_file": STORE / "evolve_pdc_fb_s39" / "snn_i_rlif.json"}),
+    ("run 40 snn_full", "snn_full", {"pd_file": STORE / "evolve_dto_fz_s40" / "snn_pd_lif.json",
+                                     "i_file": STORE / "evolve_dto_fz_s40" / "snn_i_rlif.json"}),
+    ("run 41 snn_full", "snn_full", {"pd_file": STORE / "evolve_dto_fb_s41" / "snn_pd_lif.json",
+                                     "i_file": STORE / "evolve_dto_fb_s41" / "snn_i_rlif.json"}),
+    ("run 42 pd_snn_i", "pd_snn_i", {"i_file": STORE / "evolve_pdto_fb_s42" / "snn_i_rlif.json"}),
 ]  # fmt: skip
 """Evolved pairs with the designed integral net, validated beside the shipped ones."""
 
@@ -487,7 +495,7 @@ cases, snn_full {verdict["snn_full"]["passed"]} of {verdict["snn_full"]["cases"]
 
 ![Figs. 9 and 10](img/{fig.name})
 
-### The designed integral net's runs (37-39, not shipped)
+### The designed integral net's runs (37-42, not shipped)
 
 Same validation, same seeds, for the evolved pairs whose integral net is the designed
 one (`training/design.py`; every open-loop check passes):
