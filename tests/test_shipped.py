@@ -125,7 +125,7 @@ def _fly(mode: str, case: str, seed: int = 0) -> dict:
                                   "helium leak"])  # fmt: skip
 def test_pd_snn_i_flies_1m_steps_both_ways_without_contact(case):
     """docs/training.md: 2.9 cm mean steady state on the default blimp, overshoot 13 / 9 cm
-    (PID 41 / 27), no contact in any case, 19 of 19 cases; seed 0 with margin."""
+    (PID 41 / 27), no contact in any case, 20 of 20 cases; seed 0 with margin."""
     row = _fly("pd_snn_i", case)
     assert row["contact_ticks"] == 0
     assert row["ss_error_m"] < 0.045
