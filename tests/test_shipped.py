@@ -142,3 +142,14 @@ def test_snn_full_flies_1m_steps_both_ways_without_contact(case):
     assert row["contact_ticks"] == 0
     assert row["ss_error_m"] < 0.035
     assert row["max_overshoot_m"] < 0.45
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", ["snn_full", "pd_snn_i"])
+def test_let_go_after_30_s_held_on_the_floor_the_nets_overshoot_less_than_the_pid(mode):
+    """docs/training.md: 55 cm (snn_full) and 48 cm (pd_snn_i) against the PID's 99, means
+    over 5 seeds: their integral nets do not wind up past what the blimp needs."""
+    row, pid = _fly(mode, "held down 30 s"), _fly("pid", "held down 30 s")
+    assert row["contact_ticks"] == 0 and row["took_off"]
+    assert row["max_overshoot_m"] < 0.8 * pid["max_overshoot_m"]
+    assert row["ss_error_m"] < 0.045
