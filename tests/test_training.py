@@ -109,32 +109,25 @@ def test_rank_mu_product_over_weighted_rows_is_bit_identical():
 STATE = ("m", "C", "A", "sigma", "p_sigma", "p_c")
 
 
-@pytest.mark.parametrize("fast, fused, overlap",
-                         [(True, True, True), (True, True, False), (True, False, True),
-                          (False, True, False)])  # fmt: skip
-def test_streamlined_step_and_fused_update_are_bit_identical(fast, fused, overlap):
-    """Our step, sampling, ranking, compiled C update and the factorisation overlapped with
-    the next draw change no bit against EvoTorch's own step and sampling with the torch
-    update passes (fast = fused = overlap = False)."""
+@pytest.mark.parametrize("fast, fused", [(True, True), (True, False), (False, True)])
+def test_streamlined_step_and_fused_update_are_bit_identical(fast, fused):
+    """Our step, sampling, ranking and compiled C update change no bit against EvoTorch's
+    own step and sampling with the torch update passes (fast = fused = False)."""
 
-    def make(fast, fused, overlap):
+    def make(fast, fused):
         s = make_searcher(sphere, 61, seed=4, center=np.full(61, 0.5), stdev=0.1,
                           popsize=20, separable=False, resample=False)  # fmt: skip
-        s.fast, s.fused, s.overlap = fast, fused, overlap
+        s.fast, s.fused = fast, fused
         return s
 
-    ours, ref = make(fast, fused, overlap), make(False, False, False)
+    ours, ref = make(fast, fused), make(False, False)
     for _ in range(12):
         ours.step()
         ref.step()
         for k in STATE:
             assert torch.equal(getattr(ours, k), getattr(ref, k)), k
         assert torch.equal(ours.population.evals, ref.population.evals)
-    # the state a checkpoint saves: the generator as before any normals drawn ahead
-    assert np.array_equal(get_state(ours)["cma_rng"], get_state(ref)["cma_rng"])
-    # a draw of another size than the population's puts the drawn-ahead normals back
-    torch.testing.assert_close(ours.sample_distribution(7)[0], ref.sample_distribution(7)[0],
-                               rtol=0, atol=0)  # fmt: skip
+    assert torch.equal(ours.problem.generator.get_state(), ref.problem.generator.get_state())
 
 
 def test_our_searcher_follows_unmodified_evotorch_cmaes():

@@ -24,7 +24,6 @@ declared unbounded and bounds are honoured either by resampling (above) or by ev
 from __future__ import annotations
 
 import logging
-import os
 import warnings
 
 import numpy as np
@@ -52,25 +51,6 @@ def _c_update_kernel(c, m, wpc, c1a, c_mu, sw, out):  # pragma: no cover - numba
 
 
 _c_update = None
-_pool = None
-
-
-def _worker():
-    """One persistent worker thread (starting a thread per step would cost ~50 us)."""
-    global _pool
-    if _pool is None:
-        from concurrent.futures import ThreadPoolExecutor
-
-        _pool = ThreadPoolExecutor(1, thread_name_prefix="cmaes-cholesky")
-    return _pool
-
-
-def _forget_worker() -> None:
-    global _pool
-    _pool = None  # a forked child has no copy of the thread: it starts its own
-
-
-os.register_at_fork(after_in_child=_forget_worker)
 
 
 def _fused_c_update():
@@ -115,10 +95,6 @@ class FullCMAES(CMAES):
     """Use the compiled elementwise update where numba is installed (False: torch passes)."""
     fast = True
     """Use the streamlined step, sampling and ranking (False: EvoTorch's own)."""
-    overlap = True
-    """Factorise C on a worker thread while drawing the next normals (``fast`` only)."""
-    _next_z: torch.Tensor | None = None
-    _next_rng: torch.Tensor | None = None
 
     def _buffers(self, like: torch.Tensor) -> dict[str, torch.Tensor]:
         b = self._buf
@@ -170,36 +146,8 @@ class FullCMAES(CMAES):
         self.p_c = k["1-cc"] * self.p_c + (float(h_sig) * k["vdc"]) * shaped_m
         self.update_C(zs, ys, weights, h_sig)
         if (self._steps_count + 1) % self.decompose_C_freq == 0:
-            if self.overlap:
-                self._decompose_and_draw()
-            else:
-                self.decompose_C()
+            self.decompose_C()
         return None
-
-    def _decompose_and_draw(self) -> None:
-        """``decompose_C`` on a worker thread while this one draws the next generation's
-        normal numbers (they do not depend on C): the same factor, the same draw from the
-        same generator in the same order, so a run is bit-identical with ``overlap``
-        off (tested). Both calls release the GIL; the second core idles in a CMA-ES step
-        (the simulation's threads are done), so the ~0.4 ms draw comes off the step."""
-        job = _worker().submit(torch.linalg.cholesky, self.C)
-        p = self._problem
-        try:
-            self._next_rng = p.generator.get_state()  # what a checkpoint saves meanwhile
-            zs = torch.empty((self.popsize, p.solution_length), dtype=p.dtype, device=p.device)
-            self._next_z = zs.normal_(generator=p.generator)
-        finally:
-            self.A = job.result()
-
-    def _take_next_z(self, n: int) -> torch.Tensor | None:
-        """The normals drawn ahead, if any and of this size; otherwise the generator is put
-        back to before them, so a draw of another size sees the stream it would have."""
-        zs, self._next_z = self._next_z, None
-        if zs is not None and n != zs.shape[0]:
-            self._problem.generator.set_state(self._next_rng)
-            zs = None
-        self._next_rng = None
-        return zs
 
     def get_population_weights(self, xs):
         """As EvoTorch's: evaluate, rank, weight; the ranks as ``argsort`` of the sorting
@@ -222,10 +170,8 @@ class FullCMAES(CMAES):
             return super().sample_distribution(num_samples)
         p = self._problem
         n = self.popsize if num_samples is None else num_samples
-        zs = self._take_next_z(n)
-        if zs is None:
-            zs = torch.empty((n, p.solution_length), dtype=p.dtype, device=p.device)
-            zs.normal_(generator=p.generator)
+        zs = torch.empty((n, p.solution_length), dtype=p.dtype, device=p.device)
+        zs.normal_(generator=p.generator)
         ys = (self.A @ zs.T).T
         return zs, ys, self.m.unsqueeze(0) + self.sigma * ys
 
@@ -340,9 +286,7 @@ def get_state(s: CMAES) -> dict[str, np.ndarray]:
     # and BLAS results depend on it in the last bit: a resumed run must see the same layout.
     st = {f"cma_{k}": getattr(s, k).detach().cpu().numpy().copy(order="K") for k in STATE_KEYS}
     st["cma_steps"] = np.array(s._steps_count)
-    pending = getattr(s, "_next_rng", None)  # normals drawn ahead are not part of the state
-    rng = pending if pending is not None else s.problem.generator.get_state()
-    st["cma_rng"] = rng.numpy().copy()
+    st["cma_rng"] = s.problem.generator.get_state().numpy().copy()
     return st
 
 
@@ -352,6 +296,4 @@ def set_state(s: CMAES, st: dict[str, np.ndarray]) -> None:
         a = np.array(st[f"cma_{k}"], dtype=np.float64, copy=True, order="K")
         setattr(s, k, torch.from_numpy(a))
     s._steps_count = int(st["cma_steps"])
-    if isinstance(s, FullCMAES):
-        s._next_z = s._next_rng = None
     s.problem.generator.set_state(torch.as_tensor(st["cma_rng"], dtype=torch.uint8).clone())
