@@ -272,7 +272,7 @@ def designed_i(gains: PIDGains = REFERENCE_GAINS, *, n: int = 40, ridge: float |
     values = spec.flatten(x)
     if np.any(values < spec.low) or np.any(values > spec.high) or np.any(d <= 0.0):
         raise ConfigError("designed integral", "gains", "a parameter leaves the spec's "
-                          "bounds (Ki or the clamp too large for 20 levels)")  # fmt: skip
+                          "bounds (Ki or the clamp too large for the levels)")  # fmt: skip
     prov = {"source": "designed (blimp_snn_core.training.design)", "ridge": ridge,
             "limit": limit, "gains_v": {"ki": gains.ki, "i_clamp": gains.i_clamp}}
     return ControllerFile("i", spec, values, gains.dt, prov)
