@@ -161,7 +161,8 @@ def test_an_iwta_net_without_threshold_weights_skips_the_update_with_the_same_sp
     from blimp_snn_core.population import simulate
     from blimp_snn_core.training.design import designed_i
 
-    cf = designed_i()
+    cf = designed_i(limit=False)  # the IWTA-LIF design: W^th = 0
+    assert cf.spec.hidden == "iwta"
     p = cf.spec.unflatten(cf.values.copy())
     p["hid_tau_th"][:] = np.linspace(0.0, 1.0, p["hid_tau_th"].size)  # irrelevant without W^th
     values = cf.spec.flatten(p)
