@@ -255,7 +255,7 @@ def run_evolve(args: argparse.Namespace) -> int:
 
 
 def add_design(p: argparse.ArgumentParser) -> None:
-    from blimp_snn_core.training.design import D_LEVELS_M, D_SCALE, I_RIDGE
+    from blimp_snn_core.training.design import D_LEVELS_M, D_SCALE, I_RIDGE, P_LEVELS_M
 
     p.add_argument("--out", type=Path, required=True, help="controller file to write")
     p.add_argument("--net", choices=("pd", "i"), default="pd",
@@ -263,6 +263,9 @@ def add_design(p: argparse.ArgumentParser) -> None:
                    "integral start (a count of e read out by a staircase)")  # fmt: skip
     p.add_argument("--d-scale", type=float, default=D_SCALE,
                    help="pd: derivative gain, x Kd per pulse-second")
+    p.add_argument("--p-levels", type=_levels, default=P_LEVELS_M,
+                   help="pd: the proportional levels, m, comma-separated (P + 2 x D levels "
+                   "= 20 pairs)")  # fmt: skip
     p.add_argument("--d-levels", type=_levels, default=D_LEVELS_M,
                    help="pd: the derivative levels, m, comma-separated (default "
                    + ",".join(f"{c:g}" for c in D_LEVELS_M) + ")")  # fmt: skip
@@ -284,7 +287,7 @@ def run_design(args: argparse.Namespace) -> int:
 
     try:
         if args.net == "pd":
-            cf = designed_pd(d_scale=args.d_scale, d_levels=args.d_levels)
+            cf = designed_pd(d_scale=args.d_scale, d_levels=args.d_levels, p_levels=args.p_levels)
         else:
             cf = designed_i(ridge=args.ridge, limit=not args.no_limit)
     except ConfigError as exc:
