@@ -36,7 +36,7 @@ DEFAULT_I_FILE = "snn_i_iwta.json"
 SHIPPED: dict[str, dict[str, str]] = {
     "snn_pd": {"pd": DEFAULT_PD_FILE},
     "pd_snn_i": {"i": "pd_snn_i_iwta.json"},
-    "snn_full": {"pd": "snn_full_pd_lif.json", "i": "snn_full_i_iwta.json"},
+    "snn_full": {"pd": "snn_full_pd_lif.json", "i": "snn_full_i_rlif.json"},
 }
 """The shipped files of each SNN mode, in params/ (docs/training.md says how each was made).
 

@@ -2,7 +2,7 @@
 # The closed-loop evolution runs of docs/training.md. Resumable: re-run after a stop; then
 #   .venv/bin/python docs/make_training_report.py --ship
 #   NUMBA_NUM_THREADS=1 bash docs/evolve_shipped.sh    (when other jobs share the cores)
-# Run 15 made the shipped snn_full pair (params/snn_full_*.json), run 23 the shipped
+# Run 44 made the shipped snn_full pair (params/snn_full_*.json; run 15 the one before), run 23 the shipped
 # pd_snn_i integral net (params/pd_snn_i_iwta.json); runs 1 and 6 the previous snn_full
 # pair, run 10 the previous pd_snn_i net; the others are experiments (docs/training.md). Runs 1-11 start from the
 # imitation nets in docs/training_runs/evolve_start/ (seed 0 of docs/train_behaviour.sh at 8,673 / 5,371
@@ -106,3 +106,12 @@ ev $E/pdc_fb_s39 39 2000 "" $DL pd_snn_i 1 --freeze-blocks integrator
 ev $E/dto_fz_s40 40 2000 $DA $DL snn_full 1 --freeze i --takeoff 0.5
 ev $E/dto_fb_s41 41 2000 $DA $DL snn_full 1 --freeze-blocks integrator --takeoff 0.5
 ev $E/pdto_fb_s42 42 2000 "" $DL pd_snn_i 1 --freeze-blocks integrator --takeoff 0.5
+# Runs 43 and 44: the designed PD start with 8 P and 6 D levels (braking to 0.95 m: the
+# designed pairs above left the PD range on the held-down release) beside the designed
+# integral net (frozen), take-off flights. Run 44 is the shipped snn_full pair
+# (params/snn_full_*.json); run 43 (seed 43) passes 18 of 20.
+D6=runs/design/pd_lif_d6.json
+[ -f $D6 ] || $B design --p-levels 0.025,0.075,0.125,0.2,0.3,0.45,0.65,0.9 \
+  --d-levels 0.05,0.15,0.3,0.5,0.7,0.95 --out $D6
+ev $E/d6_fz_s43 43 1500 $D6 $DL snn_full 1 --freeze i --takeoff 0.5
+ev $E/d6_fz_s44 44 1500 $D6 $DL snn_full 1 --freeze i --takeoff 0.5

@@ -48,7 +48,9 @@ SEEDS = {"pd": [f"behaviour_pd_lif_s{s}" for s in range(3)],
 CHOICES = {"full + clip (defaults)": SEEDS["pd"],
            "separable + resample": [f"choices_50k_separable_resample_s{s}" for s in range(3)]}
 """docs/compare_cma_budget.sh: PD-LIF covariance and bounds at 50,000 generations."""
-EVOLVED = "evolve_des_jt_s1"
+EVOLVED = "evolve_d6_fz_s44"
+RUN15 = "evolve_des_jt_s1"
+"""Run 15: the previous snn_full pair."""
 RUN10 = "evolve_pdi_beh_w1_s0"
 """Run 10's integral net: the previous pd_snn_i, and the integral start of runs 12-20."""
 PD_SNN_I = "evolve_pdi_v6w03_s7"
@@ -84,8 +86,8 @@ EXPERIMENTS = {
                       "cost v3, stopped",
     "evolve_des_fz_s0": "14. designed PD start beside run 10's I net (frozen), PD evolved, "
                         "identity cost v3",
-    EVOLVED: "15. joint from the designed PD start and run 10's I net, identity cost v3 "
-             "(shipped snn_full)",
+    RUN15: "15. joint from the designed PD start and run 10's I net, identity cost v3 "
+           "(the previous snn_full)",
     "evolve_des_jt2_s2": "16. joint from run 15's pair, identity cost v5, weight 1",
     "evolve_des_jt3_s3": "19. joint from run 16's pair, identity cost v5, weight 1",
     "evolve_des_w03_s5": "21. joint from run 15's pair, identity cost v5, weight 0.3",
@@ -105,6 +107,9 @@ EXPERIMENTS = {
                          "counting blocks frozen)",
     "evolve_dto_fz_s40": "40. run 37 with half of the flights taking off from the floor",
     "evolve_dto_fb_s41": "41. run 38 with half of the flights taking off from the floor",
+    "evolve_d6_fz_s43": "43. designed PD start with 6 derivative levels (to 0.95 m) beside "
+                        "the designed integral net (frozen), PD evolved, take-off flights",
+    EVOLVED: "44. run 43, seed 44 (shipped snn_full)",
 }
 """The closed-loop evolution runs of snn_full, in the order they were made."""
 PAPER_TABLE_II = {"pd": 0.68}  # paper: PD LIF test loss (unit unstated)
@@ -376,6 +381,8 @@ DESIGNED_RUNS = [
     ("run 41 snn_full", "snn_full", {"pd_file": STORE / "evolve_dto_fb_s41" / "snn_pd_lif.json",
                                      "i_file": STORE / "evolve_dto_fb_s41" / "snn_i_rlif.json"}),
     ("run 42 pd_snn_i", "pd_snn_i", {"i_file": STORE / "evolve_pdto_fb_s42" / "snn_i_rlif.json"}),
+    ("run 43 snn_full", "snn_full", {"pd_file": STORE / "evolve_d6_fz_s43" / "snn_pd_lif.json",
+                                     "i_file": STORE / "evolve_d6_fz_s43" / "snn_i_rlif.json"}),
 ]  # fmt: skip
 """Evolved pairs with the designed integral net, validated beside the shipped ones."""
 
@@ -495,7 +502,7 @@ cases, snn_full {verdict["snn_full"]["passed"]} of {verdict["snn_full"]["cases"]
 
 ![Figs. 9 and 10](img/{fig.name})
 
-### The designed integral net's runs (37-42, not shipped)
+### The other runs with the designed integral net (37-43; run 44 ships above)
 
 Same validation, same seeds, for the evolved pairs whose integral net is the designed
 one (`training/design.py`; every open-loop check passes):
