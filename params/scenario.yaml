@@ -44,7 +44,8 @@ check:
                                  # +-6-10 cm and needed 0.15)
     # Limits, each applied to EVERY segment of the run (not to the mean).
     # Figures: worst of 4 pid runs at 5x on the loaded build machine, and of 2 snn_full runs
-    # (the run-15 pair, beside two training jobs, 2026-12-16). The limits are those of a
+    # (the run-15 pair, beside two training jobs, 2026-12-16; run 44's pair, shipped since,
+    # passes the same limits: tests/test_scenario.py). The limits are those of a
     # graph that flies the steps; whether the controller meets the product's targets is
     # `blimp-snn validate`'s job.
     thresholds:
