@@ -254,9 +254,16 @@ class SimNode(Node):
             self._got_command = True
             self._release_if_answered()
 
+    def _states_needed(self) -> int:
+        """STATES_PER_TICK, but 1 at the first tick: its /clock is the first the motor sees
+        (lockstep publishes time only at the ticks), the jump that starts its simulated
+        time, on which its output timer may not fire (measured: now and then only the
+        command's answer came, "1 came ... at t = 0.10 s", a timeout and a 1 s stall)."""
+        return STATES_PER_TICK if self.lockstep_ticks else 1
+
     def _release_if_answered(self) -> None:
         """The tick's command is in, and both motor states of the tick: see the module doc."""
-        if self._got_command and self._states_in_hold >= STATES_PER_TICK:
+        if self._got_command and self._states_in_hold >= self._states_needed():
             self._release()
 
     def _release(self, timed_out: bool = False) -> None:
@@ -266,8 +273,8 @@ class SimNode(Node):
             missing = " and ".join(
                 w for w, got in (
                     ("motor_command", self._got_command),
-                    (f"{STATES_PER_TICK} actuator_states ({self._states_in_hold} came)",
-                     self._states_in_hold >= STATES_PER_TICK),
+                    (f"{self._states_needed()} actuator_states ({self._states_in_hold} came)",
+                     self._states_in_hold >= self._states_needed()),
                 ) if not got
             )  # fmt: skip
             self.get_logger().warning(
