@@ -42,7 +42,9 @@ once per tick, the clock jumping a whole period) and one on every command, and t
 writers' messages may arrive in either order. So the tick is released once the command is
 in and ``STATES_PER_TICK`` (2) states arrived during the hold: the later of the motor's two
 was published after it had taken the command, whatever the order (this assumes the motor's
-``output_rate_hz`` >= 1 / ``control_period_s``; its default is 50 Hz). While held, the
+``output_rate_hz`` >= 1 / ``control_period_s``; its default is 50 Hz; the first tick
+needs one state: its /clock starts the motor's simulated time, and its timer may not
+fire on that jump). While held, the
 tick's /clock is re-sent every ``HOLD_REPUBLISH_S``, 1 us later each time (see on_timer).
 With ``real_time_factor: 0`` (lockstep only) the steps run as fast as the loop answers.
 No answer within ``lockstep_timeout_s`` (wall) releases the tick anyway and counts a
