@@ -31,6 +31,7 @@ from blimp_snn_core.training.design import WIDE_D_LEVELS_M, designed_i, designed
 from blimp_snn_core.training.evolve import TEST_SEED
 from blimp_snn_core.training.fitness import sample_flights
 from blimp_snn_core.training.probes import VERSION as PROBES_VERSION
+from blimp_snn_core.training.sweep import HIDDEN_NAMES
 
 ROOT = Path(__file__).resolve().parent.parent
 RUNS = ROOT / "runs"
@@ -260,8 +261,7 @@ def loss_table() -> str:
 
 def type_name(cf: ControllerFile) -> str:
     """``PD LIF``, ``I IWTA-LIF``, ``I R-LIF``: the net's kind and hidden type."""
-    hidden = {"lif": "LIF", "iwta": "IWTA-LIF", "rlif": "R-LIF", "riwta": "R-IWTA-LIF"}
-    return f"{'PD' if cf.net == 'pd' else 'I'} {hidden[cf.spec.hidden]}"
+    return f"{'PD' if cf.net == 'pd' else 'I'} {HIDDEN_NAMES[cf.spec.hidden]}"
 
 
 def behaviour_table() -> tuple[str, dict[str, bh.BehaviourReport]]:

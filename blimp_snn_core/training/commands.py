@@ -294,8 +294,9 @@ def run_design(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     flag = "--pd-file" if args.net == "pd" else "--i-file"
-    hidden = {"lif": "LIF", "iwta": "IWTA-LIF", "rlif": "R-LIF", "riwta": "R-IWTA-LIF"}
-    name = f"{'PD' if args.net == 'pd' else 'integral'} {hidden[cf.spec.hidden]}/pair"
+    from blimp_snn_core.training.sweep import HIDDEN_NAMES
+
+    name = f"{'PD' if args.net == 'pd' else 'integral'} {HIDDEN_NAMES[cf.spec.hidden]}/pair"
     print(f"designed {name} start: {cf.save(args.out)} "
           f"(evolve it: blimp-snn evolve {flag} {args.out} ...)")  # fmt: skip
     return 0

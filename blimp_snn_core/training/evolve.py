@@ -280,12 +280,11 @@ class ClosedLoopTrainer(Session):
         out = {}
         for k in self.kinds:
             cf, free = self.start[k], self.free[k]
-            if free.all():
-                out[k] = (cf.spec, cf.spec.from_genes(g[:, self.slices[k]]))
-                continue
             lo, hi = cf.spec.low[free], cf.spec.high[free]
             values = np.repeat(cf.values[None], g.shape[0], axis=0)
-            values[:, free] = lo + g[:, self.slices[k]] * (hi - lo)  # as spec.from_genes
+            # spec.from_genes on the free genes (the same operations, so the same bits);
+            # frozen values are copied, not round-tripped through genes
+            values[:, free] = lo + g[:, self.slices[k]] * (hi - lo)
             out[k] = (cf.spec, values)
         for k in self.cfg.frozen:
             cf = self.start[k]
