@@ -211,3 +211,10 @@ def test_uneven_derivative_levels_weigh_each_pulse_by_its_range(tmp_path):
     dec = cf.spec.unflatten(cf.values)["dec_w"]
     fast = np.abs(dec[2 * len(P_LEVELS_M) :: 4])  # the +e fast copy of each D level
     assert fast / fast[0] == pytest.approx([1.0, 1.25, 1.75, 2.25, 2.5])  # widths 0.1-0.25 m
+
+
+def test_cli_refuses_levels_that_are_not_numbers(capsys):
+    from blimp_snn_ros.cli import main
+
+    assert main(["design", "--out", "x.json", "--d-levels", "0.05,abc"]) == 2
+    assert "comma-separated list of metres: '0.05,abc'" in capsys.readouterr().err

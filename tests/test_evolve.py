@@ -191,3 +191,9 @@ def test_cli_freeze_blocks_names_patterns_or_the_integrator():
     assert _blocks("") == ()
     assert _blocks("integrator") == INTEGRATOR_BLOCKS
     assert _blocks("i:enc_*, pd:dec_w") == ("i:enc_*", "pd:dec_w")
+
+
+@pytest.mark.parametrize("bad", [-0.1, 1.5])
+def test_takeoff_fraction_outside_0_1_is_a_config_error(starts, bad):
+    with pytest.raises(ConfigError, match="takeoff"):
+        cfg(starts, takeoff=bad)
