@@ -211,14 +211,24 @@ def _over(m: float, frac: float) -> str:
     return "-" if math.isnan(m) else f"{100 * m:.1f} ({100 * frac:.0f}%)"
 
 
+TAKEOFF_CLEARANCE_M = 0.02
+"""A run has taken off at its first tick this far above the floor. Why not the first tick
+above it at all: a blimp whose thrust builds slowly (thrust exponent 2.0) lifts a
+millimetre, settles back for a tick and then climbs; its hull never left the floor in
+any sense a pilot would call flight, and counting that tick as contact after take-off
+failed the PID and every controller alike on that case (1 of 5 seeds each). A real
+bounce, back onto the floor from anywhere above 2 cm, still counts."""
+
+
 @dataclass(frozen=True)
 class Contact:
-    """Ticks at the floor or the ceiling after take-off (the first tick above the floor)."""
+    """Ticks at the floor or the ceiling after take-off (the first tick
+    :data:`TAKEOFF_CLEARANCE_M` above the floor)."""
 
     floor_ticks: int
     ceiling_ticks: int
     takeoff_index: int
-    """First tick above the floor; -1 if the run never left it (then every tick counts)."""
+    """First tick clear of the floor; -1 if the run never cleared it (then every tick counts)."""
     first_contact_index: int
     """First tick at a limit after take-off; -1 if none."""
 
@@ -232,19 +242,21 @@ class Contact:
 
 
 def contact(
-    altitude: np.ndarray, floor_m: float, ceiling_m: float | None, *, tol_m: float = 1e-6
-) -> Contact:
+    altitude: np.ndarray, floor_m: float, ceiling_m: float | None, *, tol_m: float = 1e-6,
+    clearance_m: float = TAKEOFF_CLEARANCE_M,
+) -> Contact:  # fmt: skip
     """Count ticks with the true altitude within ``tol_m`` of the floor or the ceiling.
 
     The blimp model holds h exactly at a limit, so a small tolerance finds every tick
-    there; ticks before take-off (a run that starts on the floor) are not contact, but a
-    run that never takes off spends all of it on the floor and counts every tick, so a
-    controller too weak to lift the blimp cannot pass as contact-free.
+    there; ticks before take-off (a run that starts on the floor; take-off is the first
+    tick ``clearance_m`` above it) are not contact, but a run that never takes off spends
+    all of it on the floor and counts every tick, so a controller too weak to lift the
+    blimp cannot pass as contact-free.
     """
     h = np.asarray(altitude, dtype=np.float64)
     at_floor = h <= floor_m + tol_m
     at_ceiling = h >= ceiling_m - tol_m if ceiling_m is not None else np.zeros(h.size, bool)
-    airborne = np.flatnonzero(~at_floor)
+    airborne = np.flatnonzero(h > floor_m + clearance_m)
     if airborne.size == 0:
         return Contact(int(h.size), 0, -1, 0 if h.size else -1)
     k0 = int(airborne[0])

@@ -12,6 +12,7 @@ from blimp_snn_core.netfile import ControllerFile
 from blimp_snn_core.pid import REFERENCE_GAINS
 from blimp_snn_core.training.design import (
     D_LEVELS_M,
+    E_SAT_M,
     P_LEVELS_M,
     WIDE_D_LEVELS_M,
     designed_i,
@@ -218,3 +219,50 @@ def test_cli_refuses_levels_that_are_not_numbers(capsys):
 
     assert main(["design", "--out", "x.json", "--d-levels", "0.05,abc"]) == 2
     assert "comma-separated list of metres: '0.05,abc'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_the_level_coded_net_integrates_the_clipped_error_both_ways(sign):
+    """e_sat = 0.3 m: Ki x e below 0.3 m and Ki x 0.3 m beyond it (conditional
+    integration); back at e = 0 it holds what it has, with nothing kept from the
+    saturation (the encoders have no memory)."""
+    from blimp_snn_core.snn import SNN
+
+    cf = designed_i(e_sat=E_SAT_M)
+    assert (cf.spec.hidden, cf.spec.connectivity) == ("rlif", "full")
+    assert np.all(cf.values >= cf.spec.low) and np.all(cf.values <= cf.spec.high)
+    for e, rate in ((0.2, 0.2), (0.5, 0.3), (1.0, 0.3)):
+        net = SNN(cf.spec, cf.spec.unflatten(cf.values))
+        u = sign * np.array([net.step(sign * e) for _ in range(300)])  # 30 s
+        assert u[95:100].mean() == pytest.approx(KI * rate * 10.0, abs=0.1)
+        assert u[-5:].mean() == pytest.approx(KI * rate * 30.0, rel=0.05)
+        held = sign * np.array([net.step(0.0) for _ in range(100)])
+        assert held[-10:].mean() == pytest.approx(u[-5:].mean(), abs=0.05)
+    net = SNN(cf.spec, cf.spec.unflatten(cf.values))
+    assert not any(net.step(0.0) for _ in range(100))  # at rest: 0 V
+
+
+def test_the_level_coded_net_is_odd_in_the_error_and_stops_at_the_clamp():
+    from blimp_snn_core.behaviour import run
+    from blimp_snn_core.snn import SNN
+
+    cf = designed_i(e_sat=E_SAT_M)
+    net = SNN(cf.spec, cf.spec.unflatten(cf.values))
+    rng = np.random.default_rng(1)
+    e = np.repeat(rng.uniform(-0.6, 0.6, 40), 25) + rng.normal(0, 0.03, 1000)
+    u = run(net, e)
+    net.reset()
+    assert np.array_equal(run(net, -e), -u)
+    net.reset()
+    wound = run(net, np.full(1200, 0.5))  # 2 min at 0.5 m: Ki 0.3 120 = 8.9 V unclamped
+    assert wound[-50:].mean() == pytest.approx(REFERENCE_GAINS.i_clamp, abs=0.25)
+    back = np.array([net.step(-0.3) for _ in range(50)])  # stopped at the clamp: back at once
+    assert wound[-5:].mean() - back[-5:].mean() == pytest.approx(KI * 0.3 * 5.0, abs=0.12)
+
+
+def test_a_bad_e_sat_is_refused():
+    for bad in (0.0, 0.6, float("nan"), "0.3"):
+        with pytest.raises(ConfigError, match="e_sat"):
+            designed_i(e_sat=bad)
+    with pytest.raises(ConfigError, match="limiters"):
+        designed_i(e_sat=0.3, limit=False)

@@ -16,6 +16,7 @@ pytest.importorskip("numba")
 
 from blimp_snn_core.closed_loop import run_closed_loop
 from blimp_snn_core.controllers import SpikingController, SumController, build_controller
+from blimp_snn_core.metrics import TAKEOFF_CLEARANCE_M
 from blimp_snn_core.netfile import ControllerFile
 from blimp_snn_core.pid import PID, REFERENCE_GAINS
 from blimp_snn_core.plants import Blimp, default_blimp_params
@@ -302,9 +303,9 @@ def reference_features(h, u, ref, params, tail_ticks) -> dict[str, float]:
 
 
 def _floor_ticks(h: np.ndarray, floor: float) -> int:
-    """Ticks at the floor after take-off (the first tick 1e-6 above it, as metrics.contact);
+    """Ticks at the floor after take-off (the first tick 2 cm above it, as metrics.contact);
     all if it never leaves."""
-    up = np.flatnonzero(h > floor + 1e-6)
+    up = np.flatnonzero(h > floor + TAKEOFF_CLEARANCE_M)
     return int(h.size if up.size == 0 else (h[up[0] :] <= floor).sum())
 
 

@@ -120,3 +120,14 @@ def test_contact_counts_ticks_at_a_limit_after_take_off_only():
     assert not clean.touched and clean.first_contact_index == -1
     grounded = contact(np.zeros(5), 0.0, 3.0)  # never took off: all of it on the floor
     assert grounded.takeoff_index == -1 and grounded.floor_ticks == 5
+
+
+def test_a_millimetre_lift_is_not_take_off_but_a_bounce_from_above_it_is_contact():
+    creep = np.array([0.0, 0.0, 0.002, 0.0, 0.01, 0.05, 0.3, 0.5])  # thrust building
+    c = contact(creep, 0.0, 3.0)
+    assert c.takeoff_index == 5 and not c.touched
+    bounce = np.array([0.0, 0.03, 0.1, 0.0, 0.0, 0.2, 0.5])  # up, back onto the floor
+    b = contact(bounce, 0.0, 3.0)
+    assert (b.takeoff_index, b.floor_ticks, b.first_contact_index) == (1, 2, 3)
+    never = contact(np.array([0.0, 0.01, 0.0, 0.015, 0.0]), 0.0, 3.0)  # never cleared 2 cm
+    assert never.takeoff_index == -1 and never.floor_ticks == 5

@@ -38,6 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from blimp_snn_core.metrics import TAKEOFF_CLEARANCE_M
 from blimp_snn_core.pid import REFERENCE_GAINS, PIDGains
 from blimp_snn_core.plants.blimp import AIR_NOISE_BLOCK as _AIR_BLOCK
 from blimp_snn_core.plants.lidar import NOISE_BLOCK as _LIDAR_BLOCK
@@ -279,7 +280,7 @@ def _kernel(
             if k > 0:
                 f_chat += abs(u - u_prev)
             u_prev = u
-            if h > floor + 1e-6:  # take-off: metrics.contact's tolerance
+            if h > floor + TAKEOFF_CLEARANCE_M:  # take-off, as metrics.contact
                 airborne = True
             if h <= floor:
                 if airborne:  # on the floor before take-off is not contact

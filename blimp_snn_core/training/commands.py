@@ -273,6 +273,10 @@ def add_design(p: argparse.ArgumentParser) -> None:
                    help=f"i: ridge on the decoder fit (default {I_RIDGE:g}; training/design.py)")
     p.add_argument("--no-limit", action="store_true",
                    help="i: no limiter neurons (IWTA-LIF; winds up past the clamp)")
+    p.add_argument("--e-sat", type=float, default=None,
+                   help="i: conditional integration, the net integrates Ki x clip(e, "
+                   "+-E_SAT) m (a level code, R-LIF/full; training/design.py E_SAT_M); "
+                   "default: a rate code, linear to 1 m (R-LIF/pair)")  # fmt: skip
 
 
 def _levels(text: str) -> tuple[float, ...]:
@@ -289,14 +293,15 @@ def run_design(args: argparse.Namespace) -> int:
         if args.net == "pd":
             cf = designed_pd(d_scale=args.d_scale, d_levels=args.d_levels, p_levels=args.p_levels)
         else:
-            cf = designed_i(ridge=args.ridge, limit=not args.no_limit)
+            cf = designed_i(ridge=args.ridge, limit=not args.no_limit, e_sat=args.e_sat)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     flag = "--pd-file" if args.net == "pd" else "--i-file"
     from blimp_snn_core.training.sweep import HIDDEN_NAMES
 
-    name = f"{'PD' if args.net == 'pd' else 'integral'} {HIDDEN_NAMES[cf.spec.hidden]}/pair"
+    kind = "PD" if args.net == "pd" else "integral"
+    name = f"{kind} {HIDDEN_NAMES[cf.spec.hidden]}/{cf.spec.connectivity}"
     print(f"designed {name} start: {cf.save(args.out)} "
           f"(evolve it: blimp-snn evolve {flag} {args.out} ...)")  # fmt: skip
     return 0

@@ -212,6 +212,12 @@ I_RIDGE_FIRST = 100.0
 left 6 levels unused and doubled the moving mean's largest fall: 0.019 against 0.009 V)."""
 I_DEC_TAU = 0.3
 """Decoder leak: the integral net's bound, the most smoothing it allows."""
+E_SAT_M = 0.3
+"""Conditional integration (``design --net i --e-sat``): the level-coded integral net
+integrates Ki x clip(e, +-0.3 m). Measured with the classic PID's own integral clipped so
+(5 seeds): overshoot on the default blimp 29 cm against 41 unclipped, held down 30 s 70
+against 99, and no floor contact at +1 g (unclipped, 1 of 5 seeds touches); 0.3 m keeps
+e = 0.2 m, where the open-loop check holds the level, inside the linear range."""
 
 
 def _staircase(i: np.ndarray, theta: np.ndarray) -> np.ndarray:
@@ -228,18 +234,38 @@ so a limiter firing every other tick takes back one count a tick, the most an er
 
 
 def designed_i(gains: PIDGains = REFERENCE_GAINS, *, n: int = 40, ridge: float | None = None,
-               limit: bool = True) -> ControllerFile:  # fmt: skip
+               limit: bool = True, e_sat: float | None = None) -> ControllerFile:  # fmt: skip
     """The designed integral net: a count of e held in synaptic currents, read out by a
     staircase fitted to Ki x the count, clamped at the PID's clamp by two limiter neurons
     (R-LIF/pair); ``limit=False``: without them (IWTA-LIF/pair, the first design, runs
-    30-33: it winds up). See the module's docstring."""
+    30-33: it winds up). ``e_sat`` (m): count a level code of e instead, which saturates
+    there, so the net integrates Ki x clip(e, +-e_sat): conditional integration
+    (R-LIF/full, :data:`E_SAT_M`). See the module's docstring."""
+    if e_sat is not None and not (isinstance(e_sat, int | float) and 0.05 <= e_sat <= 0.5):
+        raise ConfigError("designed integral", "e_sat", f"must be in [0.05, 0.5] m, got "
+                          f"{e_sat!r}")  # fmt: skip
+    if e_sat is not None and not limit:
+        raise ConfigError("designed integral", "e_sat", "needs the limiters (limit=True)")
     pairs = n // 2 if not limit else n // 2 - 1  # readout pairs; the last pair limits
-    spec = NetSpec.for_net("i", "rlif" if limit else "iwta", "pair", n)
+    conn = "pair" if e_sat is None else "full"
+    spec = NetSpec.for_net("i", "rlif" if limit else "iwta", conn, n)
     x = {b.name: np.zeros(b.shape) for b in spec.blocks}
-    x["enc_w"][:], x["enc_b"][:] = I_ENC_W, I_ENC_B
-    x["enc_tau_mem"][:], x["enc_theta"][:] = 1.0, I_ENC_THETA
-    volts_per_count = gains.ki * gains.dt * I_ENC_THETA / (2.0 * I_ENC_W)
-    i_max = I_HID_W * gains.i_clamp / volts_per_count  # current at the clamp
+    if e_sat is None:
+        x["enc_w"][:], x["enc_b"][:] = I_ENC_W, I_ENC_B
+        x["enc_tau_mem"][:], x["enc_theta"][:] = 1.0, I_ENC_THETA
+        volts_per_count = gains.ki * gains.dt * I_ENC_THETA / (2.0 * I_ENC_W)
+        w_hid, most_per_tick = I_HID_W, 1  # one count a tick at most (|e| <= 1 m)
+    else:
+        # Level k (of n/2) fires on every tick while e > e_sat k / (n/2), on every other
+        # tick in the 2.5 cm below (tau_mem = 0: no memory, so nothing is kept past the
+        # saturation): the pairs' spikes sum to e / spacing, rounded, up to e_sat.
+        spacing = e_sat / (n // 2)
+        for k in range(n // 2):
+            x["enc_w"][k], x["enc_b"][k] = _encoder(spacing * (k + 1))
+        x["enc_theta"][:] = ENC_THETA
+        volts_per_count = gains.ki * gains.dt * spacing
+        w_hid, most_per_tick = I_HID_W * spacing, n // 2
+    i_max = w_hid * gains.i_clamp / volts_per_count  # current at the clamp
     if limit:
         # First steps evenly, centred (the count rounds to the nearest level), fitted over
         # what the count can reach: up to the clamp.
@@ -251,21 +277,26 @@ def designed_i(gains: PIDGains = REFERENCE_GAINS, *, n: int = 40, ridge: float |
     if ridge is None:
         ridge = I_RIDGE if limit else I_RIDGE_FIRST
     rates = _staircase(grid, theta)
-    target = np.minimum(grid / I_HID_W * volts_per_count, gains.i_clamp) * (1.0 - I_DEC_TAU)
+    target = np.minimum(grid / w_hid * volts_per_count, gains.i_clamp) * (1.0 - I_DEC_TAU)
     d = np.linalg.solve(rates.T @ rates + ridge * np.eye(pairs), rates.T @ target)
-    for k in range(n // 2):
-        x["hid_w"][2 * k], x["hid_w"][2 * k + 1] = (I_HID_W, -I_HID_W), (-I_HID_W, I_HID_W)
+    if e_sat is None:  # hidden 2k reads its own pair
+        for k in range(n // 2):
+            x["hid_w"][2 * k], x["hid_w"][2 * k + 1] = (w_hid, -w_hid), (-w_hid, w_hid)
+    else:  # every hidden neuron reads every pair: the sum over the levels
+        x["hid_w"][0::2, 0::2], x["hid_w"][0::2, 1::2] = w_hid, -w_hid
+        x["hid_w"][1::2] = -x["hid_w"][0::2]
     for k in range(pairs):
         x["hid_theta"][2 * k : 2 * k + 2] = theta[k]
         x["dec_w"][2 * k], x["dec_w"][2 * k + 1] = d[k], -d[k]
     x["hid_tau_syn"][:] = 1.0
     if limit:
         # Hidden 2k reads +count, 2k + 1 -count. The limiters (the last pair) fire above
-        # the count at the clamp; each spike takes I_LIMIT_W counts off (or back onto)
-        # every current alike, so every neuron keeps reading the same, clamped, count.
+        # the count at the clamp; each spike takes I_LIMIT_W x the most a tick can add off
+        # (or back onto) every current alike, so every neuron keeps reading the same,
+        # clamped, count.
         lp, ln = n - 2, n - 1
         x["hid_theta"][lp], x["hid_theta"][ln] = i_max, i_max
-        r = I_LIMIT_W * I_HID_W
+        r = I_LIMIT_W * most_per_tick * w_hid
         x["hid_w_rec"][0::2, lp], x["hid_w_rec"][1::2, lp] = -r, r
         x["hid_w_rec"][0::2, ln], x["hid_w_rec"][1::2, ln] = r, -r
     x["dec_tau_mem"][0] = I_DEC_TAU
@@ -274,6 +305,7 @@ def designed_i(gains: PIDGains = REFERENCE_GAINS, *, n: int = 40, ridge: float |
         raise ConfigError("designed integral", "gains", "a parameter leaves the spec's "
                           "bounds (Ki or the clamp too large for the levels)")  # fmt: skip
     prov = {"source": "designed (blimp_snn_core.training.design)", "ridge": ridge,
-            "limit": limit, "gains_v": {"ki": gains.ki, "i_clamp": gains.i_clamp}}
+            "limit": limit, **({} if e_sat is None else {"e_sat_m": e_sat}),
+            "gains_v": {"ki": gains.ki, "i_clamp": gains.i_clamp}}
     return ControllerFile("i", spec, values, gains.dt, prov)
 
