@@ -85,6 +85,33 @@ separates them:
   saturates each level at its own count, so a level that saturated forgets its offset:
   25 cm steady state, tried and dropped.
 
+Conditional integration (``e_sat``, :data:`E_SAT_M`, R-LIF/full): the PID's integral
+winds up on every large step, and that, not the P or D term, is what makes its overshoot
+(41 cm on the default blimp) and the +1 g blimp's brush with the floor after a 1 m
+descent (the lidar is blind below 10 cm, so the P term stops growing there while the
+wound integral keeps pushing down). Integrating clip(e, +-0.3 m) instead, a standard
+anti-windup, measured on the classic PID itself (5 seeds): 29 cm, no contact, held down
+30 s 70 cm against 99. A rate code cannot clip (an encoder driven past one spike a tick
+keeps the excess in its membrane and pays it out later, so the count still integrates
+the whole error, only late), so this design codes e by levels instead:
+
+* **Encoding: a thermometer code** (as the PD design: tau_mem = 0, no memory). Pair k
+  fires on every tick while e > 0.3 k / 20 m (its flipped partner while e < -that), on
+  every other tick in the 2.5 cm below. The pairs' spikes sum to e / 1.5 cm, rounded, up
+  to 0.3 m and no further; nothing is kept past the saturation.
+* **Integrating: full connectivity.** Every hidden neuron reads every encoder (+w from
+  the positive ones, -w from the negative ones, or the reverse), so each holds the same
+  count of the sum; tau_syn = 1 holds it exactly at e = 0, which fires nothing at all.
+* The staircase readout and the limiters are the rate-coded design's, the limiters'
+  weight scaled to the most a tick can add (20 counts).
+
+Measured (``blimp-snn inspect``): 103 % of Ki e t after 30 s at +-0.2 m, the moving mean
+never falls, 98 % kept after a pulse, 0 V at rest; 2.17 V after 30 s at |e| >= 0.3 m
+(Ki 0.3 30 = 2.23). Beside the classic PD (``pd_snn_i``), unevolved, ``blimp-snn
+validate`` 20 of 20 cases: default blimp 2.5 cm steady state, 32 / 17 cm overshoot (PID
+2.1, 41 / 27); held down 30 s 68 cm (PID 99). 558 synaptic operations a tick against
+the rate code's ~60: full connectivity reads 40 encoders per hidden neuron.
+
 Measured (``blimp-snn inspect``): 98 % of Ki e t after 30 s at +-0.2 m (the held map
 within 0.04 V of Ki e t from 5 cm to 1 m), 98 % kept after a pulse, largest fall of the
 moving mean 0.012 V, output(-e) = -output(e) exactly, 0 V at rest, 3.24 V at the clamp.
