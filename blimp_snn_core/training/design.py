@@ -110,7 +110,7 @@ never falls, 98 % kept after a pulse, 0 V at rest; 2.17 V after 30 s at |e| >= 0
 (Ki 0.3 30 = 2.23). Beside the classic PD (``pd_snn_i``), unevolved, ``blimp-snn
 validate`` 20 of 20 cases: default blimp 2.5 cm steady state, 32 / 17 cm overshoot (PID
 2.1, 41 / 27); held down 30 s 68 cm (PID 99). 558 synaptic operations a tick against
-the rate code's ~60: full connectivity reads 40 encoders per hidden neuron.
+the rate code's 83 (``inspect``'s activity): every hidden neuron reads 40 encoders.
 
 Measured (``blimp-snn inspect``): 98 % of Ki e t after 30 s at +-0.2 m (the held map
 within 0.04 V of Ki e t from 5 cm to 1 m), 98 % kept after a pulse, largest fall of the
