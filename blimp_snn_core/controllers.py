@@ -35,15 +35,16 @@ DEFAULT_I_FILE = "snn_i_iwta.json"
 (the fallback for an integral slot of a mode without a file of its own)."""
 SHIPPED: dict[str, dict[str, str]] = {
     "snn_pd": {"pd": DEFAULT_PD_FILE},
-    "pd_snn_i": {"i": "pd_snn_i_iwta.json"},
+    "pd_snn_i": {"i": "pd_snn_i_rlif.json"},
     "snn_full": {"pd": "snn_full_pd_lif.json", "i": "snn_full_i_rlif.json"},
 }
 """The shipped files of each SNN mode, in params/ (docs/training.md says how each was made).
 
 Why ``snn_full`` has a pair of its own: its two nets were evolved together in closed loop
 on randomised blimps (``blimp-snn evolve``), so they are one controller; apart they are
-not the single nets the other modes use. ``pd_snn_i``'s integral net was evolved the same
-way beside the classic PD (from the imitation net), so it too is its own file. Any file
+not the single nets the other modes use. ``pd_snn_i``'s integral net is the level-coded
+design (``blimp-snn design --net i --e-sat 0.3``: conditional integration), flown beside
+the classic PD unevolved, which passed every validation case; it too is its own file. Any file
 can be flown instead with the controller node's ``pd_file`` / ``i_file`` parameters
 (params/paper/ holds the nets trained on the paper's data only).
 """

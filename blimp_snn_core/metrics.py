@@ -211,13 +211,14 @@ def _over(m: float, frac: float) -> str:
     return "-" if math.isnan(m) else f"{100 * m:.1f} ({100 * frac:.0f}%)"
 
 
-TAKEOFF_CLEARANCE_M = 0.02
-"""A run has taken off at its first tick this far above the floor. Why not the first tick
-above it at all: a blimp whose thrust builds slowly (thrust exponent 2.0) lifts a
-millimetre, settles back for a tick and then climbs; its hull never left the floor in
-any sense a pilot would call flight, and counting that tick as contact after take-off
-failed the PID and every controller alike on that case (1 of 5 seeds each). A real
-bounce, back onto the floor from anywhere above 2 cm, still counts."""
+TAKEOFF_CLEARANCE_M = 0.01
+"""A run has taken off at its first tick more than this above the floor: one count of the
+TFmini S (it reports whole centimetres), so a lift the controller cannot even see is not
+flight. Why not the first tick above the floor at all: a blimp whose thrust builds slowly
+(thrust exponent 2.0) lifts 2 mm, settles back for a tick and then climbs, and counting
+that tick as contact after take-off failed the PID and every controller alike on that
+case (1 of 5 seeds each). A hop of a centimetre or more back onto the floor still counts
+(run 38's 1.9 cm hop and 3 s back on the floor, docs/training.md)."""
 
 
 @dataclass(frozen=True)

@@ -2,10 +2,12 @@
 # The closed-loop evolution runs of docs/training.md. Resumable: re-run after a stop; then
 #   .venv/bin/python docs/make_training_report.py --ship
 #   NUMBA_NUM_THREADS=1 bash docs/evolve_shipped.sh    (when other jobs share the cores)
-# Run 44 made the shipped snn_full pair (params/snn_full_*.json; run 15 the one before), run 23 the shipped
-# pd_snn_i integral net (params/pd_snn_i_iwta.json); runs 1 and 6 the previous snn_full
-# pair, run 10 the previous pd_snn_i net; the others are experiments (docs/training.md). Runs 1-11 start from the
-# imitation nets in docs/training_runs/evolve_start/ (seed 0 of docs/train_behaviour.sh at 8,673 / 5,371
+# Run 47 made the shipped snn_full pair (params/snn_full_*.json; runs 44 and 15 the ones
+# before it). The shipped pd_snn_i integral net is a design, not a run (blimp-snn design
+# --net i --e-sat 0.3: params/pd_snn_i_rlif.json); run 23 made the one before it, run 10
+# the one before that. Runs 1 and 6 made earlier snn_full pairs; the others are
+# experiments (docs/training.md). Runs 1-11 start from the imitation nets in
+# docs/training_runs/evolve_start/ (seed 0 of docs/train_behaviour.sh at 8,673 / 5,371
 # generations, the state those runs were in when this work began).
 set -eu
 B=.venv/bin/blimp-snn
@@ -37,7 +39,7 @@ ev $E/pdi_beh_w1_s0 0 2000 "" $S/snn_i_iwta.json pd_snn_i 1
 # Runs 12 and 13: the 50,000-generation imitation PD net beside run 10's integral net,
 # the PD net alone (I frozen) and both jointly, stopped by hand at 2,031 / 1,786 of 3,000
 # generations (test cost 0.62 / 0.51 m against the PID's 0.29: no D term to tune).
-I10=docs/training_runs/evolve_pdi_beh_w1_s0/snn_i_iwta.json  # = params/pd_snn_i_iwta.json
+I10=docs/training_runs/evolve_pdi_beh_w1_s0/snn_i_iwta.json  # run 10's net
 ev $E/pdfz_s0 0 2031 params/snn_pd_lif.json $I10 snn_full 1 --freeze i
 ev $E/jt50_s1 1 1786 params/snn_pd_lif.json $I10 snn_full 1
 # Runs 14 and 15: the designed PD start (training/design.py: a P and a D path; every PD
@@ -115,3 +117,19 @@ D6=runs/design/pd_lif_d6.json
   --d-levels 0.05,0.15,0.3,0.5,0.7,0.95 --out $D6
 ev $E/d6_fz_s43 43 1500 $D6 $DL snn_full 1 --freeze i --takeoff 0.5
 ev $E/d6_fz_s44 44 1500 $D6 $DL snn_full 1 --freeze i --takeoff 0.5
+# Run 45: the recipe of runs 43 and 44 with seed 45 (how much the seed matters).
+ev $E/d6_fz_s45 45 1500 $D6 $DL snn_full 1 --freeze i --takeoff 0.5
+# Runs 46-48: the level-coded integral net (blimp-snn design --net i --e-sat 0.3: it
+# integrates Ki x clip(e, +-0.3 m), conditional integration; training/design.py), frozen
+# beside the designed PD start (runs 46, 47: seeds 46 and 47 of run 44's recipe), and its
+# readout evolved beside the classic PD (run 48, pd_snn_i).
+DC=runs/design/i_rlif_clip03.json
+[ -f $DC ] || $B design --net i --e-sat 0.3 --out $DC
+ev $E/d6c_fz_s46 46 1500 $D6 $DC snn_full 1 --freeze i --takeoff 0.5
+ev $E/d6c_fz_s47 47 1500 $D6 $DC snn_full 1 --freeze i --takeoff 0.5
+ev $E/pdc_clip_fb_s48 48 1500 "" $DC pd_snn_i 1 --freeze-blocks integrator --takeoff 0.5
+# Runs 49 and 50: run 44's PD net beside the level-coded integral net (frozen), 500
+# generations, seeds 49 and 50 (the pair of the two, unevolved, is in the report too).
+P44=docs/training_runs/evolve_d6_fz_s44/snn_pd_lif.json
+ev $E/c44_fz_s49 49 500 $P44 $DC snn_full 1 --freeze i --takeoff 0.5
+ev $E/c44_fz_s50 50 500 $P44 $DC snn_full 1 --freeze i --takeoff 0.5

@@ -20,6 +20,7 @@ import shutil
 from pathlib import Path
 
 import numpy as np
+from probe_beyond import probe_table  # docs/, beside this script
 
 from blimp_snn_core import behaviour as bh
 from blimp_snn_core.controllers import DEFAULT_I_FILE, DEFAULT_PD_FILE, SHIPPED, build_controller
@@ -27,7 +28,7 @@ from blimp_snn_core.dataset import build
 from blimp_snn_core.evaluation import run_validation
 from blimp_snn_core.loss import loss
 from blimp_snn_core.netfile import ControllerFile
-from blimp_snn_core.training.design import WIDE_D_LEVELS_M, designed_i, designed_pd
+from blimp_snn_core.training.design import E_SAT_M, WIDE_D_LEVELS_M, designed_i, designed_pd
 from blimp_snn_core.training.evolve import TEST_SEED
 from blimp_snn_core.training.fitness import sample_flights
 from blimp_snn_core.training.probes import VERSION as PROBES_VERSION
@@ -49,23 +50,29 @@ SEEDS = {"pd": [f"behaviour_pd_lif_s{s}" for s in range(3)],
 CHOICES = {"full + clip (defaults)": SEEDS["pd"],
            "separable + resample": [f"choices_50k_separable_resample_s{s}" for s in range(3)]}
 """docs/compare_cma_budget.sh: PD-LIF covariance and bounds at 50,000 generations."""
-EVOLVED = "evolve_d6_fz_s44"
+EVOLVED = "evolve_d6c_fz_s47"
+RUN44 = "evolve_d6_fz_s44"
+"""Run 44: the previous snn_full pair (the rate-coded integral net)."""
 RUN15 = "evolve_des_jt_s1"
 """Run 15: the previous snn_full pair."""
 RUN10 = "evolve_pdi_beh_w1_s0"
 """Run 10's integral net: the previous pd_snn_i, and the integral start of runs 12-20."""
 PD_SNN_I = "evolve_pdi_v6w03_s7"
+"""Run 23: the previous pd_snn_i integral net (the shipped one is the level-coded design)."""
 PDI_RUNS = {
     RUN10: "10. pd_snn_i: I net beside the classic PD, identity cost v2 (the previous pd_snn_i)",
     "evolve_pdi_v5_s1": "17. pd_snn_i from run 10's I net, identity cost v5, weight 1",
     "evolve_pdi_v5w03_s2": "18. pd_snn_i from run 10's I net, identity cost v5, weight 0.3 "
                            "(a +0.38 V bias at e = 0)",
     "evolve_pdi_from16_s4": "20. pd_snn_i from run 16's I net, identity cost v5, weight 1",
-    PD_SNN_I: "23. pd_snn_i from run 10's I net, identity cost v6, weight 0.3 (shipped "
+    PD_SNN_I: "23. pd_snn_i from run 10's I net, identity cost v6, weight 0.3 (the previous "
               "pd_snn_i)",
     "evolve_pdc_fb_s39": "39. pd_snn_i from the designed integral net (counting blocks "
                          "frozen, readout evolved), identity cost v6, weight 1",
     "evolve_pdto_fb_s42": "42. run 39 with half of the flights taking off from the floor",
+    "evolve_pdc_clip_fb_s48": "48. pd_snn_i from the level-coded integral net (conditional "
+                              "integration; counting blocks frozen, readout evolved), "
+                              "take-off flights",
 }
 """The closed-loop evolution runs of pd_snn_i (the integral net beside the classic PD)."""
 EXPERIMENTS = {
@@ -110,7 +117,14 @@ EXPERIMENTS = {
     "evolve_dto_fb_s41": "41. run 38 with half of the flights taking off from the floor",
     "evolve_d6_fz_s43": "43. designed PD start with 6 derivative levels (to 0.95 m) beside "
                         "the designed integral net (frozen), PD evolved, take-off flights",
-    EVOLVED: "44. run 43, seed 44 (shipped snn_full)",
+    RUN44: "44. run 43, seed 44 (the previous snn_full)",
+    "evolve_d6_fz_s45": "45. run 43, seed 45",
+    "evolve_d6c_fz_s46": "46. runs 43-45 with the level-coded integral net (conditional "
+                         "integration) in place of the rate-coded one",
+    EVOLVED: "47. run 46, seed 47 (shipped snn_full)",
+    "evolve_c44_fz_s49": "49. run 44's PD net beside the level-coded integral net (frozen), "
+                         "500 generations",
+    "evolve_c44_fz_s50": "50. run 49, seed 50",
 }
 """The closed-loop evolution runs of snn_full, in the order they were made."""
 PAPER_TABLE_II = {"pd": 0.68}  # paper: PD LIF test loss (unit unstated)
@@ -129,6 +143,7 @@ def ship() -> None:
     designed_pd().save(STORE / "evolve_start" / "snn_pd_lif_designed.json")  # runs 14, 15
     designed_pd(d_levels=WIDE_D_LEVELS_M).save(STORE / "evolve_start" / "snn_pd_lif_wide.json")
     designed_i().save(STORE / "evolve_start" / "snn_i_rlif_designed.json")  # runs 34-36
+    designed_i(e_sat=E_SAT_M).save(STORE / "evolve_start" / "snn_i_rlif_levels.json")  # 46-50
     for name, src in pairs.items():
         dst = STORE / name
         dst.mkdir(parents=True, exist_ok=True)
@@ -144,7 +159,7 @@ def ship() -> None:
         shutil.copy2(net_file(EVOLVED, kind), PARAMS / name)
     shutil.copy2(STORE / IMITATION["pd"] / "snn_pd_lif.json", PARAMS / DEFAULT_PD_FILE)
     shutil.copy2(STORE / IMITATION["i"] / "snn_i_iwta.json", PARAMS / DEFAULT_I_FILE)
-    shutil.copy2(net_file(PD_SNN_I, "i"), PARAMS / SHIPPED["pd_snn_i"]["i"])
+    designed_i(e_sat=E_SAT_M).save(PARAMS / SHIPPED["pd_snn_i"]["i"])  # PD_SNN_I: designed
 
 
 def net_file(run: str, kind: str) -> Path:
@@ -165,7 +180,10 @@ def nets() -> dict[str, dict[str, Path]]:
                "snn_full pair, evolved in closed loop": PARAMS / SHIPPED["snn_full"]["pd"]},
         "i": {"imitation, paper data (params/paper)": PARAMS / "paper" / "snn_i_iwta.json",
               "imitation, behaviour data (shipped imitation net)": PARAMS / DEFAULT_I_FILE,
-              "pd_snn_i, evolved beside the classic PD": PARAMS / SHIPPED["pd_snn_i"]["i"],
+              "pd_snn_i run 23, evolved beside the classic PD (the previous pd_snn_i)":
+                  STORE / PD_SNN_I / "snn_i_iwta.json",
+              "pd_snn_i, level-coded design (conditional integration, shipped)":
+                  PARAMS / SHIPPED["pd_snn_i"]["i"],
               "snn_full pair, evolved in closed loop": PARAMS / SHIPPED["snn_full"]["i"]},
     }  # fmt: skip
 
@@ -341,6 +359,9 @@ def experiments_table() -> str:
                   start / "snn_i_rlif_designed.json", "-"))
     pairs.append(("designed integral net beside the classic PD (the start of run 36)",
                   None, start / "snn_i_rlif_designed.json", "-"))
+    pairs.append(("level-coded integral net (conditional integration) beside the classic PD "
+                  "(the shipped pd_snn_i; the start of run 48)", None,
+                  start / "snn_i_rlif_levels.json", "-"))
     pairs.append(("imitation I (5,371 generations) beside the classic PD: run 10's start",
                   None, start / "snn_i_iwta.json", "-"))  # fmt: skip
     for run, label in PDI_RUNS.items():
@@ -383,8 +404,35 @@ DESIGNED_RUNS = [
     ("run 42 pd_snn_i", "pd_snn_i", {"i_file": STORE / "evolve_pdto_fb_s42" / "snn_i_rlif.json"}),
     ("run 43 snn_full", "snn_full", {"pd_file": STORE / "evolve_d6_fz_s43" / "snn_pd_lif.json",
                                      "i_file": STORE / "evolve_d6_fz_s43" / "snn_i_rlif.json"}),
+    ("run 44 snn_full", "snn_full", {"pd_file": STORE / RUN44 / "snn_pd_lif.json",
+                                     "i_file": STORE / RUN44 / "snn_i_rlif.json"}),
+    ("run 45 snn_full", "snn_full", {"pd_file": STORE / "evolve_d6_fz_s45" / "snn_pd_lif.json",
+                                     "i_file": STORE / "evolve_d6_fz_s45" / "snn_i_rlif.json"}),
+    ("run 46 snn_full", "snn_full", {"pd_file": STORE / "evolve_d6c_fz_s46" / "snn_pd_lif.json",
+                                     "i_file": STORE / "evolve_d6c_fz_s46" / "snn_i_rlif.json"}),
+    ("run 44 PD + level-coded I", "snn_full", {
+        "pd_file": STORE / RUN44 / "snn_pd_lif.json",
+        "i_file": STORE / "evolve_start" / "snn_i_rlif_levels.json"}),
+    ("run 49 snn_full", "snn_full", {"pd_file": STORE / "evolve_c44_fz_s49" / "snn_pd_lif.json",
+                                     "i_file": STORE / "evolve_c44_fz_s49" / "snn_i_rlif.json"}),
+    ("run 50 snn_full", "snn_full", {"pd_file": STORE / "evolve_c44_fz_s50" / "snn_pd_lif.json",
+                                     "i_file": STORE / "evolve_c44_fz_s50" / "snn_i_rlif.json"}),
+    ("run 23 pd_snn_i", "pd_snn_i", {"i_file": STORE / PD_SNN_I / "snn_i_iwta.json"}),
+    ("run 48 pd_snn_i", "pd_snn_i", {
+        "i_file": STORE / "evolve_pdc_clip_fb_s48" / "snn_i_rlif.json"}),
 ]  # fmt: skip
-"""Evolved pairs with the designed integral net, validated beside the shipped ones."""
+"""Evolved pairs with a designed integral net (and run 23, the previous pd_snn_i),
+validated beside the shipped ones."""
+
+PROBED = {
+    "snn_full (run 47)": (STORE / EVOLVED / "snn_pd_lif.json", STORE / EVOLVED / "snn_i_rlif.json"),
+    "run 44": (STORE / RUN44 / "snn_pd_lif.json", STORE / RUN44 / "snn_i_rlif.json"),
+    "run 44 PD + level-coded I": (STORE / RUN44 / "snn_pd_lif.json",
+                                  STORE / "evolve_start" / "snn_i_rlif_levels.json"),
+    "pd_snn_i (level-coded I)": ("", STORE / "evolve_start" / "snn_i_rlif_levels.json"),
+    "pd_snn_i run 23": ("", STORE / PD_SNN_I / "snn_i_iwta.json"),
+}  # fmt: skip
+"""The shipped controllers and the candidates beside them on docs/probe_beyond.py."""
 
 
 def designed_table(v) -> str:
@@ -502,12 +550,20 @@ cases, snn_full {verdict["snn_full"]["passed"]} of {verdict["snn_full"]["cases"]
 
 ![Figs. 9 and 10](img/{fig.name})
 
-### The other runs with the designed integral net (37-43; run 44 ships above)
+### The other runs with a designed integral net (37-50; run 47 ships above)
 
-Same validation, same seeds, for the evolved pairs whose integral net is the designed
-one (`training/design.py`; every open-loop check passes):
+Same validation, same seeds, for the evolved pairs whose integral net is one of the
+designs (`training/design.py`; every open-loop check passes), and run 23, the previous
+pd_snn_i:
 
 {designed_table(dv)}
+
+### Beyond the validation (`docs/probe_beyond.py`)
+
+No controller was chosen on these: 1.4 m steps on variations beyond the training range
+and beyond validate's unseen cases.
+
+{probe_table({k: (str(a_), str(b_)) for k, (a_, b_) in PROBED.items()})}
 
 ## Beside the paper's real-blimp figures
 

@@ -303,7 +303,7 @@ def reference_features(h, u, ref, params, tail_ticks) -> dict[str, float]:
 
 
 def _floor_ticks(h: np.ndarray, floor: float) -> int:
-    """Ticks at the floor after take-off (the first tick 2 cm above it, as metrics.contact);
+    """Ticks at the floor after take-off (the first tick 1 cm above it, as metrics.contact);
     all if it never leaves."""
     up = np.flatnonzero(h > floor + TAKEOFF_CLEARANCE_M)
     return int(h.size if up.size == 0 else (h[up[0] :] <= floor).sum())

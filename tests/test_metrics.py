@@ -126,8 +126,8 @@ def test_a_millimetre_lift_is_not_take_off_but_a_bounce_from_above_it_is_contact
     creep = np.array([0.0, 0.0, 0.002, 0.0, 0.01, 0.05, 0.3, 0.5])  # thrust building
     c = contact(creep, 0.0, 3.0)
     assert c.takeoff_index == 5 and not c.touched
-    bounce = np.array([0.0, 0.03, 0.1, 0.0, 0.0, 0.2, 0.5])  # up, back onto the floor
+    bounce = np.array([0.0, 0.019, 0.1, 0.0, 0.0, 0.2, 0.5])  # a hop back onto the floor
     b = contact(bounce, 0.0, 3.0)
     assert (b.takeoff_index, b.floor_ticks, b.first_contact_index) == (1, 2, 3)
-    never = contact(np.array([0.0, 0.01, 0.0, 0.015, 0.0]), 0.0, 3.0)  # never cleared 2 cm
+    never = contact(np.array([0.0, 0.005, 0.0, 0.008, 0.0]), 0.0, 3.0)  # never cleared 1 cm
     assert never.takeoff_index == -1 and never.floor_ticks == 5

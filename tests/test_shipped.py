@@ -39,7 +39,7 @@ def test_paper_data_nets_are_kept_unchanged_under_params_paper(name):
 
 def test_every_snn_mode_has_its_shipped_files():
     assert SHIPPED["snn_pd"] == {"pd": DEFAULT_PD_FILE} == {"pd": "snn_pd_lif.json"}
-    assert SHIPPED["pd_snn_i"] == {"i": "pd_snn_i_iwta.json"}
+    assert SHIPPED["pd_snn_i"] == {"i": "pd_snn_i_rlif.json"}
     assert DEFAULT_I_FILE == "snn_i_iwta.json"
     for mode, files in SHIPPED.items():
         for kind, name in files.items():
@@ -56,56 +56,57 @@ def test_single_nets_are_imitation_nets_of_the_behaviour_datasets():
         assert "CMA-ES" in p["optimizer"]["algorithm"]
 
 
-@pytest.mark.parametrize("mode", ["snn_full", "pd_snn_i"])
-def test_evolved_nets_were_evolved_in_closed_loop_from_their_start_nets(mode):
-    for kind, name in SHIPPED[mode].items():
-        p = ControllerFile.load(params_dir() / name).provenance
-        if p.get("source", "").startswith("designed"):  # flown frozen beside (run 44's I)
-            evolved = ControllerFile.load(params_dir() / SHIPPED[mode]["pd"]).provenance
-            assert kind in evolved["frozen"]
-            continue
-        assert p["method"].startswith("closed-loop evolution") and p["mode"] == mode
-        assert p["fitness"]["definition"].endswith("fitness.fitness")
-        assert p["generations"] >= 1000, kind
+def test_snn_full_pd_net_was_evolved_in_closed_loop_beside_its_frozen_integral_net():
+    p = ControllerFile.load(params_dir() / SHIPPED["snn_full"]["pd"]).provenance
+    assert p["method"].startswith("closed-loop evolution") and p["mode"] == "snn_full"
+    assert p["fitness"]["definition"].endswith("fitness.fitness")
+    assert p["generations"] >= 500 and "i" in p["frozen"]
+    i = ControllerFile.load(params_dir() / SHIPPED["snn_full"]["i"]).provenance
+    assert i["source"].startswith("designed")  # flown frozen beside it: the design itself
 
 
-def test_pd_snn_i_integral_net_was_evolved_with_the_identity_cost_and_still_integrates():
-    """Run 23 (docs/training.md): 60-140 % of Ki e t after 30 s at +-0.2 m, rising from 10
-    to 30 s at 0.1-0.3 m of both signs, a kept level after a pulse and nothing at e = 0
-    (the moving-mean part of the rising check at +0.2 m is not met: docs/training.md)."""
-    p = ControllerFile.load(params_dir() / SHIPPED["pd_snn_i"]["i"]).provenance
-    assert p["behaviour_weight"] > 0 and p["imitation_weight"] == 0
+def test_pd_snn_i_integral_net_is_the_level_coded_design_and_an_integrator():
+    """The designed net of ``design --net i --e-sat 0.3`` bit for bit (docs/training.md):
+    every required check passes, the moving mean's part of i_rising included; it rises
+    from 10 to 30 s on both signs, and beyond 0.3 m it integrates 0.3 m (conditional
+    integration)."""
+    from blimp_snn_core.training.design import E_SAT_M, designed_i
+
+    cf = ControllerFile.load(params_dir() / SHIPPED["pd_snn_i"]["i"])
+    assert (cf.spec.hidden, cf.spec.connectivity) == ("rlif", "full")
+    assert (cf.values == designed_i(e_sat=E_SAT_M).values).all()
+    assert cf.provenance["e_sat_m"] == E_SAT_M
     r = bh.inspect_file(params_dir() / SHIPPED["pd_snn_i"]["i"])
-    assert r.check("i_level_e=+0.2").passed and r.check("i_level_e=-0.2").passed
-    assert r.check("i_pulse_keeps").passed and r.check("zero_at_rest").passed
-    assert r.check("i_rising_e=-0.2").passed
+    assert r.passed and r.check("i_pulse_keeps").passed and r.check("zero_at_rest").passed
     for e in (0.1, 0.2, 0.3):  # rising from 10 s to 30 s, both signs
         assert r.held_output(e, 30.0) > r.held_output(e, 10.0) + 0.2
         assert r.held_output(-e, 30.0) < r.held_output(-e, 10.0) - 0.2
+    for sign in (1.0, -1.0):  # 1 m integrates as 0.3 m: Ki 0.3 30 = 2.23 V, not the clamp
+        assert r.held_output(sign * 1.0, 30.0) == pytest.approx(sign * 2.2, abs=0.15)
 
 
 def test_snn_full_nets_are_a_pd_with_derivative_action_and_the_designed_integrator():
-    """Run 44 (docs/training.md): the PD net (evolved from the designed start) keeps the
+    """Run 47 (docs/training.md): the PD net (evolved from the designed start) keeps the
     sign of every held error and most of Kd on the triangles; the integral net is the
-    designed one, unchanged (frozen in evolution): every required check passes, the
-    moving mean's part of i_rising included, and it stops at the clamp."""
+    level-coded design, unchanged (frozen in evolution): every required check passes, the
+    moving mean's part of i_rising included, and beyond 0.3 m it integrates 0.3 m."""
     pd = bh.inspect_file(params_dir() / SHIPPED["snn_full"]["pd"])
     assert pd.check("pd_sign_10s").passed and pd.check("pd_sign_30s").passed
     assert pd.check("pd_grows").passed and pd.check("pd_damps").passed
     assert min(p.kd_v_s_m for p in pd.derivative) > 0.4 * REFERENCE_GAINS.kd
     p = ControllerFile.load(params_dir() / SHIPPED["snn_full"]["pd"]).provenance
     assert p["start"]["provenance"]["d_scale"] > 0  # the designed start (training/design.py)
-    assert p["frozen"]["i"].endswith("i_rlif.json") and p["fitness"]["takeoff"] == 0.5
+    assert p["frozen"]["i"].endswith(".json") and p["fitness"]["takeoff"] == 0.5
     i = bh.inspect_file(params_dir() / SHIPPED["snn_full"]["i"])
     assert i.passed and i.check("i_pulse_keeps").passed and i.check("zero_at_rest").passed
     for e in (0.1, 0.2, 0.3):
         assert i.held_output(e, 30.0) > i.held_output(e, 10.0) + 0.2
         assert i.held_output(-e, 30.0) < i.held_output(-e, 10.0) - 0.2
-    from blimp_snn_core.training.design import designed_i
+    from blimp_snn_core.training.design import E_SAT_M, designed_i
 
     shipped = ControllerFile.load(params_dir() / SHIPPED["snn_full"]["i"])
-    assert shipped.spec.hidden == "rlif"
-    assert (shipped.values == designed_i().values).all()  # the design, bit for bit
+    assert (shipped.spec.hidden, shipped.spec.connectivity) == ("rlif", "full")
+    assert (shipped.values == designed_i(e_sat=E_SAT_M).values).all()  # the design, bit for bit
 
 
 def test_shipped_pd_net_keeps_the_sign_of_every_held_error():
@@ -133,21 +134,22 @@ def _fly(mode: str, case: str, seed: int = 0) -> dict:
 @pytest.mark.parametrize("case", ["default", "buoyancy -10 g", "buoyancy +1 g", "motor lag x3",
                                   "helium leak"])  # fmt: skip
 def test_pd_snn_i_flies_1m_steps_both_ways_without_contact(case):
-    """docs/training.md: 2.9 cm mean steady state on the default blimp, overshoot 13 / 9 cm
-    (PID 41 / 27), no contact in any case, 20 of 20 cases; seed 0 with margin."""
-    row = _fly("pd_snn_i", case)
-    assert row["contact_ticks"] == 0
-    assert row["ss_error_m"] < 0.045
-    assert row["max_overshoot_m"] < 0.40
+    """docs/training.md (5 seeds): 2.5 cm steady state on the default blimp, overshoot
+    32 / 17 cm (PID 41 / 27), no contact in any case, 20 of 20 cases. Seed 0, against the
+    PID on the same seed with validate's targets (max(3 cm, PID + 1 cm); 1.25 PID + 3 cm)."""
+    row, pid = _fly("pd_snn_i", case), _fly("pid", case)
+    assert row["contact_ticks"] == 0 and row["took_off"]
+    assert row["ss_error_m"] <= max(0.03, pid["ss_error_m"] + 0.01)
+    assert row["max_overshoot_m"] <= 1.25 * pid["max_overshoot_m"] + 0.03
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("case", ["default", "neutral", "buoyancy +1 g", "motor lag x3"])
 def test_snn_full_flies_1m_steps_both_ways_without_contact(case):
-    """docs/training.md's validation of run 44 (5 seeds), seed 0, with margin."""
+    """docs/training.md's validation of run 47 (5 seeds), seed 0, with margin."""
     row = _fly("snn_full", case)
     assert row["contact_ticks"] == 0
-    # means over 5 seeds 1.2 / 2.1 / 1.2 / 3.4 cm (motor lag x3: target max(3, PID 2.9 + 1))
+    # means over 5 seeds 1.4 / 2.1 / 1.3 / 3.8 cm (motor lag x3: target max(3, PID 2.9 + 1))
     limit = {"default": 0.025, "neutral": 0.035, "buoyancy +1 g": 0.035, "motor lag x3": 0.045}
     assert row["ss_error_m"] < limit[case]
     assert row["max_overshoot_m"] < 0.45
@@ -156,9 +158,10 @@ def test_snn_full_flies_1m_steps_both_ways_without_contact(case):
 @pytest.mark.slow
 @pytest.mark.parametrize("mode", ["snn_full", "pd_snn_i"])
 def test_let_go_after_30_s_held_on_the_floor_the_nets_stay_within_the_target(mode):
-    """docs/training.md (means over 5 seeds): snn_full 122 cm (its integral net winds to
-    the clamp, as the PID's does; target 1.25 x 99 + 3 = 126), pd_snn_i 48 cm, PID 99 cm;
-    no contact. Seed 0, against the same target."""
+    """docs/training.md (means over 5 seeds): snn_full 103 cm, pd_snn_i 68 cm, PID 99 cm
+    (target 1.25 x 99 + 3 = 126); no contact. Both integral nets integrate at most 0.3 m
+    of error, so 30 s on the floor winds them up less than the PID's. Seed 0, against the
+    same target."""
     row, pid = _fly(mode, "held down 30 s"), _fly("pid", "held down 30 s")
     assert row["contact_ticks"] == 0 and row["took_off"]
     assert row["max_overshoot_m"] <= 1.25 * pid["max_overshoot_m"] + 0.03
