@@ -33,22 +33,42 @@ def latencies(ctl, errors: np.ndarray) -> np.ndarray:
     return times / 1e3  # microseconds
 
 
+PREVIOUS = Path(__file__).resolve().parent.parent / "docs" / "training_runs" / "evolve_d6_fz_s44"
+"""Run 44's pair, the snn_full shipped before run 47: its integral net is rate-coded
+(R-LIF/pair), the shipped one level-coded (R-LIF/full), so the two show what full
+connectivity costs per step."""
+
+
 def bench(steps: int = 20000) -> list[tuple[str, np.ndarray, str]]:
+    """Each mode with its shipped files (random in-bounds nets where a file is missing),
+    the PID first as the same-run baseline."""
     errors = np.random.default_rng(1).normal(0, 0.4, steps)
     with tempfile.TemporaryDirectory() as tmp:
-        shipped = default_file("pd"), default_file("i")
-        pd_file, i_file = shipped if all(f.exists() for f in shipped) else _nets(Path(tmp))
+        slots = (("snn_pd", "pd"), ("pd_snn_i", "i"), ("snn_full", "pd"), ("snn_full", "i"))
+        files = {(m, k): default_file(k, m) for m, k in slots}
+        if not all(f.exists() for f in files.values()):
+            pd_rand, i_rand = _nets(Path(tmp))
+            files = {(m, k): pd_rand if k == "pd" else i_rand for m, k in slots}
         ctls = {
             "pid": build_controller("pid"),
-            "snn_pd": build_controller("snn_pd", pd_file=pd_file),
-            "pd_snn_i": build_controller("pd_snn_i", i_file=i_file),
-            "snn_full": build_controller("snn_full", pd_file=pd_file, i_file=i_file),
+            "snn_pd": build_controller("snn_pd", pd_file=files["snn_pd", "pd"]),
+            "pd_snn_i": build_controller("pd_snn_i", i_file=files["pd_snn_i", "i"]),
+            "snn_full": build_controller(
+                "snn_full", pd_file=files["snn_full", "pd"], i_file=files["snn_full", "i"]
+            ),
         }
+        if (PREVIOUS / "snn_pd_lif.json").exists():
+            ctls["run 44"] = build_controller("snn_full", pd_file=PREVIOUS / "snn_pd_lif.json",
+                                              i_file=PREVIOUS / "snn_i_rlif.json")  # fmt: skip
+    note = {"snn_full": f"PD net {files['snn_full', 'pd'].name} + integral net "
+                        f"{files['snn_full', 'i'].name}",
+            "run 44": "the previous snn_full (rate-coded integral net)"}  # fmt: skip
     rows = []
-    for name, ctl in ctls.items():
-        latencies(ctl, errors[:1000])  # warm-up
-        rows.append((name, latencies(ctl, errors), ""))
-    rows[-1] = (*rows[-1][:2], f"PD net {pd_file.name} + integral net {i_file.name}")
+    for _ in range(2):  # two interleaved rounds: the second is reported (warm caches)
+        rows = []
+        for name, ctl in ctls.items():
+            latencies(ctl, errors[:1000])  # warm-up
+            rows.append((name, latencies(ctl, errors), note.get(name, "")))
     return rows
 
 
@@ -63,5 +83,7 @@ def report(rows: list[tuple[str, np.ndarray, str]]) -> str:
         lines.append(
             f"{name:<10}{med:>8.1f}{np.percentile(t, 99):>8.1f}{med / pid_median:>8.1f}"
         )
-    lines.append(f"snn_full = {rows[-1][2]}.")
+    for name, _, text in rows:
+        if text:
+            lines.append(f"{name} = {text}.")
     return "\n".join(lines)
