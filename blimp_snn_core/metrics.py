@@ -211,6 +211,9 @@ def _over(m: float, frac: float) -> str:
     return "-" if math.isnan(m) else f"{100 * m:.1f} ({100 * frac:.0f}%)"
 
 
+CONTACT_TOL_M = 1e-6
+"""A tick is at a limit when the true altitude is this close to it (the plant holds h at
+the limit, but the last substep can leave it a hair above)."""
 TAKEOFF_CLEARANCE_M = 0.01
 """A run has taken off at its first tick more than this above the floor: one count of the
 TFmini S (it reports whole centimetres), so a lift the controller cannot even see is not
@@ -243,7 +246,8 @@ class Contact:
 
 
 def contact(
-    altitude: np.ndarray, floor_m: float, ceiling_m: float | None, *, tol_m: float = 1e-6,
+    altitude: np.ndarray, floor_m: float, ceiling_m: float | None, *,
+    tol_m: float = CONTACT_TOL_M,
     clearance_m: float = TAKEOFF_CLEARANCE_M,
 ) -> Contact:  # fmt: skip
     """Count ticks with the true altitude within ``tol_m`` of the floor or the ceiling.

@@ -16,7 +16,7 @@ pytest.importorskip("numba")
 
 from blimp_snn_core.closed_loop import run_closed_loop
 from blimp_snn_core.controllers import SpikingController, SumController, build_controller
-from blimp_snn_core.metrics import TAKEOFF_CLEARANCE_M
+from blimp_snn_core.metrics import CONTACT_TOL_M, TAKEOFF_CLEARANCE_M, contact
 from blimp_snn_core.netfile import ControllerFile
 from blimp_snn_core.pid import PID, REFERENCE_GAINS
 from blimp_snn_core.plants import Blimp, default_blimp_params
@@ -306,12 +306,10 @@ def _floor_ticks(h: np.ndarray, floor: float) -> int:
     """Ticks at the floor after take-off (the first tick 1 cm above it, as metrics.contact);
     all if it never leaves."""
     up = np.flatnonzero(h > floor + TAKEOFF_CLEARANCE_M)
-    return int(h.size if up.size == 0 else (h[up[0] :] <= floor).sum())
+    return int(h.size if up.size == 0 else (h[up[0] :] <= floor + CONTACT_TOL_M).sum())
 
 
 def test_floor_contact_counts_from_take_off_as_metrics_contact():
-    from blimp_snn_core.metrics import contact
-
     params = VARIANTS["default"]
     starts = [params.dynamics.floor_m, 0.8]
     flights = prepare_flights(params, [4, 5], DOWN_UP, h0=starts, tail_s=2.0)
@@ -322,10 +320,30 @@ def test_floor_contact_counts_from_take_off_as_metrics_contact():
             h = res.altitude[p, k]
             c = contact(h, params.dynamics.floor_m, params.dynamics.ceiling_m)
             got = res.features[p, k, FEATURES.index("floor_ticks")]
-            assert got == _floor_ticks(h, params.dynamics.floor_m)
-            assert (got == 0) == (c.floor_ticks == 0)  # touched or not: as validate says
+            assert got == _floor_ticks(h, params.dynamics.floor_m) == c.floor_ticks
             if k == 0:
                 assert c.takeoff_index != 0  # it started on the floor (-1: never left it)
+
+
+@pytest.mark.parametrize("ticks", [10, 12, 13])  # lifts peaking 0.8, 1.4 and 1.8 cm
+def test_a_hop_back_onto_the_floor_counts_from_one_centimetre_as_metrics_contact(ticks):
+    """A proportional-only PID asks for a lift for ``ticks`` ticks, then for thrust down:
+    the blimp hops and falls back. Above 1 cm (TAKEOFF_CLEARANCE_M) it has taken off and
+    every tick back on the floor is contact; below it the flight never took off and every
+    tick counts. The kernel reads the clearance at run time, as metrics.contact does."""
+    p = variant(dyn={"air_current_sigma_n": 0.0}, lidar={"noise_sigma_m": 0.0})
+    ref = np.concatenate([np.full(ticks, 0.22), np.zeros(60)])  # lidar floor 0.1 m: e = 0.12
+    flights = prepare_flights(p, [0], ref, h0=p.dynamics.floor_m, tail_s=0.0)
+    gains = replace(REFERENCE_GAINS, kp=10.0, ki=0.0, kd=0.0)
+    res = fly("pid", flights, gains=gains)
+    h = res.altitude[0, 0]
+    c = contact(h, p.dynamics.floor_m, p.dynamics.ceiling_m)
+    assert res.features[0, 0, FEATURES.index("floor_ticks")] == c.floor_ticks
+    peak = h.max() - p.dynamics.floor_m
+    assert 0.005 < peak < 0.02 and h[-1] == p.dynamics.floor_m  # a hop, back on the floor
+    took_off = peak > TAKEOFF_CLEARANCE_M
+    assert (c.takeoff_index >= 0) == took_off
+    assert c.floor_ticks == (_floor_ticks(h, 0.0) if took_off else h.size)
 
 
 def test_features_and_assignment():

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from blimp_snn_core.metrics import TAKEOFF_CLEARANCE_M
+from blimp_snn_core.metrics import CONTACT_TOL_M, TAKEOFF_CLEARANCE_M
 from blimp_snn_core.pid import REFERENCE_GAINS, PIDGains
 from blimp_snn_core.plants.blimp import AIR_NOISE_BLOCK as _AIR_BLOCK
 from blimp_snn_core.plants.lidar import NOISE_BLOCK as _LIDAR_BLOCK
@@ -77,8 +77,8 @@ altitude h_k at tick k:
   new setpoint in the step's direction (>= 0); their sum and maximum, m;
 * ``effort``: sum |u_k| (V); ``chatter``: sum |u_k - u_{k-1}| (V);
 * ``floor_ticks``, ``ceiling_ticks``: ticks with h_k at the floor / at the ceiling after
-  take-off (the first tick above the floor; a flight that never takes off counts every
-  tick), as :func:`blimp_snn_core.metrics.contact`;
+  take-off (the first tick more than ``metrics.TAKEOFF_CLEARANCE_M`` above the floor; a
+  flight that never takes off counts every tick), as :func:`blimp_snn_core.metrics.contact`;
 * ``reversals``: servo direction changes commanded (each costs a turn without thrust).
 """
 _NF = len(FEATURES)
@@ -88,8 +88,14 @@ PLANT_FIELDS: tuple[str, ...] = (
     "inv_mass", "drag_linear", "drag_quadratic", "air_a", "air_gain", "air_sigma",
     "floor", "ceiling", "substep", "deadzone", "u_max", "servo_move", "motor_lag",
     "thrust_max", "thrust_exponent", "resolution", "min_range", "max_range", "h0",
+    "takeoff", "floor_contact", "ceiling_contact",
 )  # fmt: skip
-"""Columns of :attr:`Flights.plant`: per-flight constants as ``Blimp`` derives them."""
+"""Columns of :attr:`Flights.plant`: per-flight constants as ``Blimp`` derives them, and
+the altitudes of the contact count as :func:`blimp_snn_core.metrics.contact` has them
+(take-off: floor + TAKEOFF_CLEARANCE_M; contact: within CONTACT_TOL_M of a limit). Why
+columns and not the constants: a module-level constant is frozen into the numba cache,
+which only ``flight.py``'s own edits invalidate (a clearance changed in metrics.py once
+left the cached kernel on the old value while ``validate`` used the new one)."""
 _PF = {name: j for j, name in enumerate(PLANT_FIELDS)}
 
 
@@ -155,7 +161,7 @@ def _kernel(
         idx = np.zeros(max(n_e_max, n_h_max), np.int64)
         # Blimp.reset(h0): at rest, servo up, motors off, air force from its stationary law,
         # first reading fills the delay pipe.
-        h, vel = pf[18], 0.0
+        h, vel, takeoff, floor_c, ceil_c = pf[18], 0.0, pf[19], pf[20], pf[21]
         tdir, ang, mv = 1, 0.0, 0.0
         air = air_sigma * air_noise[r, 0]
         x = h + lid_noise[r, 0]
@@ -280,13 +286,13 @@ def _kernel(
             if k > 0:
                 f_chat += abs(u - u_prev)
             u_prev = u
-            if h > floor + TAKEOFF_CLEARANCE_M:  # take-off, as metrics.contact
+            if h > takeoff:  # take-off, as metrics.contact
                 airborne = True
-            if h <= floor:
-                if airborne:  # on the floor before take-off is not contact
+            if airborne:  # on the floor before take-off is not contact
+                if h <= floor_c:
                     f_floor += 1.0
-            elif h >= ceiling:
-                f_ceil += 1.0
+                elif h >= ceil_c:
+                    f_ceil += 1.0
             if record:
                 rec_h[p, kk, k] = h
                 rec_y[p, kk, k] = y
@@ -435,6 +441,9 @@ def _plant_row(params: BlimpParams, dt: float, h0: float) -> tuple[list[float], 
         "min_range": li.min_range_m,
         "max_range": li.max_range_m,
         "h0": h,
+        "takeoff": d.floor_m + TAKEOFF_CLEARANCE_M,
+        "floor_contact": d.floor_m + CONTACT_TOL_M,
+        "ceiling_contact": ceiling - CONTACT_TOL_M,
     }
     return [float(row[f]) for f in PLANT_FIELDS], [n_sub, int(li.delay_samples)]
 
