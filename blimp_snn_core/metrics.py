@@ -218,10 +218,11 @@ TAKEOFF_CLEARANCE_M = 0.01
 """A run has taken off at its first tick more than this above the floor: one count of the
 TFmini S (it reports whole centimetres), so a lift the controller cannot even see is not
 flight. Why not the first tick above the floor at all: a blimp whose thrust builds slowly
-(thrust exponent 2.0) lifts 2 mm, settles back for a tick and then climbs, and counting
-that tick as contact after take-off failed the PID and every controller alike on that
-case (1 of 5 seeds each). A hop of a centimetre or more back onto the floor still counts
-(run 38's 1.9 cm hop and 3 s back on the floor, docs/training.md)."""
+(thrust exponent 2.0) lifts 2 mm, settles back for a tick and then climbs; counted as
+contact after take-off, that failed the PID and run 42 on that case (1 of 5 seeds each).
+The choice: a lift of up to 1 cm that falls back is not contact (run 38's take-offs at
+-10 g and thrust exponent 2.0, 5 of 5 seeds each before); a hop of more than 1 cm back
+onto the floor is (run 38's 1.9 cm hop and 3 s back on the floor, docs/training.md)."""
 
 
 @dataclass(frozen=True)

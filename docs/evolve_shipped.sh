@@ -120,11 +120,12 @@ ev $E/d6_fz_s44 44 1500 $D6 $DL snn_full 1 --freeze i --takeoff 0.5
 # Run 45: the recipe of runs 43 and 44 with seed 45 (how much the seed matters).
 ev $E/d6_fz_s45 45 1500 $D6 $DL snn_full 1 --freeze i --takeoff 0.5
 # Runs 46-48: the level-coded integral net (blimp-snn design --net i --e-sat 0.3: it
-# integrates Ki x clip(e, +-0.3 m), conditional integration; training/design.py), frozen
+# integrates Ki x clip(e, +-0.3 m), conditional integration; training/design.py), in its
+# first level placement (--uncentred: counts 1-2 cm errors 1.5x), frozen
 # beside the designed PD start (runs 46, 47: seeds 46 and 47 of run 44's recipe), and its
 # readout evolved beside the classic PD (run 48, pd_snn_i).
 DC=runs/design/i_rlif_clip03.json
-[ -f $DC ] || $B design --net i --e-sat 0.3 --out $DC
+[ -f $DC ] || $B design --net i --e-sat 0.3 --uncentred --out $DC  # the first placement
 ev $E/d6c_fz_s46 46 1500 $D6 $DC snn_full 1 --freeze i --takeoff 0.5
 ev $E/d6c_fz_s47 47 1500 $D6 $DC snn_full 1 --freeze i --takeoff 0.5
 ev $E/pdc_clip_fb_s48 48 1500 "" $DC pd_snn_i 1 --freeze-blocks integrator --takeoff 0.5
@@ -133,3 +134,9 @@ ev $E/pdc_clip_fb_s48 48 1500 "" $DC pd_snn_i 1 --freeze-blocks integrator --tak
 P44=docs/training_runs/evolve_d6_fz_s44/snn_pd_lif.json
 ev $E/c44_fz_s49 49 500 $P44 $DC snn_full 1 --freeze i --takeoff 0.5
 ev $E/c44_fz_s50 50 500 $P44 $DC snn_full 1 --freeze i --takeoff 0.5
+# Runs 51 and 52: run 47's recipe beside the centred level code (the shipped pd_snn_i's
+# net), seeds 51 and 52; the batched kernel's contact count now as metrics.contact's.
+DL2=runs/design/i_levels.json
+[ -f $DL2 ] || $B design --net i --e-sat 0.3 --out $DL2
+ev $E/d6l_fz_s51 51 1500 $D6 $DL2 snn_full 1 --freeze i --takeoff 0.5
+ev $E/d6l_fz_s52 52 1500 $D6 $DL2 snn_full 1 --freeze i --takeoff 0.5

@@ -53,6 +53,10 @@ CHOICES = {"full + clip (defaults)": SEEDS["pd"],
 EVOLVED = "evolve_d6c_fz_s47"
 RUN44 = "evolve_d6_fz_s44"
 """Run 44: the previous snn_full pair (the rate-coded integral net)."""
+LEVELS = STORE / "evolve_start" / "snn_i_rlif_levels.json"
+"""The level-coded integral net (``design --net i --e-sat 0.3``): the shipped pd_snn_i."""
+LEVELS_FIRST = STORE / "evolve_d6c_fz_s46" / "snn_i_rlif.json"
+"""Its first level placement (``--uncentred``), frozen in runs 46-50 (run 47: snn_full)."""
 RUN15 = "evolve_des_jt_s1"
 """Run 15: the previous snn_full pair."""
 RUN10 = "evolve_pdi_beh_w1_s0"
@@ -125,6 +129,8 @@ EXPERIMENTS = {
     "evolve_c44_fz_s49": "49. run 44's PD net beside the level-coded integral net (frozen), "
                          "500 generations",
     "evolve_c44_fz_s50": "50. run 49, seed 50",
+    "evolve_d6l_fz_s51": "51. run 47's recipe beside the centred level code",
+    "evolve_d6l_fz_s52": "52. run 51, seed 52",
 }
 """The closed-loop evolution runs of snn_full, in the order they were made."""
 PAPER_TABLE_II = {"pd": 0.68}  # paper: PD LIF test loss (unit unstated)
@@ -143,7 +149,7 @@ def ship() -> None:
     designed_pd().save(STORE / "evolve_start" / "snn_pd_lif_designed.json")  # runs 14, 15
     designed_pd(d_levels=WIDE_D_LEVELS_M).save(STORE / "evolve_start" / "snn_pd_lif_wide.json")
     designed_i().save(STORE / "evolve_start" / "snn_i_rlif_designed.json")  # runs 34-36
-    designed_i(e_sat=E_SAT_M).save(STORE / "evolve_start" / "snn_i_rlif_levels.json")  # 46-50
+    designed_i(e_sat=E_SAT_M).save(LEVELS)  # the shipped pd_snn_i; runs 51, 52
     for name, src in pairs.items():
         dst = STORE / name
         dst.mkdir(parents=True, exist_ok=True)
@@ -184,7 +190,8 @@ def nets() -> dict[str, dict[str, Path]]:
                   STORE / PD_SNN_I / "snn_i_iwta.json",
               "pd_snn_i, level-coded design (conditional integration, shipped)":
                   PARAMS / SHIPPED["pd_snn_i"]["i"],
-              "snn_full pair, evolved in closed loop": PARAMS / SHIPPED["snn_full"]["i"]},
+              "snn_full, the first level placement, frozen beside run 47's PD net":
+                  PARAMS / SHIPPED["snn_full"]["i"]},
     }  # fmt: skip
 
 
@@ -360,8 +367,9 @@ def experiments_table() -> str:
     pairs.append(("designed integral net beside the classic PD (the start of run 36)",
                   None, start / "snn_i_rlif_designed.json", "-"))
     pairs.append(("level-coded integral net (conditional integration) beside the classic PD "
-                  "(the shipped pd_snn_i; the start of run 48)", None,
-                  start / "snn_i_rlif_levels.json", "-"))
+                  "(the shipped pd_snn_i)", None, LEVELS, "-"))
+    pairs.append(("the same, its first level placement, beside the classic PD (the start "
+                  "of run 48)", None, LEVELS_FIRST, "-"))
     pairs.append(("imitation I (5,371 generations) beside the classic PD: run 10's start",
                   None, start / "snn_i_iwta.json", "-"))  # fmt: skip
     for run, label in PDI_RUNS.items():
@@ -410,13 +418,19 @@ DESIGNED_RUNS = [
                                      "i_file": STORE / "evolve_d6_fz_s45" / "snn_i_rlif.json"}),
     ("run 46 snn_full", "snn_full", {"pd_file": STORE / "evolve_d6c_fz_s46" / "snn_pd_lif.json",
                                      "i_file": STORE / "evolve_d6c_fz_s46" / "snn_i_rlif.json"}),
-    ("run 44 PD + level-coded I", "snn_full", {
-        "pd_file": STORE / RUN44 / "snn_pd_lif.json",
-        "i_file": STORE / "evolve_start" / "snn_i_rlif_levels.json"}),
+    ("run 44 PD + first level code", "snn_full", {
+        "pd_file": STORE / RUN44 / "snn_pd_lif.json", "i_file": LEVELS_FIRST}),
+    ("run 47 PD + centred level code", "snn_full", {
+        "pd_file": STORE / EVOLVED / "snn_pd_lif.json", "i_file": LEVELS}),
     ("run 49 snn_full", "snn_full", {"pd_file": STORE / "evolve_c44_fz_s49" / "snn_pd_lif.json",
                                      "i_file": STORE / "evolve_c44_fz_s49" / "snn_i_rlif.json"}),
     ("run 50 snn_full", "snn_full", {"pd_file": STORE / "evolve_c44_fz_s50" / "snn_pd_lif.json",
                                      "i_file": STORE / "evolve_c44_fz_s50" / "snn_i_rlif.json"}),
+    ("run 51 snn_full", "snn_full", {"pd_file": STORE / "evolve_d6l_fz_s51" / "snn_pd_lif.json",
+                                     "i_file": STORE / "evolve_d6l_fz_s51" / "snn_i_rlif.json"}),
+    ("run 52 snn_full", "snn_full", {"pd_file": STORE / "evolve_d6l_fz_s52" / "snn_pd_lif.json",
+                                     "i_file": STORE / "evolve_d6l_fz_s52" / "snn_i_rlif.json"}),
+    ("pd_snn_i, first level code", "pd_snn_i", {"i_file": LEVELS_FIRST}),
     ("run 23 pd_snn_i", "pd_snn_i", {"i_file": STORE / PD_SNN_I / "snn_i_iwta.json"}),
     ("run 48 pd_snn_i", "pd_snn_i", {
         "i_file": STORE / "evolve_pdc_clip_fb_s48" / "snn_i_rlif.json"}),
@@ -427,9 +441,12 @@ validated beside the shipped ones."""
 PROBED = {
     "snn_full (run 47)": (STORE / EVOLVED / "snn_pd_lif.json", STORE / EVOLVED / "snn_i_rlif.json"),
     "run 44": (STORE / RUN44 / "snn_pd_lif.json", STORE / RUN44 / "snn_i_rlif.json"),
-    "run 44 PD + level-coded I": (STORE / RUN44 / "snn_pd_lif.json",
-                                  STORE / "evolve_start" / "snn_i_rlif_levels.json"),
-    "pd_snn_i (level-coded I)": ("", STORE / "evolve_start" / "snn_i_rlif_levels.json"),
+    "run 44 PD + first level code": (STORE / RUN44 / "snn_pd_lif.json", LEVELS_FIRST),
+    "run 51": (STORE / "evolve_d6l_fz_s51" / "snn_pd_lif.json",
+               STORE / "evolve_d6l_fz_s51" / "snn_i_rlif.json"),
+    "run 52": (STORE / "evolve_d6l_fz_s52" / "snn_pd_lif.json",
+               STORE / "evolve_d6l_fz_s52" / "snn_i_rlif.json"),
+    "pd_snn_i (level-coded I)": ("", LEVELS),
     "pd_snn_i run 23": ("", STORE / PD_SNN_I / "snn_i_iwta.json"),
 }  # fmt: skip
 """The shipped controllers and the candidates beside them on docs/probe_beyond.py."""
@@ -550,7 +567,7 @@ cases, snn_full {verdict["snn_full"]["passed"]} of {verdict["snn_full"]["cases"]
 
 ![Figs. 9 and 10](img/{fig.name})
 
-### The other runs with a designed integral net (37-50; run 47 ships above)
+### The other runs with a designed integral net (37-52; run 47 ships above)
 
 Same validation, same seeds, for the evolved pairs whose integral net is one of the
 designs (`training/design.py`; every open-loop check passes), and run 23, the previous
@@ -560,8 +577,10 @@ pd_snn_i:
 
 ### Beyond the validation (`docs/probe_beyond.py`)
 
-No controller was chosen on these: 1.4 m steps on variations beyond the training range
-and beyond validate's unseen cases.
+1.4 m steps on variations beyond the training range and beyond validate's unseen cases.
+No training run saw them; they were run after runs 44-50 existed and were used to choose
+among the pairs that passed validation (docs/training.md below), so for that choice they
+are not unseen either.
 
 {probe_table({k: (str(a_), str(b_)) for k, (a_, b_) in PROBED.items()})}
 

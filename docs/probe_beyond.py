@@ -1,6 +1,7 @@
-"""Fly controllers on blimps outside `blimp-snn validate`'s cases, as a check that nobody
-chose a controller on: 1.4 m steps (0.4 <-> 1.8 m, 60 s holds) on variations beyond the
-training range. docs/training.md's "Beyond the validation" quotes it.
+"""Fly controllers on blimps outside `blimp-snn validate`'s cases: 1.4 m steps (0.4 <->
+1.8 m, 60 s holds) on variations beyond the training range, a check that no training run
+and no validation case saw. docs/training.md's "Beyond the validation" quotes it (and
+says where it was used to choose between candidates).
 
     NUMBA_NUM_THREADS=1 .venv/bin/python docs/probe_beyond.py \
         --pair "run 44=PD.json,I.json" --pair "pd_snn_i=,I.json" [--seeds 3]
@@ -19,11 +20,8 @@ from multiprocessing import Pool
 import numpy as np
 
 from blimp_snn_core import evaluation as ev
-from blimp_snn_core.closed_loop import run_closed_loop
 from blimp_snn_core.controllers import build_controller
-from blimp_snn_core.plants import Blimp
 from blimp_snn_core.plants.params import BlimpParams
-from blimp_snn_core.schedule import step_schedule
 
 LEVELS_M = (0.4, 1.8, 0.4, 1.8, 0.4)
 HOLD_S = 60.0
@@ -41,7 +39,7 @@ def _lid(p: BlimpParams, **kw) -> BlimpParams:
     return dataclasses.replace(p, lidar=dataclasses.replace(p.lidar, **kw))
 
 
-PROBES: dict[str, Callable[[BlimpParams], BlimpParams]] = {
+_CHANGES: dict[str, Callable[[BlimpParams], BlimpParams]] = {
     "default": lambda p: p,
     "thrust -30%": lambda p: _act(p, thrust_max_n=0.7 * p.actuator.thrust_max_n),
     "thrust +30%": lambda p: _act(p, thrust_max_n=1.3 * p.actuator.thrust_max_n),
@@ -55,6 +53,9 @@ PROBES: dict[str, Callable[[BlimpParams], BlimpParams]] = {
     "lidar noise 5 cm": lambda p: _lid(p, noise_sigma_m=0.05),
     "sensor delay +3": lambda p: _lid(p, delay_samples=p.lidar.delay_samples + 3),
 }  # fmt: skip
+PROBES: dict[str, ev.Case] = {
+    name: ev.Case(name, name, change=change, unseen=True) for name, change in _CHANGES.items()
+}
 """Beyond the training randomisation (buoyancy -10..+5 g, mass and drag +-30 %, servo
 0.3-1.0 s, lidar noise to 3 cm, delay +1) and beyond validate's unseen cases."""
 
@@ -67,11 +68,9 @@ def _fly(job: tuple[str, str, str, str, int]) -> tuple[str, str, dict]:
         c = build_controller("snn_full", pd_file=pd, i_file=i)
     else:
         c = build_controller("pd_snn_i", i_file=i)
-    params = PROBES[probe](ev.CASES["default"].params())
-    plant = Blimp(params, dt=c.dt, seed=seed)
-    res = run_closed_loop(c, plant, step_schedule(LEVELS_M, HOLD_S, dt=c.dt),
-                          h0=params.dynamics.floor_m)  # fmt: skip
-    return label, probe, ev.run_row(res, params)
+    case = PROBES[probe]
+    res = ev.fly_case(c, case, seed, levels=LEVELS_M, hold_s=HOLD_S)  # from the floor
+    return label, probe, ev.run_row(res, case.params())
 
 
 def probe_table(pairs: dict[str, tuple[str, str]], seeds: int = 3, jobs: int = 2) -> str:

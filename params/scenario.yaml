@@ -45,7 +45,7 @@ check:
     # Limits, each applied to EVERY segment of the run (not to the mean).
     # Figures: worst of 4 pid runs at 5x on the loaded build machine, and of 2 snn_full runs
     # (run 47's pair, the shipped one, on the quiet build machine, 2026-12-16; run 15's pair
-    # before it gave the same within 1 cm and 0.5 s). The limits are those of a
+    # before it: 8-10 cm overshoot, settled in 2.0-2.3 s). The limits are those of a
     # graph that flies the steps; whether the controller meets the product's targets is
     # `blimp-snn validate`'s job.
     thresholds:

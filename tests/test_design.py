@@ -237,7 +237,7 @@ def test_the_level_coded_net_integrates_the_clipped_error_both_ways(sign):
         assert u[95:100].mean() == pytest.approx(KI * rate * 10.0, abs=0.1)
         assert u[-5:].mean() == pytest.approx(KI * rate * 30.0, rel=0.05)
         held = sign * np.array([net.step(0.0) for _ in range(100)])
-        assert held[-10:].mean() == pytest.approx(u[-5:].mean(), abs=0.05)
+        assert held[-10:].mean() == pytest.approx(u[-5:].mean(), abs=0.09)  # half a step
     net = SNN(cf.spec, cf.spec.unflatten(cf.values))
     assert not any(net.step(0.0) for _ in range(100))  # at rest: 0 V
 
@@ -266,3 +266,26 @@ def test_a_bad_e_sat_is_refused():
             designed_i(e_sat=bad)
     with pytest.raises(ConfigError, match="limiters"):
         designed_i(e_sat=0.3, limit=False)
+
+
+def test_the_default_integral_design_is_the_one_runs_34_to_45_started_from():
+    """The rate-coded design, bit for bit as stored beside the runs that used it (a change
+    of the level code must not move it)."""
+    from blimp_snn_core.resources import params_dir
+
+    stored = params_dir().parent / "docs" / "training_runs" / "evolve_start"
+    stored = stored / "snn_i_rlif_designed.json"
+    if not stored.exists():
+        pytest.skip("docs/training_runs is not beside this install")
+    assert np.array_equal(ControllerFile.load(stored).values, designed_i().values)
+
+
+def test_cli_writes_the_level_coded_integral_file_and_refuses_a_bad_e_sat(tmp_path, capsys):
+    from blimp_snn_ros.cli import main
+
+    out = tmp_path / "i.json"
+    assert main(["design", "--net", "i", "--e-sat", "0.3", "--out", str(out)]) == 0
+    assert np.array_equal(ControllerFile.load(out).values, designed_i(e_sat=0.3).values)
+    assert "R-LIF/full" in capsys.readouterr().out
+    assert main(["design", "--net", "i", "--e-sat", "0.9", "--out", str(out)]) == 2
+    assert "e_sat" in capsys.readouterr().err

@@ -17,7 +17,7 @@ from blimp_snn_core.controllers import (
     build_controller,
     default_file,
 )
-from blimp_snn_core.evaluation import CASES, fly_case, run_row
+from blimp_snn_core.evaluation import CASES, fly_case, judge, run_row
 from blimp_snn_core.netfile import ControllerFile
 from blimp_snn_core.pid import REFERENCE_GAINS
 from blimp_snn_core.resources import params_dir
@@ -60,53 +60,42 @@ def test_snn_full_pd_net_was_evolved_in_closed_loop_beside_its_frozen_integral_n
     p = ControllerFile.load(params_dir() / SHIPPED["snn_full"]["pd"]).provenance
     assert p["method"].startswith("closed-loop evolution") and p["mode"] == "snn_full"
     assert p["fitness"]["definition"].endswith("fitness.fitness")
-    assert p["generations"] >= 500 and "i" in p["frozen"]
+    assert p["generations"] >= 1000 and "i" in p["frozen"] and p["fitness"]["takeoff"] == 0.5
+    assert p["start"]["provenance"]["d_scale"] > 0  # the designed start (training/design.py)
     i = ControllerFile.load(params_dir() / SHIPPED["snn_full"]["i"]).provenance
     assert i["source"].startswith("designed")  # flown frozen beside it: the design itself
 
 
-def test_pd_snn_i_integral_net_is_the_level_coded_design_and_an_integrator():
-    """The designed net of ``design --net i --e-sat 0.3`` bit for bit (docs/training.md):
-    every required check passes, the moving mean's part of i_rising included; it rises
-    from 10 to 30 s on both signs, and beyond 0.3 m it integrates 0.3 m (conditional
-    integration)."""
+def test_snn_full_pd_net_keeps_the_sign_and_most_of_kd():
+    """Run 47 (docs/training.md): the PD net, evolved from the designed start, keeps the
+    sign of every held error and most of Kd on the triangles."""
+    pd = bh.inspect_file(params_dir() / SHIPPED["snn_full"]["pd"])
+    assert pd.check("pd_sign_10s").passed and pd.check("pd_sign_30s").passed
+    assert pd.check("pd_grows").passed and pd.check("pd_damps").passed
+    assert min(p.kd_v_s_m for p in pd.derivative) > 0.4 * REFERENCE_GAINS.kd
+
+
+@pytest.mark.parametrize(("mode", "centred"), [("pd_snn_i", True), ("snn_full", False)])
+def test_both_modes_ship_a_level_coded_integral_net_and_it_integrates(mode, centred):
+    """``design --net i --e-sat 0.3`` bit for bit: unevolved in pd_snn_i; in snn_full its
+    first level placement (``--uncentred``), frozen while run 47's PD net evolved beside
+    it (docs/training.md). Every required check passes, the moving mean's part of
+    i_rising included; it rises from 10 to 30 s on both signs, and beyond 0.3 m it
+    integrates 0.3 m (conditional integration)."""
     from blimp_snn_core.training.design import E_SAT_M, designed_i
 
-    cf = ControllerFile.load(params_dir() / SHIPPED["pd_snn_i"]["i"])
+    path = params_dir() / SHIPPED[mode]["i"]
+    cf = ControllerFile.load(path)
     assert (cf.spec.hidden, cf.spec.connectivity) == ("rlif", "full")
-    assert (cf.values == designed_i(e_sat=E_SAT_M).values).all()
+    assert (cf.values == designed_i(e_sat=E_SAT_M, centred=centred).values).all()
     assert cf.provenance["e_sat_m"] == E_SAT_M
-    r = bh.inspect_file(params_dir() / SHIPPED["pd_snn_i"]["i"])
+    r = bh.inspect_file(path)
     assert r.passed and r.check("i_pulse_keeps").passed and r.check("zero_at_rest").passed
     for e in (0.1, 0.2, 0.3):  # rising from 10 s to 30 s, both signs
         assert r.held_output(e, 30.0) > r.held_output(e, 10.0) + 0.2
         assert r.held_output(-e, 30.0) < r.held_output(-e, 10.0) - 0.2
     for sign in (1.0, -1.0):  # 1 m integrates as 0.3 m: Ki 0.3 30 = 2.23 V, not the clamp
         assert r.held_output(sign * 1.0, 30.0) == pytest.approx(sign * 2.2, abs=0.15)
-
-
-def test_snn_full_nets_are_a_pd_with_derivative_action_and_the_designed_integrator():
-    """Run 47 (docs/training.md): the PD net (evolved from the designed start) keeps the
-    sign of every held error and most of Kd on the triangles; the integral net is the
-    level-coded design, unchanged (frozen in evolution): every required check passes, the
-    moving mean's part of i_rising included, and beyond 0.3 m it integrates 0.3 m."""
-    pd = bh.inspect_file(params_dir() / SHIPPED["snn_full"]["pd"])
-    assert pd.check("pd_sign_10s").passed and pd.check("pd_sign_30s").passed
-    assert pd.check("pd_grows").passed and pd.check("pd_damps").passed
-    assert min(p.kd_v_s_m for p in pd.derivative) > 0.4 * REFERENCE_GAINS.kd
-    p = ControllerFile.load(params_dir() / SHIPPED["snn_full"]["pd"]).provenance
-    assert p["start"]["provenance"]["d_scale"] > 0  # the designed start (training/design.py)
-    assert p["frozen"]["i"].endswith(".json") and p["fitness"]["takeoff"] == 0.5
-    i = bh.inspect_file(params_dir() / SHIPPED["snn_full"]["i"])
-    assert i.passed and i.check("i_pulse_keeps").passed and i.check("zero_at_rest").passed
-    for e in (0.1, 0.2, 0.3):
-        assert i.held_output(e, 30.0) > i.held_output(e, 10.0) + 0.2
-        assert i.held_output(-e, 30.0) < i.held_output(-e, 10.0) - 0.2
-    from blimp_snn_core.training.design import E_SAT_M, designed_i
-
-    shipped = ControllerFile.load(params_dir() / SHIPPED["snn_full"]["i"])
-    assert (shipped.spec.hidden, shipped.spec.connectivity) == ("rlif", "full")
-    assert (shipped.values == designed_i(e_sat=E_SAT_M).values).all()  # the design, bit for bit
 
 
 def test_shipped_pd_net_keeps_the_sign_of_every_held_error():
@@ -124,6 +113,12 @@ def test_shipped_integral_net_integrates_a_held_positive_error_and_holds_levels(
     assert r.check("i_pulse_keeps").passed
 
 
+def _figs(row: dict) -> dict:
+    """One run's figures in the form :func:`evaluation.judge` takes (a mean of one seed)."""
+    return {"ss_error_m": row["ss_error_m"], "max_overshoot_m": row["max_overshoot_m"],
+            "contact_runs": int(row["contact_ticks"] > 0)}  # fmt: skip
+
+
 def _fly(mode: str, case: str, seed: int = 0) -> dict:
     res = fly_case(build_controller(mode), CASES[case], seed, levels=VALIDATION_LEVELS_M,
                    hold_s=VALIDATION_HOLD_S)  # fmt: skip
@@ -134,13 +129,13 @@ def _fly(mode: str, case: str, seed: int = 0) -> dict:
 @pytest.mark.parametrize("case", ["default", "buoyancy -10 g", "buoyancy +1 g", "motor lag x3",
                                   "helium leak"])  # fmt: skip
 def test_pd_snn_i_flies_1m_steps_both_ways_without_contact(case):
-    """docs/training.md (5 seeds): 2.5 cm steady state on the default blimp, overshoot
-    32 / 17 cm (PID 41 / 27), no contact in any case, 20 of 20 cases. Seed 0, against the
-    PID on the same seed with validate's targets (max(3 cm, PID + 1 cm); 1.25 PID + 3 cm)."""
+    """docs/training.md (5 seeds): 2.6 cm steady state on the default blimp, overshoot
+    29 / 15 cm (PID 41 / 27), no contact in any case, 20 of 20 cases. Seed 0, judged as
+    validate judges the seed means, against the PID on the same seed."""
     row, pid = _fly("pd_snn_i", case), _fly("pid", case)
-    assert row["contact_ticks"] == 0 and row["took_off"]
-    assert row["ss_error_m"] <= max(0.03, pid["ss_error_m"] + 0.01)
-    assert row["max_overshoot_m"] <= 1.25 * pid["max_overshoot_m"] + 0.03
+    assert row["took_off"]
+    verdict = judge(_figs(row), _figs(pid), default=case == "default")
+    assert verdict["pass"], verdict
 
 
 @pytest.mark.slow

@@ -277,6 +277,9 @@ def add_design(p: argparse.ArgumentParser) -> None:
                    help="i: conditional integration, the net integrates Ki x clip(e, "
                    "+-E_SAT) m (a level code, R-LIF/full; training/design.py E_SAT_M); "
                    "default: a rate code, linear to 1 m (R-LIF/pair)")  # fmt: skip
+    p.add_argument("--uncentred", action="store_true",
+                   help="i, with --e-sat: the first level placement (runs 46-50 and the "
+                   "shipped snn_full's net: counts 1-2 cm errors 1.5x)")
 
 
 def _levels(text: str) -> tuple[float, ...]:
@@ -293,7 +296,8 @@ def run_design(args: argparse.Namespace) -> int:
         if args.net == "pd":
             cf = designed_pd(d_scale=args.d_scale, d_levels=args.d_levels, p_levels=args.p_levels)
         else:
-            cf = designed_i(ridge=args.ridge, limit=not args.no_limit, e_sat=args.e_sat)
+            cf = designed_i(ridge=args.ridge, limit=not args.no_limit, e_sat=args.e_sat,
+                        centred=not args.uncentred)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -37,9 +37,10 @@ imitation net plays in ``blimp-snn evolve``); evolution then tunes every paramet
   apart the pulses average to ~Kd de/dt for speeds of 0.05-0.2 m/s; ``d_scale`` sets
   the gain (1.7: apparent Kd 3.2-4.5 V s/m on the triangles, against 4.62).
 
-Measured beside the evolved integral net (``pd_snn_i_iwta.json``), default blimp, 2 seeds,
-before any evolution: steady state 3.1 cm, overshoot 36 / 32 cm (PID 39 / 29); the
-imitation PD net in the same place: 25 cm and 92 / 60 cm with floor contact.
+Measured beside run 10's evolved integral net (docs/training_runs/evolve_pdi_beh_w1_s0/),
+default blimp, 2 seeds, before any evolution: steady state 3.1 cm, overshoot 36 / 32 cm
+(PID 39 / 29); the imitation PD net in the same place: 25 cm and 92 / 60 cm with floor
+contact.
 
 Derivative levels: the default (0.05-0.45 m, 0.1 m apart) is run 15's start. Beside a
 true integrator (the classic one or :func:`designed_i`) it overshoots the 1 m steps by
@@ -96,21 +97,28 @@ keeps the excess in its membrane and pays it out later, so the count still integ
 the whole error, only late), so this design codes e by levels instead:
 
 * **Encoding: a thermometer code** (as the PD design: tau_mem = 0, no memory). Pair k
-  fires on every tick while e > 0.3 k / 20 m (its flipped partner while e < -that), on
-  every other tick in the 2.5 cm below. The pairs' spikes sum to e / 1.5 cm, rounded, up
-  to 0.3 m and no further; nothing is kept past the saturation.
+  (of 20) fires on every tick while e > c_k (its flipped partner while e < -c_k), on
+  every other tick in the 2.5 cm below; c_k = 1.5 cm (k + 1/2) + 1.25 cm centres each
+  level's two half-steps on 1.5 cm (k + 1/2), so the pairs' mean spike count is e / 1.5
+  cm rounded to the nearest level, up to 0.3 m and no further (measured: 0, 0.75, 1.5,
+  4.5, 10.5, 19.5 cm counted at 0, 1, 2, 5, 10, 20 cm held); nothing is kept past the
+  saturation. (The first placement, c_k = 1.5 cm (k + 1), ``centred=False``, counts the
+  hover's 1-2 cm 1.5x and 5 cm 1.2x; runs 46-50 were evolved beside it, and run 47, the
+  shipped snn_full, flies it.)
 * **Integrating: full connectivity.** Every hidden neuron reads every encoder (+w from
   the positive ones, -w from the negative ones, or the reverse), so each holds the same
-  count of the sum; tau_syn = 1 holds it exactly at e = 0, which fires nothing at all.
+  count of the sum; tau_syn = 1 holds it exactly at e = 0, where the first pair's two
+  encoders fire together every other tick (the 2.5 cm band spans 0) and cancel exactly.
 * The staircase readout and the limiters are the rate-coded design's, the limiters'
   weight scaled to the most a tick can add (20 counts).
 
-Measured (``blimp-snn inspect``): 103 % of Ki e t after 30 s at +-0.2 m, the moving mean
-never falls, 98 % kept after a pulse, 0 V at rest; 2.17 V after 30 s at |e| >= 0.3 m
-(Ki 0.3 30 = 2.23). Beside the classic PD (``pd_snn_i``), unevolved, ``blimp-snn
-validate`` 20 of 20 cases: default blimp 2.5 cm steady state, 32 / 17 cm overshoot (PID
-2.1, 41 / 27); held down 30 s 68 cm (PID 99). 558 synaptic operations a tick against
-the rate code's 83 (``inspect``'s activity): every hidden neuron reads 40 encoders.
+Measured (``blimp-snn inspect``): 95 % of Ki e t after 30 s at +-0.2 m (the staircase's
+0.17 V steps), the moving mean never falls, 98 % kept after a pulse, 0 V at rest; 2.17 V
+after 30 s at |e| >= 0.3 m (Ki 0.3 30 = 2.23). Beside the classic PD (``pd_snn_i``),
+unevolved, ``blimp-snn validate`` 20 of 20 cases: default blimp 2.6 cm steady state,
+29 / 15 cm overshoot (PID 2.1, 41 / 27); held down 30 s 68 cm (PID 99). 558 synaptic
+operations a tick against the rate code's 83 (``inspect``'s activity): every hidden
+neuron reads 40 encoders.
 
 Measured (``blimp-snn inspect``): 98 % of Ki e t after 30 s at +-0.2 m (the held map
 within 0.04 V of Ki e t from 5 cm to 1 m), 98 % kept after a pulse, largest fall of the
@@ -123,6 +131,7 @@ overshot 116-119 cm on release (PID 112; beside the designed PD with
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Sequence
 
 import numpy as np
@@ -241,10 +250,9 @@ I_DEC_TAU = 0.3
 """Decoder leak: the integral net's bound, the most smoothing it allows."""
 E_SAT_M = 0.3
 """Conditional integration (``design --net i --e-sat``): the level-coded integral net
-integrates Ki x clip(e, +-0.3 m). Measured with the classic PID's own integral clipped so
-(5 seeds): overshoot on the default blimp 29 cm against 41 unclipped, held down 30 s 70
-against 99, and no floor contact at +1 g (unclipped, 1 of 5 seeds touches); 0.3 m keeps
-e = 0.2 m, where the open-loop check holds the level, inside the linear range."""
+integrates Ki x clip(e, +-0.3 m); why and what it was measured to do: the module's
+docstring. 0.3 m keeps e = 0.2 m, where the open-loop check holds the level, inside the
+linear range."""
 
 
 def _staircase(i: np.ndarray, theta: np.ndarray) -> np.ndarray:
@@ -255,22 +263,26 @@ def _staircase(i: np.ndarray, theta: np.ndarray) -> np.ndarray:
 
 
 I_LIMIT_W = 2.0
-"""Recurrent weight of a limiter spike, x I_HID_W: two counts off every hidden current,
-so a limiter firing every other tick takes back one count a tick, the most an error
-(|e| >= 1 m) can add: the count stops at the clamp."""
+"""Recurrent weight of a limiter spike, x the hidden weight x the most counts a tick can
+add (1 for the rate code at |e| >= 1 m, 20 for the level code at |e| >= e_sat): a
+limiter firing every other tick takes back as much as a tick can add, so the count stops
+at the clamp."""
 
 
 def designed_i(gains: PIDGains = REFERENCE_GAINS, *, n: int = 40, ridge: float | None = None,
-               limit: bool = True, e_sat: float | None = None) -> ControllerFile:  # fmt: skip
+               limit: bool = True, e_sat: float | None = None,
+               centred: bool = True) -> ControllerFile:  # fmt: skip
     """The designed integral net: a count of e held in synaptic currents, read out by a
     staircase fitted to Ki x the count, clamped at the PID's clamp by two limiter neurons
     (R-LIF/pair); ``limit=False``: without them (IWTA-LIF/pair, the first design, runs
     30-33: it winds up). ``e_sat`` (m): count a level code of e instead, which saturates
     there, so the net integrates Ki x clip(e, +-e_sat): conditional integration
-    (R-LIF/full, :data:`E_SAT_M`). See the module's docstring."""
-    if e_sat is not None and not (isinstance(e_sat, int | float) and 0.05 <= e_sat <= 0.5):
-        raise ConfigError("designed integral", "e_sat", f"must be in [0.05, 0.5] m, got "
-                          f"{e_sat!r}")  # fmt: skip
+    (R-LIF/full, :data:`E_SAT_M`); ``centred=False``: its first level placement (runs
+    46-50; the shipped snn_full's net). See the module's docstring."""
+    if e_sat is not None and not (isinstance(e_sat, numbers.Real) and not isinstance(
+            e_sat, bool) and 0.05 <= float(e_sat) <= 0.5):  # NaN and inf fail the range
+        raise ConfigError("designed integral", "e_sat", f"must be a number of metres in "
+                          f"[0.05, 0.5], got {e_sat!r}")  # fmt: skip
     if e_sat is not None and not limit:
         raise ConfigError("designed integral", "e_sat", "needs the limiters (limit=True)")
     pairs = n // 2 if not limit else n // 2 - 1  # readout pairs; the last pair limits
@@ -283,12 +295,17 @@ def designed_i(gains: PIDGains = REFERENCE_GAINS, *, n: int = 40, ridge: float |
         volts_per_count = gains.ki * gains.dt * I_ENC_THETA / (2.0 * I_ENC_W)
         w_hid, most_per_tick = I_HID_W, 1  # one count a tick at most (|e| <= 1 m)
     else:
-        # Level k (of n/2) fires on every tick while e > e_sat k / (n/2), on every other
-        # tick in the 2.5 cm below (tau_mem = 0: no memory, so nothing is kept past the
-        # saturation): the pairs' spikes sum to e / spacing, rounded, up to e_sat.
+        # Level k (of n/2) fires on every tick while e > c_k, on every other tick in the
+        # theta / W = 2.5 cm below (tau_mem = 0: no memory, so nothing is kept past the
+        # saturation). c_k = spacing (k + 1/2) + theta / (2 W) centres each level's two
+        # half-steps on spacing (k + 1/2), so the pairs' mean spike count is e / spacing
+        # rounded to the nearest level, up to e_sat (levels at spacing (k + 1) overcounted
+        # the hover's 1-2 cm by 1.5x).
         spacing = e_sat / (n // 2)
         for k in range(n // 2):
-            x["enc_w"][k], x["enc_b"][k] = _encoder(spacing * (k + 1))
+            c = spacing * (k + 0.5) + ENC_THETA / 4.0 if centred else spacing * (k + 1)
+            x["enc_w"][k], x["enc_b"][k] = _encoder(c)
+        assert np.all(x["enc_w"] == 2.0)  # every level <= 0.5 m: W = 2, so theta / (2 W)
         x["enc_theta"][:] = ENC_THETA
         volts_per_count = gains.ki * gains.dt * spacing
         w_hid, most_per_tick = I_HID_W * spacing, n // 2
@@ -332,7 +349,8 @@ def designed_i(gains: PIDGains = REFERENCE_GAINS, *, n: int = 40, ridge: float |
         raise ConfigError("designed integral", "gains", "a parameter leaves the spec's "
                           "bounds (Ki or the clamp too large for the levels)")  # fmt: skip
     prov = {"source": "designed (blimp_snn_core.training.design)", "ridge": ridge,
-            "limit": limit, **({} if e_sat is None else {"e_sat_m": e_sat}),
+            "limit": limit,
+            **({} if e_sat is None else {"e_sat_m": e_sat, "centred": centred}),
             "gains_v": {"ki": gains.ki, "i_clamp": gains.i_clamp}}
     return ControllerFile("i", spec, values, gains.dt, prov)
 

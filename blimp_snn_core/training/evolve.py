@@ -149,7 +149,7 @@ class EvolveConfig:
     """m of cost per V of imitation loss (paper eq. 5) on the datasets (0: off)."""
     behaviour_weight: float = 1.0
     """m of cost per V of :func:`~blimp_snn_core.training.probes.identity_cost` (0: off).
-    The defaults are those of the shipped snn_full and pd_snn_i (docs/training.md)."""
+    The defaults are those of the evolution runs behind the shipped nets (docs/training.md)."""
     frozen: tuple[str, ...] = ()
     """Nets that fly but do not evolve (e.g. ``("i",)``: the integral net stays as trained)."""
     frozen_blocks: tuple[str, ...] = ()
