@@ -13,7 +13,6 @@ is always flown as the reference.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 from collections.abc import Callable
 from multiprocessing import Pool
 
@@ -21,22 +20,11 @@ import numpy as np
 
 from blimp_snn_core import evaluation as ev
 from blimp_snn_core.controllers import build_controller
+from blimp_snn_core.evaluation import _act, _dyn, _lid  # the cases' own helpers
 from blimp_snn_core.plants.params import BlimpParams
 
 LEVELS_M = (0.4, 1.8, 0.4, 1.8, 0.4)
 HOLD_S = 60.0
-
-
-def _act(p: BlimpParams, **kw) -> BlimpParams:
-    return dataclasses.replace(p, actuator=dataclasses.replace(p.actuator, **kw))
-
-
-def _dyn(p: BlimpParams, **kw) -> BlimpParams:
-    return dataclasses.replace(p, dynamics=dataclasses.replace(p.dynamics, **kw))
-
-
-def _lid(p: BlimpParams, **kw) -> BlimpParams:
-    return dataclasses.replace(p, lidar=dataclasses.replace(p.lidar, **kw))
 
 
 _CHANGES: dict[str, Callable[[BlimpParams], BlimpParams]] = {
