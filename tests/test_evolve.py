@@ -14,6 +14,7 @@ from blimp_snn_core.controllers import build_controller
 from blimp_snn_core.dataset import build
 from blimp_snn_core.errors import ConfigError
 from blimp_snn_core.loss import loss
+from blimp_snn_core.metrics import TAKEOFF_CLEARANCE_M
 from blimp_snn_core.netfile import ControllerFile
 from blimp_snn_core.population import simulate
 from blimp_snn_core.spec import NetSpec
@@ -59,6 +60,7 @@ def test_run_writes_both_nets_that_fly_and_record_their_origin(starts, tmp_path)
     i = ControllerFile.load(paths["snn_i_iwta.json"])
     assert pd.provenance["method"].startswith("closed-loop evolution")
     assert pd.provenance["start"]["file"] == starts["pd"]
+    assert pd.provenance["fitness"]["takeoff_clearance_m"] == TAKEOFF_CLEARANCE_M  # the rule
     tested = [r["test_mean"] for r in tr.rows if r["test_mean"] != ""]
     assert pd.provenance["test_cost_m"] == tr.best_test <= min(tested)
     # the files hold the kept genome: flying them on the test set gives its test cost

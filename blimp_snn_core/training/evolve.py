@@ -82,6 +82,7 @@ import numpy as np
 from blimp_snn_core.dataset import Dataset
 from blimp_snn_core.errors import ConfigError
 from blimp_snn_core.loss import loss
+from blimp_snn_core.metrics import TAKEOFF_CLEARANCE_M
 from blimp_snn_core.netfile import ControllerFile
 from blimp_snn_core.population import simulate
 from blimp_snn_core.spec import NetSpec
@@ -353,7 +354,8 @@ class ClosedLoopTrainer(Session):
                             "flights_per_generation": self.cfg.blimps,
                             "flight_s": self.cfg.flight_s,
                             "test_flights": self.cfg.test_flights,
-                            "takeoff": self.cfg.takeoff},
+                            "takeoff": self.cfg.takeoff,
+                            "takeoff_clearance_m": TAKEOFF_CLEARANCE_M},
                 "optimizer": {"algorithm": "CMA-ES (evotorch)", "popsize": self.cfg.popsize,
                               "covariance": "separable" if self.separable else "full",
                               "bounds": self.cfg.bounds, "stdev_init": self.cfg.stdev},
