@@ -268,16 +268,40 @@ def test_a_bad_e_sat_is_refused():
         designed_i(e_sat=0.3, limit=False)
 
 
-def test_the_default_integral_design_is_the_one_runs_34_to_45_started_from():
-    """The rate-coded design, bit for bit as stored beside the runs that used it (a change
-    of the level code must not move it)."""
+def test_the_default_integral_design_is_the_one_run_44_flew_frozen():
+    """The rate-coded design, bit for bit the net run 44 froze (a file the report does not
+    rewrite): a change of the level code must not move it."""
     from blimp_snn_core.resources import params_dir
 
-    stored = params_dir().parent / "docs" / "training_runs" / "evolve_start"
-    stored = stored / "snn_i_rlif_designed.json"
-    if not stored.exists():
-        pytest.skip("docs/training_runs is not beside this install")
-    assert np.array_equal(ControllerFile.load(stored).values, designed_i().values)
+    stored = params_dir().parent / "docs" / "training_runs" / "evolve_d6_fz_s44"
+    if not (stored / "snn_i_rlif.json").exists():
+        pytest.skip("docs/training_runs is not beside this params/")
+    assert np.array_equal(ControllerFile.load(stored / "snn_i_rlif.json").values,
+                          designed_i().values)  # fmt: skip
+
+
+def _mean_count_m(cf, e: float, ticks: int = 400) -> float:
+    """Held e: the count of the sum, in metres of error per tick (hidden 0's current)."""
+    from blimp_snn_core.snn import SNN
+
+    net = SNN(cf.spec, cf.spec.unflatten(cf.values))
+    for _ in range(ticks):
+        net.step(e)
+    w = cf.spec.unflatten(cf.values)["hid_w"][0, 0]  # + weight per count
+    spacing = cf.provenance["e_sat_m"] / (cf.spec.n_enc // 2)
+    return float(net.i_hid[0] / w * spacing / ticks)
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_centred_levels_count_e_to_half_a_level_the_first_placement_overcounts(sign):
+    centred, first = designed_i(e_sat=E_SAT_M), designed_i(e_sat=E_SAT_M, centred=False)
+    for e in np.linspace(0.0, 0.29, 30):  # a grid off the half-step edges too
+        got = sign * _mean_count_m(centred, sign * e)
+        assert abs(got - e) <= 0.0075 + 1e-9, e  # half of 1.5 cm
+    for e in (0.31, 0.4, 1.0):  # saturated (top level at 0.305 m): 20 x 1.5 cm a tick
+        assert sign * _mean_count_m(centred, sign * e) == pytest.approx(0.3)
+    assert sign * _mean_count_m(first, sign * 0.01) == pytest.approx(0.015)  # 1.5x at 1 cm
+    assert sign * _mean_count_m(first, sign * 0.05) == pytest.approx(0.06)  # 1.2x at 5 cm
 
 
 def test_cli_writes_the_level_coded_integral_file_and_refuses_a_bad_e_sat(tmp_path, capsys):
@@ -289,3 +313,16 @@ def test_cli_writes_the_level_coded_integral_file_and_refuses_a_bad_e_sat(tmp_pa
     assert "R-LIF/full" in capsys.readouterr().out
     assert main(["design", "--net", "i", "--e-sat", "0.9", "--out", str(out)]) == 2
     assert "e_sat" in capsys.readouterr().err
+    assert main(["design", "--net", "i", "--uncentred", "--out", str(out)]) == 2
+    assert "needs e_sat" in capsys.readouterr().err
+
+
+def test_uncentred_is_bit_for_bit_the_shipped_snn_full_integral_net(tmp_path):
+    from blimp_snn_core.controllers import SHIPPED
+    from blimp_snn_core.resources import params_dir
+    from blimp_snn_ros.cli import main
+
+    out = tmp_path / "i.json"
+    assert main(["design", "--net", "i", "--e-sat", "0.3", "--uncentred", "--out", str(out)]) == 0
+    shipped = ControllerFile.load(params_dir() / SHIPPED["snn_full"]["i"])
+    assert np.array_equal(ControllerFile.load(out).values, shipped.values)

@@ -287,7 +287,7 @@ def reference_features(h, u, ref, params, tail_ticks) -> dict[str, float]:
             sign = np.sign(ref[a] - ref[a - 1])
             overs.append(max(0.0, float(np.max(sign * (h[a:b] - ref[a])))))
     du = np.abs(np.diff(u))
-    ceiling = np.inf if d.ceiling_m is None else d.ceiling_m
+    c = contact(h, d.floor_m, d.ceiling_m)  # the kernel counts as validate does
     return {
         "abs_err": np.abs(err).sum(),
         "sq_err": (err**2).sum(),
@@ -297,8 +297,8 @@ def reference_features(h, u, ref, params, tail_ticks) -> dict[str, float]:
         "max_overshoot": max(overs, default=0.0),
         "effort": np.abs(u).sum(),
         "chatter": du.sum(),
-        "floor_ticks": _floor_ticks(h, d.floor_m),
-        "ceiling_ticks": ((h >= ceiling) & (h > d.floor_m)).sum(),
+        "floor_ticks": c.floor_ticks,
+        "ceiling_ticks": c.ceiling_ticks,
     }
 
 
@@ -321,6 +321,8 @@ def test_floor_contact_counts_from_take_off_as_metrics_contact():
             c = contact(h, params.dynamics.floor_m, params.dynamics.ceiling_m)
             got = res.features[p, k, FEATURES.index("floor_ticks")]
             assert got == _floor_ticks(h, params.dynamics.floor_m) == c.floor_ticks
+            ceil = res.features[p, k, FEATURES.index("ceiling_ticks")]
+            assert ceil == c.ceiling_ticks
             if k == 0:
                 assert c.takeoff_index != 0  # it started on the floor (-1: never left it)
 
@@ -344,6 +346,20 @@ def test_a_hop_back_onto_the_floor_counts_from_one_centimetre_as_metrics_contact
     took_off = peak > TAKEOFF_CLEARANCE_M
     assert (c.takeoff_index >= 0) == took_off
     assert c.floor_ticks == (_floor_ticks(h, 0.0) if took_off else h.size)
+
+
+def test_ceiling_contact_counts_as_metrics_contact():
+    """A setpoint above a 1 m ceiling: the PID presses the blimp against it."""
+    p = variant(dyn={"ceiling_m": 1.0})
+    flights = prepare_flights(p, [0, 1], step_schedule((0.5, 1.3, 0.5), 15.0),
+                              h0=[p.dynamics.floor_m, 0.5], tail_s=0.0)  # fmt: skip
+    res = fly("pid", flights)
+    for k in range(2):
+        h = res.altitude[0, k]
+        c = contact(h, p.dynamics.floor_m, p.dynamics.ceiling_m)
+        assert c.ceiling_ticks > 20
+        assert res.features[0, k, FEATURES.index("ceiling_ticks")] == c.ceiling_ticks
+        assert res.features[0, k, FEATURES.index("floor_ticks")] == c.floor_ticks
 
 
 def test_features_and_assignment():

@@ -97,6 +97,9 @@ columns and not the constants: a module-level constant is frozen into the numba 
 which only ``flight.py``'s own edits invalidate (a clearance changed in metrics.py once
 left the cached kernel on the old value while ``validate`` used the new one)."""
 _PF = {name: j for j, name in enumerate(PLANT_FIELDS)}
+# The kernel reads the columns by position (numba does not bounds-check): pin them.
+assert (_PF["floor"], _PF["h0"], _PF["takeoff"], _PF["floor_contact"],
+        _PF["ceiling_contact"]) == (6, 18, 19, 20, 21) == (6, 18, 19, 20, len(PLANT_FIELDS) - 1)
 
 
 def _jit(**kw):
@@ -655,6 +658,9 @@ def fly(
     """
     if mode not in MODES:
         raise ValueError(f"mode {mode!r} is not one of {MODES}")
+    if flights.plant.ndim != 2 or flights.plant.shape[1] != len(PLANT_FIELDS):
+        raise ValueError(f"flights.plant has shape {flights.plant.shape}: need (R, "
+                         f"{len(PLANT_FIELDS)}) columns, PLANT_FIELDS (use prepare_flights)")
     use_pd_net = mode in ("snn_pd", "snn_full")
     use_i_net = mode in ("pd_snn_i", "snn_full")
     for name, need, given in (("pd", use_pd_net, pd), ("i", use_i_net, i)):

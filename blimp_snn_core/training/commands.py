@@ -279,7 +279,7 @@ def add_design(p: argparse.ArgumentParser) -> None:
                    "default: a rate code, linear to 1 m (R-LIF/pair)")  # fmt: skip
     p.add_argument("--uncentred", action="store_true",
                    help="i, with --e-sat: the first level placement (runs 46-50 and the "
-                   "shipped snn_full's net: counts 1-2 cm errors 1.5x)")
+                   "shipped snn_full's net: counts 1-2 cm errors 1.5x); refused without it")
 
 
 def _levels(text: str) -> tuple[float, ...]:

@@ -100,11 +100,10 @@ the whole error, only late), so this design codes e by levels instead:
   (of 20) fires on every tick while e > c_k (its flipped partner while e < -c_k), on
   every other tick in the 2.5 cm below; c_k = 1.5 cm (k + 1/2) + 1.25 cm centres each
   level's two half-steps on 1.5 cm (k + 1/2), so the pairs' mean spike count is e / 1.5
-  cm rounded to the nearest level, up to 0.3 m and no further (measured: 0, 0.75, 1.5,
-  4.5, 10.5, 19.5 cm counted at 0, 1, 2, 5, 10, 20 cm held); nothing is kept past the
-  saturation. (The first placement, c_k = 1.5 cm (k + 1), ``centred=False``, counts the
-  hover's 1-2 cm 1.5x and 5 cm 1.2x; runs 46-50 were evolved beside it, and run 47, the
-  shipped snn_full, flies it.)
+  cm to within half a level (0.75 cm) for |e| <= 0.29 m (tested), 20 levels from 0.305 m
+  on and no further; nothing is kept past the saturation. (The first placement, c_k =
+  1.5 cm (k + 1), ``centred=False``, counts the hover's 1-2 cm 1.5x and 5 cm 1.2x; runs
+  46-50 were evolved beside it, and run 47, the shipped snn_full, flies it.)
 * **Integrating: full connectivity.** Every hidden neuron reads every encoder (+w from
   the positive ones, -w from the negative ones, or the reverse), so each holds the same
   count of the sum; tau_syn = 1 holds it exactly at e = 0, where the first pair's two
@@ -112,19 +111,22 @@ the whole error, only late), so this design codes e by levels instead:
 * The staircase readout and the limiters are the rate-coded design's, the limiters'
   weight scaled to the most a tick can add (20 counts).
 
-Measured (``blimp-snn inspect``): 95 % of Ki e t after 30 s at +-0.2 m (the staircase's
-0.17 V steps), the moving mean never falls, 98 % kept after a pulse, 0 V at rest; 2.17 V
-after 30 s at |e| >= 0.3 m (Ki 0.3 30 = 2.23). Beside the classic PD (``pd_snn_i``),
+Measured (``blimp-snn inspect``): 95 % of Ki e t after 30 s at +-0.2 m by inspect's check
+(its target, 1.463 V, is the 1 s window's mean; 94 % of Ki 0.2 30 = 1.485 V, as the
+report counts: the staircase's 0.17 V steps), the moving mean never falls, 98 % kept
+after a pulse, 0 V at rest; after 30 s, 2.10 V at 0.3 m (the top level sits at 0.305 m)
+and 2.17 V beyond 0.305 m (Ki 0.3 30 = 2.23). Beside the classic PD (``pd_snn_i``),
 unevolved, ``blimp-snn validate`` 20 of 20 cases: default blimp 2.6 cm steady state,
 29 / 15 cm overshoot (PID 2.1, 41 / 27); held down 30 s 68 cm (PID 99). 558 synaptic
 operations a tick against the rate code's 83 (``inspect``'s activity): every hidden
 neuron reads 40 encoders.
 
-Measured (``blimp-snn inspect``): 98 % of Ki e t after 30 s at +-0.2 m (the held map
-within 0.04 V of Ki e t from 5 cm to 1 m), 98 % kept after a pulse, largest fall of the
-moving mean 0.012 V, output(-e) = -output(e) exactly, 0 V at rest, 3.24 V at the clamp.
-The limited design before centring flew beside the classic PD like the PID (default
-blimp 2.9 cm / 43 cm against 2.2 / 39, 3 seeds) and, held on the floor 30-60 s,
+The rate-coded design, measured (``blimp-snn inspect``): 98 % of Ki e t after 30 s at
++-0.2 m (the held map within 0.04 V of Ki e t from 5 cm to 1 m), 98 % kept after a
+pulse, largest fall of the moving mean 0.012 V, output(-e) = -output(e) exactly, 0 V at
+rest, 3.24 V at the clamp. The limited design before its thresholds were centred flew
+beside the classic PD like the PID (default blimp 2.9 cm / 43 cm against 2.2 / 39, 3
+seeds) and, held on the floor 30-60 s,
 overshot 116-119 cm on release (PID 112; beside the designed PD with
 :data:`WIDE_D_LEVELS_M`, 92-95 cm).
 """
@@ -285,6 +287,8 @@ def designed_i(gains: PIDGains = REFERENCE_GAINS, *, n: int = 40, ridge: float |
                           f"[0.05, 0.5], got {e_sat!r}")  # fmt: skip
     if e_sat is not None and not limit:
         raise ConfigError("designed integral", "e_sat", "needs the limiters (limit=True)")
+    if e_sat is None and not centred:
+        raise ConfigError("designed integral", "centred", "the level placement needs e_sat")
     pairs = n // 2 if not limit else n // 2 - 1  # readout pairs; the last pair limits
     conn = "pair" if e_sat is None else "full"
     spec = NetSpec.for_net("i", "rlif" if limit else "iwta", conn, n)
@@ -298,14 +302,17 @@ def designed_i(gains: PIDGains = REFERENCE_GAINS, *, n: int = 40, ridge: float |
         # Level k (of n/2) fires on every tick while e > c_k, on every other tick in the
         # theta / W = 2.5 cm below (tau_mem = 0: no memory, so nothing is kept past the
         # saturation). c_k = spacing (k + 1/2) + theta / (2 W) centres each level's two
-        # half-steps on spacing (k + 1/2), so the pairs' mean spike count is e / spacing
-        # rounded to the nearest level, up to e_sat (levels at spacing (k + 1) overcounted
-        # the hover's 1-2 cm by 1.5x).
+        # half-steps on spacing (k + 1/2), so the pairs' mean spike count is e / spacing to
+        # within half a level (0.75 cm at e_sat 0.3; at e_sat 0.05 the 2.5 cm bands span
+        # several levels, still within 0.5 cm), up to e_sat + theta / (4 W) (levels at
+        # spacing (k + 1) overcounted the hover's 1-2 cm by 1.5x).
         spacing = e_sat / (n // 2)
         for k in range(n // 2):
             c = spacing * (k + 0.5) + ENC_THETA / 4.0 if centred else spacing * (k + 1)
             x["enc_w"][k], x["enc_b"][k] = _encoder(c)
-        assert np.all(x["enc_w"] == 2.0)  # every level <= 0.5 m: W = 2, so theta / (2 W)
+        if not np.all(x["enc_w"] == 2.0):  # theta / (2 W) above assumes W = 2 (c <= 0.5 m)
+            raise ConfigError("designed integral", "e_sat", f"{e_sat!r} m with n = {n} puts "
+                              "the top level above 0.5 m")  # fmt: skip
         x["enc_theta"][:] = ENC_THETA
         volts_per_count = gains.ki * gains.dt * spacing
         w_hid, most_per_tick = I_HID_W * spacing, n // 2
