@@ -140,3 +140,7 @@ DL2=runs/design/i_levels.json
 [ -f $DL2 ] || $B design --net i --e-sat 0.3 --out $DL2
 ev $E/d6l_fz_s51 51 1500 $D6 $DL2 snn_full 1 --freeze i --takeoff 0.5
 ev $E/d6l_fz_s52 52 1500 $D6 $DL2 snn_full 1 --freeze i --takeoff 0.5
+# Runs 53 and 54: run 51 with 16 randomised flights a generation instead of 8 (does a
+# less noisy fitness make the recipe seed-robust?), seeds 53 and 54.
+ev $E/d6l16_fz_s53 53 1500 $D6 $DL2 snn_full 1 --freeze i --takeoff 0.5 --blimps 16
+ev $E/d6l16_fz_s54 54 1500 $D6 $DL2 snn_full 1 --freeze i --takeoff 0.5 --blimps 16

@@ -131,6 +131,8 @@ EXPERIMENTS = {
     "evolve_c44_fz_s50": "50. run 49, seed 50",
     "evolve_d6l_fz_s51": "51. run 47's recipe beside the centred level code",
     "evolve_d6l_fz_s52": "52. run 51, seed 52",
+    "evolve_d6l16_fz_s53": "53. run 51 with 16 flights a generation (8 before), seed 53",
+    "evolve_d6l16_fz_s54": "54. run 53, seed 54",
 }
 """The closed-loop evolution runs of snn_full, in the order they were made."""
 PAPER_TABLE_II = {"pd": 0.68}  # paper: PD LIF test loss (unit unstated)
@@ -430,6 +432,12 @@ DESIGNED_RUNS = [
                                      "i_file": STORE / "evolve_d6l_fz_s51" / "snn_i_rlif.json"}),
     ("run 52 snn_full", "snn_full", {"pd_file": STORE / "evolve_d6l_fz_s52" / "snn_pd_lif.json",
                                      "i_file": STORE / "evolve_d6l_fz_s52" / "snn_i_rlif.json"}),
+    ("run 53 snn_full", "snn_full", {
+        "pd_file": STORE / "evolve_d6l16_fz_s53" / "snn_pd_lif.json",
+        "i_file": STORE / "evolve_d6l16_fz_s53" / "snn_i_rlif.json"}),
+    ("run 54 snn_full", "snn_full", {
+        "pd_file": STORE / "evolve_d6l16_fz_s54" / "snn_pd_lif.json",
+        "i_file": STORE / "evolve_d6l16_fz_s54" / "snn_i_rlif.json"}),
     ("pd_snn_i, first level code", "pd_snn_i", {"i_file": LEVELS_FIRST}),
     ("run 23 pd_snn_i", "pd_snn_i", {"i_file": STORE / PD_SNN_I / "snn_i_iwta.json"}),
     ("run 48 pd_snn_i", "pd_snn_i", {
@@ -567,7 +575,7 @@ cases, snn_full {verdict["snn_full"]["passed"]} of {verdict["snn_full"]["cases"]
 
 ![Figs. 9 and 10](img/{fig.name})
 
-### The other runs with a designed integral net (37-52; run 47 ships above)
+### The other runs with a designed integral net (37-54; run 47 ships above)
 
 Same validation, same seeds, for the evolved pairs whose integral net is one of the
 designs (`training/design.py`; every open-loop check passes), and run 23, the previous
