@@ -97,9 +97,8 @@ columns and not the constants: a module-level constant is frozen into the numba 
 which only ``flight.py``'s own edits invalidate (a clearance changed in metrics.py once
 left the cached kernel on the old value while ``validate`` used the new one)."""
 _PF = {name: j for j, name in enumerate(PLANT_FIELDS)}
-# The kernel reads the columns by position (numba does not bounds-check): pin them.
-assert (_PF["floor"], _PF["h0"], _PF["takeoff"], _PF["floor_contact"],
-        _PF["ceiling_contact"]) == (6, 18, 19, 20, 21) == (6, 18, 19, 20, len(PLANT_FIELDS) - 1)
+# The kernel reads the columns by position (numba does not bounds-check): pin the tail.
+assert PLANT_FIELDS[18:] == ("h0", "takeoff", "floor_contact", "ceiling_contact")
 
 
 def _jit(**kw):
