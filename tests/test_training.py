@@ -109,25 +109,75 @@ def test_rank_mu_product_over_weighted_rows_is_bit_identical():
 STATE = ("m", "C", "A", "sigma", "p_sigma", "p_c")
 
 
-@pytest.mark.parametrize("fast, fused", [(True, True), (True, False), (False, True)])
-def test_streamlined_step_and_fused_update_are_bit_identical(fast, fused):
-    """Our step, sampling, ranking and compiled C update change no bit against EvoTorch's
-    own step and sampling with the torch update passes (fast = fused = False)."""
+@pytest.mark.parametrize(
+    "fast, fused, prefetch, separable",
+    [(True, True, True, False), (True, True, False, False), (True, False, True, False),
+     (False, True, False, False), (True, True, True, True), (True, True, False, True)],
+)  # fmt: skip
+def test_streamlined_step_and_fused_update_are_bit_identical(fast, fused, prefetch, separable):
+    """Our step, sampling (prefetched or not), ranking and compiled C update change no bit
+    against EvoTorch's own step and sampling with the torch update passes."""
 
-    def make(fast, fused):
+    def make(fast, fused, prefetch):
         s = make_searcher(sphere, 61, seed=4, center=np.full(61, 0.5), stdev=0.1,
-                          popsize=20, separable=False, resample=False)  # fmt: skip
-        s.fast, s.fused = fast, fused
+                          popsize=20, separable=separable, resample=False)  # fmt: skip
+        s.fast, s.fused, s.prefetch = fast, fused, prefetch
         return s
 
-    ours, ref = make(fast, fused), make(False, False)
+    ours, ref = make(fast, fused, prefetch), make(False, False, False)
     for _ in range(12):
         ours.step()
         ref.step()
         for k in STATE:
             assert torch.equal(getattr(ours, k), getattr(ref, k)), k
         assert torch.equal(ours.population.evals, ref.population.evals)
-    assert torch.equal(ours.problem.generator.get_state(), ref.problem.generator.get_state())
+        np.testing.assert_array_equal(get_state(ours)["cma_rng"], get_state(ref)["cma_rng"])
+    assert (ours._pending is not None) == (fast and prefetch)
+
+
+def test_prefetch_by_default_only_with_a_separable_covariance():
+    for separable in (False, True):
+        s = make_searcher(sphere, 30, seed=3, center=np.full(30, 0.5), stdev=0.1,
+                          popsize=10, separable=separable, resample=False)  # fmt: skip
+        s.step()
+        assert (s._pending is not None) == separable
+    r = make_searcher(sphere, 30, seed=3, center=np.full(30, 0.5), stdev=0.1, popsize=10,
+                      separable=True, resample=True)  # fmt: skip
+    r.step()
+    assert r._pending is None  # resampling draws between generations: never prefetched
+
+
+@pytest.mark.parametrize("separable", [False, True])
+def test_prefetched_draw_is_rewound_for_a_checkpoint_and_a_changed_sample_size(separable):
+    """A checkpoint taken while the next draw is prefetched saves the generator's state
+    from before it, so the resumed searcher draws the same numbers; a sample of another
+    size discards the prefetch as if it had never been drawn."""
+
+    def make():
+        return make_searcher(sphere, 30, seed=9, center=np.full(30, 0.5), stdev=0.1,
+                             popsize=10, separable=separable, resample=False)  # fmt: skip
+
+    a, b = make(), make()
+    a.prefetch, b.prefetch = True, False
+    for _ in range(5):
+        a.step()
+        b.step()
+    assert a._pending is not None and b._pending is None
+    st = get_state(a)
+    np.testing.assert_array_equal(st["cma_rng"], get_state(b)["cma_rng"])
+    c = make()
+    set_state(c, st)
+    for _ in range(4):
+        a.step()
+        b.step()
+        c.step()
+    for k in STATE:
+        assert torch.equal(getattr(a, k), getattr(b, k)), k
+        assert torch.equal(getattr(c, k), getattr(b, k)), k
+    # another size: the prefetched 10 rows are dropped and the generator rewound
+    zs_a = a.sample_distribution(7)[0]
+    zs_b = b.sample_distribution(7)[0]
+    assert torch.equal(zs_a, zs_b)
 
 
 def test_our_searcher_follows_unmodified_evotorch_cmaes():

@@ -11,6 +11,10 @@ Changes:
   non-zero weight instead of a (popsize, d, d) temporary, its d x d elementwise part
   as one compiled loop, and a step with fewer tensor operations: same maths, bit for
   bit (see the class; 54 -> about 2.2 ms per generation at d = 361).
+* The next generation's normal numbers are drawn on a helper thread while this
+  generation is ranked and the distribution updated (``prefetch``): the same draws from
+  the same generator in the same order, so results do not change; a checkpoint saves
+  the generator's state from before the prefetch.
 * ``ResampleCMAES`` (separable only): coordinate-wise reject-and-resample of the
   samples that leave [0, 1], the paper's bound handling. Whole-vector rejection is
   hopeless at these dimensions (all of 361 coordinates inside with sigma 0.1 near a
@@ -24,7 +28,9 @@ declared unbounded and bounds are honoured either by resampling (above) or by ev
 from __future__ import annotations
 
 import logging
+import threading
 import warnings
+from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 import torch
@@ -51,6 +57,17 @@ def _c_update_kernel(c, m, wpc, c1a, c_mu, sw, out):  # pragma: no cover - numba
 
 
 _c_update = None
+_prefetcher: ThreadPoolExecutor | None = None
+_prefetcher_lock = threading.Lock()
+
+
+def _helper() -> ThreadPoolExecutor:
+    """The one helper thread that draws prefetched normal numbers (made on first use)."""
+    global _prefetcher
+    with _prefetcher_lock:
+        if _prefetcher is None:
+            _prefetcher = ThreadPoolExecutor(max_workers=1, thread_name_prefix="cma-normals")
+        return _prefetcher
 
 
 def _fused_c_update():
@@ -95,6 +112,19 @@ class FullCMAES(CMAES):
     """Use the compiled elementwise update where numba is installed (False: torch passes)."""
     fast = True
     """Use the streamlined step, sampling and ranking (False: EvoTorch's own)."""
+    prefetch: bool | None = None
+    """With ``fast``: draw the next generation's normal numbers on a helper thread while
+    this one is ranked and updated. Why: drawing is a fixed serial cost (torch's float64
+    ``normal_`` is scalar Box-Muller, ~20 ns a number: 0.4 ms a generation at d = 361 and
+    3-4 ms at d = 3601, separable), independent of the step's results, and a core is idle
+    during the serial update. ``normal_`` releases the GIL. Nothing else draws from the
+    Problem's generator between the two points (the resampling subclass does, so it
+    turns this off), so the numbers and every result are the same as without it. None
+    (default): only with a separable covariance, where the draw is most of the step;
+    with a full one the O(d^2) update and O(d^3) Cholesky dominate, and prefetching
+    measured no faster at d = 361 while costing 0.5-0.8 ms more CPU a generation."""
+    _pending: Future | None = None
+    _rng_before: torch.Tensor | None = None
 
     def _buffers(self, like: torch.Tensor) -> dict[str, torch.Tensor]:
         b = self._buf
@@ -156,23 +186,71 @@ class FullCMAES(CMAES):
             return super().get_population_weights(xs)
         self._population.set_values(xs)
         self.problem.evaluate(self._population)
+        self._start_prefetch()  # the rest of the step overlaps the next draw
         indices = self._population.argsort(obj_index=self.obj_index)
         return self.weights[torch.argsort(indices)]
 
     def _c_out(self) -> torch.Tensor:
         return torch.empty_like(self.C, memory_format=torch.contiguous_format)
 
-    def sample_distribution(self, num_samples=None):
-        """EvoTorch's sampling without its tensor-maker layers: the same ``normal_`` draw
-        from the Problem's generator into a fresh (n, d) tensor, then ``A z`` and
-        ``m + sigma y`` as stock (bit-identical: tested)."""
-        if self.separable or not self.fast:
-            return super().sample_distribution(num_samples)
+    def _draw(self, n: int) -> torch.Tensor:
+        """``n`` standard normal rows from the Problem's generator, as EvoTorch draws them."""
         p = self._problem
-        n = self.popsize if num_samples is None else num_samples
         zs = torch.empty((n, p.solution_length), dtype=p.dtype, device=p.device)
         zs.normal_(generator=p.generator)
-        ys = (self.A @ zs.T).T
+        return zs
+
+    def _start_prefetch(self) -> None:
+        """Begin drawing the next generation's normals on the helper thread."""
+        on = self.separable if self.prefetch is None else self.prefetch
+        if not (self.fast and on) or self._pending is not None:
+            return
+        self._rng_before = self._problem.generator.get_state()
+        self._pending = _helper().submit(self._draw, self.popsize)
+
+    def _normals(self, n: int) -> torch.Tensor:
+        """This generation's normals: the prefetched ones, or drawn now."""
+        fut = self._pending
+        if fut is not None:
+            zs = fut.result()
+            self._pending = None
+            if zs.shape[0] == n:
+                self._rng_before = None
+                return zs
+            self.drop_prefetch()  # (another sample size: as if never drawn)
+        return self._draw(n)
+
+    def drop_prefetch(self) -> None:
+        """Wait for a pending draw, forget it and rewind the generator to before it."""
+        fut, self._pending = self._pending, None
+        if fut is not None:
+            fut.result()
+        if self._rng_before is not None:
+            self._problem.generator.set_state(self._rng_before)
+            self._rng_before = None
+
+    def rng_state(self) -> torch.Tensor:
+        """The generator's state as if nothing had been prefetched (what a checkpoint saves:
+        a resumed run draws the prefetched numbers again, the same ones)."""
+        fut = self._pending
+        if fut is not None:
+            fut.result()  # (reading the state during a draw would race it)
+        if self._rng_before is not None:
+            return self._rng_before.clone()
+        return self._problem.generator.get_state()
+
+    def sample_distribution(self, num_samples=None):
+        """EvoTorch's sampling without its tensor-maker layers: the same ``normal_`` draw
+        from the Problem's generator into a fresh (n, d) tensor (prefetched, see
+        ``prefetch``), then ``A z`` and ``m + sigma y`` as stock (bit-identical: tested)."""
+        if not self.fast:
+            return super().sample_distribution(num_samples)
+        n = self.popsize if num_samples is None else num_samples
+        zs = self._normals(n)
+        if self.separable:
+            ys = self.A.unsqueeze(0) * zs
+        else:
+            ys = (self.A @ zs.T).T
         return zs, ys, self.m.unsqueeze(0) + self.sigma * ys
 
     def update_C(self, zs, ys, assigned_weights, h_sig):
@@ -223,6 +301,7 @@ class ResampleCMAES(FullCMAES):
     """Separable CMA-ES whose samples are redrawn coordinate-wise until inside [0, 1]."""
 
     max_tries = 100
+    prefetch = False  # resampling draws from the generator between generations
 
     def sample_distribution(self, num_samples=None):
         n = self.popsize if num_samples is None else num_samples
@@ -286,12 +365,15 @@ def get_state(s: CMAES) -> dict[str, np.ndarray]:
     # and BLAS results depend on it in the last bit: a resumed run must see the same layout.
     st = {f"cma_{k}": getattr(s, k).detach().cpu().numpy().copy(order="K") for k in STATE_KEYS}
     st["cma_steps"] = np.array(s._steps_count)
-    st["cma_rng"] = s.problem.generator.get_state().numpy().copy()
+    rng = s.rng_state() if isinstance(s, FullCMAES) else s.problem.generator.get_state()
+    st["cma_rng"] = rng.numpy().copy()
     return st
 
 
 def set_state(s: CMAES, st: dict[str, np.ndarray]) -> None:
     """Restore :func:`get_state` into a searcher built with the same arguments."""
+    if isinstance(s, FullCMAES):
+        s.drop_prefetch()
     for k in STATE_KEYS:
         a = np.array(st[f"cma_{k}"], dtype=np.float64, copy=True, order="K")
         setattr(s, k, torch.from_numpy(a))
