@@ -17,6 +17,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import closed_loop
 import onboard
 import population
+import training
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -27,6 +28,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="pair connectivity only, 3 repeats")
     ap.add_argument("--blimps", type=int, default=8, help="closed loop: blimps each (default 8)")
     ap.add_argument("--ticks", type=int, default=3000, help="closed loop: ticks (default 3000)")
+    ap.add_argument("--generations", type=int, default=60,
+                    help="training: generations per trainer and net (default 60)")  # fmt: skip
     args = ap.parse_args(argv)
     conns = ("pair",) if args.quick else ("pair", "full")
     repeats = 3 if args.quick else args.repeats
@@ -41,6 +44,10 @@ def main(argv: list[str] | None = None) -> int:
     cl = closed_loop.bench(args.pop, args.blimps, args.ticks, repeats=repeats)
     open_loop = {r["net"].split("/")[0]: r["numba"] for r in rows if r["net"].endswith("/pair")}
     print(closed_loop.report(cl, args.pop, args.blimps, args.ticks, open_loop))
+    print()
+    nets = training.NETS[:1] + training.NETS[-1:] if args.quick else training.NETS
+    print(training.report(training.bench(args.generations, nets=nets), training.cma_step(),
+                          naive=not args.quick))  # fmt: skip
     return 0
 
 

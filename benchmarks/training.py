@@ -1,14 +1,23 @@
-"""Training throughput: generations/s for PD-LIF and I-IWTA-LIF, split into simulation
-and CMA-ES update, beside baselines measured in the same run (stock EvoTorch CMAES for
-the update, the per-individual torch loop for the simulation).
+"""Training throughput: generations/s of short imitation runs, split into simulation and
+CMA-ES update, each beside a baseline measured in the same run, rounds interleaved.
 
-Run: `.venv/bin/python benchmarks/training.py [--generations 300]`.
+Baselines: for a full covariance (PD-LIF, I-IWTA-LIF, d = 361 and 441), the same
+trainer with EvoTorch's own ``update_C`` (its (popsize, d, d) rank-mu temporary); for a
+separable one (R-IWTA-LIF, d = 3,601), the same trainer without the prefetched draw
+(``prefetch = False``). The separable baseline gives the same numbers as ours, bit for
+bit (checked at the end of each run); the stock update agrees to rounding (tested).
+Also: the CMA-ES step alone at d = 361 against EvoTorch's ``CMAES`` class, and the
+per-individual torch loop's simulation time for one generation.
+
+Run: `.venv/bin/python benchmarks/training.py [--generations 300]`; `make bench` runs a
+short version.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -22,52 +31,116 @@ from blimp_snn_core.spec import dense
 from blimp_snn_core.training import cmaes
 from blimp_snn_core.training.trainer import TrainConfig, Trainer
 
-
-def time_training(net: str, hidden: str, generations: int, stock: bool = False) -> dict:
-    import tempfile
-
-    data = D.build(net, count=8, seed=0)
-    cfg = TrainConfig(net=net, hidden=hidden, generations=generations, seed=0,
-                      test_every=50, checkpoint_every=10**9)  # fmt: skip
-    with tempfile.TemporaryDirectory() as tmp:
-        if stock:  # the unmodified EvoTorch update, same everything else
-            saved = cmaes.FullCMAES.update_C
-            cmaes.FullCMAES.update_C = cmaes.CMAES.update_C
-        try:
-            tr = Trainer(cfg, data, tmp)
-        finally:
-            if stock:
-                cmaes.FullCMAES.update_C = saved
-        if stock:
-            tr.searcher.update_C = cmaes.CMAES.update_C.__get__(tr.searcher)
-        sim = [0.0]
-        inner = tr._fitness
-
-        def timed(genes):
-            t0 = time.perf_counter()
-            out = inner(genes)
-            sim[0] += time.perf_counter() - t0
-            return out
-
-        tr.searcher.problem._objective_func = lambda x: _as_tensor(timed(x.numpy()), x)
-        for _ in range(5):  # warm-up (numba compile, caches)
-            tr.step()
-        sim[0] = 0.0
-        t0 = time.perf_counter()
-        n = generations - 5
-        for _ in range(n):
-            tr.step()
-        total = time.perf_counter() - t0
-    per = total / n
-    return {"net": f"{net.upper()}-{hidden}", "dim": tr.spec.size, "separable": tr.separable,
-            "gen_per_s": 1 / per, "sim_ms": 1e3 * sim[0] / n,
-            "update_ms": 1e3 * (total - sim[0]) / n}  # fmt: skip
+NETS = (("pd", "lif"), ("i", "iwta"), ("pd", "riwta"), ("i", "riwta"))
 
 
 def _as_tensor(values, like):
     import torch
 
     return torch.as_tensor(values, dtype=like.dtype)
+
+
+class _Timed:
+    """A trainer whose fitness calls are timed (wall), so a generation splits into
+    simulation (with the loss) and everything else (CMA-ES, bookkeeping)."""
+
+    def __init__(self, tr: Trainer) -> None:
+        self.tr, self.sim = tr, 0.0
+        inner = tr._fitness
+
+        def timed(genes):
+            t0 = time.perf_counter()
+            out = inner(genes)
+            self.sim += time.perf_counter() - t0
+            return out
+
+        tr.searcher.problem._objective_func = lambda x: _as_tensor(timed(x.numpy()), x)
+
+    def run(self, n: int) -> tuple[float, float, float]:
+        """(wall, simulation wall, process CPU) per generation over ``n`` generations."""
+        self.sim = 0.0
+        t0, c0 = time.perf_counter(), time.process_time()
+        for _ in range(n):
+            self.tr.step()
+        return ((time.perf_counter() - t0) / n, self.sim / n, (time.process_time() - c0) / n)
+
+
+def _trainer(net: str, hidden: str, data, tmp: str, baseline: bool) -> Trainer:
+    cfg = TrainConfig(net=net, hidden=hidden, generations=10**9, seed=0, test_every=50,
+                      checkpoint_every=10**9)  # fmt: skip
+    tr = Trainer(cfg, data, tmp)
+    if baseline:
+        if tr.separable:
+            tr.searcher.prefetch = False
+        else:  # EvoTorch's own covariance update, same everything else
+            tr.searcher.update_C = cmaes.CMAES.update_C.__get__(tr.searcher)
+    return tr
+
+
+def bench(generations: int = 100, rounds: int = 6, nets=NETS) -> list[dict]:
+    """Per net: ours and the baseline trained side by side (same seed, same data),
+    ``rounds`` alternating rounds of ``generations / rounds`` generations each; medians."""
+    rows = []
+    for net, hidden in nets:
+        data = D.build(net, count=8, seed=0)
+        per_round = max(1, generations // rounds)
+        with tempfile.TemporaryDirectory() as a, tempfile.TemporaryDirectory() as b:
+            runs = {"ours": _Timed(_trainer(net, hidden, data, a, False)),
+                    "baseline": _Timed(_trainer(net, hidden, data, b, True))}  # fmt: skip
+            for r in runs.values():
+                r.run(3)  # warm-up (numba compilation, caches)
+            res: dict[str, list] = {k: [] for k in runs}
+            for i in range(rounds):
+                for k in (("ours", "baseline") if i % 2 == 0 else ("baseline", "ours")):
+                    res[k].append(runs[k].run(per_round))
+            tr = runs["ours"].tr
+            # Prefetching changes no number: the two runs must still agree bit for bit.
+            # (The stock update_C rounds differently, so those runs drift apart.)
+            same = (bool(np.array_equal(tr.searcher.m.numpy(),
+                                        runs["baseline"].tr.searcher.m.numpy()))
+                    if tr.separable else None)  # fmt: skip
+        med = {k: np.median(np.array(v), axis=0) for k, v in res.items()}
+        rows.append({
+            "net": f"{net.upper()}-{hidden}", "dim": tr.spec.size, "separable": tr.separable,
+            "gen_per_s": 1 / med["ours"][0], "sim_ms": 1e3 * med["ours"][1],
+            "update_ms": 1e3 * (med["ours"][0] - med["ours"][1]),
+            "cpu_ms": 1e3 * med["ours"][2],
+            "base_gen_per_s": 1 / med["baseline"][0],
+            "base_update_ms": 1e3 * (med["baseline"][0] - med["baseline"][1]),
+            "baseline": "no prefetch" if tr.separable else "stock update_C",
+            "same_result": same,
+        })  # fmt: skip
+    return rows
+
+
+def cma_step(rounds: int = 8, steps: int = 20, dim: int = 361) -> dict:
+    """CMA-ES step alone (trivial objective), ours against EvoTorch's ``CMAES`` class,
+    popsize 50, full covariance, one torch thread; medians of interleaved rounds."""
+    import torch
+
+    torch.set_num_threads(1)
+
+    def make():
+        return cmaes.make_searcher(lambda x: x.sum(axis=1), dim, seed=0,
+                                   center=np.full(dim, 0.5), stdev=0.1, popsize=50,
+                                   separable=False, resample=False)  # fmt: skip
+
+    ours, stock = make(), make()
+    stock.__class__ = cmaes.CMAES
+    res: dict[str, list] = {"ours": [], "stock": []}
+    for s in (ours, stock):
+        for _ in range(5):
+            s.step()
+    for _ in range(rounds):
+        for k, s in (("ours", ours), ("stock", stock)):
+            n = steps if k == "ours" else max(2, steps // 10)
+            t0, c0 = time.perf_counter(), time.thread_time()
+            for _ in range(n):
+                s.step()
+            res[k].append(((time.perf_counter() - t0) / n, (time.thread_time() - c0) / n))
+    med = {k: np.median(np.array(v), axis=0) * 1e3 for k, v in res.items()}
+    return {"dim": dim, "wall_ms": med["ours"][0], "cpu_ms": med["ours"][1],
+            "stock_wall_ms": med["stock"][0]}  # fmt: skip
 
 
 def naive_sim_ms(net: str, hidden: str) -> float:
@@ -84,27 +157,51 @@ def naive_sim_ms(net: str, hidden: str) -> float:
     return 1e3 * (time.perf_counter() - t0) * full_len / steps
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--generations", type=int, default=300)
-    args = ap.parse_args(argv)
-    rows = [time_training("pd", "lif", args.generations),
-            time_training("i", "iwta", args.generations)]  # fmt: skip
-    stock = time_training("pd", "lif", max(30, args.generations // 5), stock=True)
-    print("Training, population 50, float64, numba backend (medians not needed: long loops)")
-    print(f"{'net':<12}{'genes':>7}{'cov':>6}{'gen/s':>8}{'sim ms':>8}{'cma ms':>8}"
-          f"{'naive sim ms':>14}{'50k gens':>10}")  # fmt: skip
+def report(rows: list[dict], step: dict | None = None, naive: bool = True) -> str:
+    lines = [
+        "Training, population 50, float64, numba backend; medians of interleaved rounds",
+        f"{'net':<12}{'genes':>7}{'cov':>6}{'gen/s':>8}{'sim ms':>8}{'cma ms':>8}"
+        f"{'50k gens':>10}   {'baseline':<16}{'gen/s':>7}{'cma ms':>8}{'ratio':>7}"
+        + (f"{'naive sim ms':>14}" if naive else ""),
+    ]
     for r in rows:
-        naive = naive_sim_ms(*r["net"].lower().split("-"))
-        print(
+        line = (
             f"{r['net']:<12}{r['dim']:>7}{'sep' if r['separable'] else 'full':>6}"
             f"{r['gen_per_s']:>8.1f}{r['sim_ms']:>8.2f}{r['update_ms']:>8.2f}"
-            f"{naive:>14.0f}{50000 / r['gen_per_s'] / 60:>8.1f} min"
+            f"{50000 / r['gen_per_s'] / 60:>6.1f} min   {r['baseline']:<16}"
+            f"{r['base_gen_per_s']:>7.1f}{r['base_update_ms']:>8.2f}"
+            f"{r['gen_per_s'] / r['base_gen_per_s']:>6.2f}x"
         )
-    print(f"baseline update: stock EvoTorch CMAES on PD-lif, {stock['update_ms']:.2f} ms/gen "
-          f"(ours {rows[0]['update_ms']:.2f}: {stock['update_ms'] / rows[0]['update_ms']:.1f}x)")
-    print("naive sim: per-individual torch loop, one generation (50 individuals), same lengths.")
-    print("target: 50,000 PD-LIF generations in <= 60 min on 2 cores.")
+        if naive:
+            line += f"{naive_sim_ms(*r['net'].lower().split('-')):>14.0f}"
+        if r["same_result"] is False:
+            line += "  (RESULTS DIFFER from the baseline)"
+        lines.append(line)
+    lines.append(
+        "cma ms: a generation's wall time outside the fitness (CMA-ES step, bookkeeping);"
+        " baseline: the same trainer\nwith EvoTorch's own update_C (full covariance; same"
+        " maths, other rounding) or without the\nprefetched draw (separable; the same numbers,"
+        " checked)."
+    )
+    if naive:
+        lines.append("naive sim: per-individual torch loop, one generation (50 individuals).")
+    if step:
+        lines.append(
+            f"CMA-ES step alone, d = {step['dim']}, popsize 50, full: {step['wall_ms']:.2f} ms "
+            f"wall, {step['cpu_ms']:.2f} ms thread CPU; EvoTorch's CMAES "
+            f"{step['stock_wall_ms']:.1f} ms ({step['stock_wall_ms'] / step['wall_ms']:.0f}x)."
+        )
+    lines.append("targets: PD-LIF >= 250 gen/s, R-IWTA-LIF >= 40 gen/s, CMA-ES step <= 2 ms.")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--generations", type=int, default=300,
+                    help="generations per trainer and net (default 300)")  # fmt: skip
+    args = ap.parse_args(argv)
+    rows = bench(args.generations)
+    print(report(rows, cma_step()))
     return 0
 
 
