@@ -64,9 +64,10 @@ def test_wrong_parameter_width_is_refused():
         simulate(spec, spec.random(np.random.default_rng(0), 1), np.zeros(10), backend="jax")
 
 
-@pytest.mark.parametrize("pop", [1, 8, 13])
-def test_lane_kernel_equals_per_individual_kernel_bit_for_bit(pop):
-    """The population-innermost LIF/pair kernel (default there) reproduces the scalar one."""
+@pytest.mark.parametrize("pop", [1, 2, 8, 13, 50])
+def test_lane_kernel_equals_per_individual_kernel_bit_for_bit(pop, monkeypatch):
+    """The population-innermost LIF/pair kernel (default there) reproduces the scalar one,
+    whatever share of the population it takes (the rest run one by one)."""
     from blimp_snn_core.population import numba_backend
 
     rng = np.random.default_rng(pop)
@@ -78,3 +79,18 @@ def test_lane_kernel_equals_per_individual_kernel_bit_for_bit(pop):
         scalar = numba_backend.simulate(spec, values, errors, dtype=dtype, lanes=False)[0]
         assert lanes.dtype == dtype
         np.testing.assert_array_equal(lanes, scalar)
+        for n_lane in {*range(0, pop, numba_backend.LANES), pop}:  # every split
+            monkeypatch.setattr(numba_backend, "lane_share", lambda n, t, k=n_lane: k)
+            split = numba_backend.simulate(spec, values, errors, dtype=dtype, lanes=True)[0]
+            np.testing.assert_array_equal(split, scalar, err_msg=f"{n_lane} in lanes")
+
+
+def test_lane_share_leaves_over_only_what_one_by_one_runs_cheaper():
+    from blimp_snn_core.population.numba_backend import lane_share
+
+    assert lane_share(48, 2) == 48  # whole blocks: all in lanes
+    assert lane_share(50, 2) == 48  # 7 blocks would put 4 on one thread; 6 + 2 leftovers
+    assert lane_share(56, 2) == 56
+    assert lane_share(2, 2) == 0  # one padded block costs 8 lane slots; 2 one by one, 1.9
+    assert lane_share(7, 1) == 7  # one thread: a padded block beats 7 one by one
+    assert lane_share(100, 2) == 96

@@ -190,6 +190,28 @@ def _kernel(values, off, n_enc, n_hid, pair, th_floor, errors, out, rec_enc, rec
 LANES = 8
 """Individuals per job in the lane kernel (the SIMD axis): 2 AVX2 vectors of float64."""
 
+SCALAR_COST = 1.9
+"""An individual in the per-individual kernel costs about this many lane slots (LIF/pair,
+one core: 22 M/s in lanes, 11.5 M/s per individual, measured in one run)."""
+
+
+def lane_share(n_pop: int, threads: int, lanes: int = LANES) -> int:
+    """How many individuals (a multiple of ``lanes``) the lane kernel should take; the
+    rest run in the per-individual kernel, which gives the same numbers bit for bit.
+
+    Why: a lane block costs the same however many of its lanes are real, and the blocks
+    are split evenly over the threads. With P = 50 and 2 threads, 7 blocks put 4 on one
+    thread (32 lane slots against 25 real individuals); 6 full blocks and the 2 left over
+    one by one cost 24 + 1.9 slots. The rule compares the two by that cost model.
+    """
+    full, rest = divmod(n_pop, lanes)
+    if rest == 0:
+        return n_pop
+    threads = max(1, threads)
+    one_launch = -(-(full + 1) // threads) * lanes
+    split = -(-full // threads) * lanes + -(-rest // threads) * SCALAR_COST
+    return full * lanes if split < one_launch else n_pop
+
 
 def _kernel_lanes(values_t, off, n_enc, errors, out, n_pop):
     """LIF with pair connectivity, ``LANES`` individuals per job along the innermost axis.
@@ -356,7 +378,8 @@ def simulate(
     """Run P networks (flat parameter values, (P, spec.size)) on B sequences of T steps.
 
     ``lanes`` picks the population-innermost kernel (default: for LIF/pair when not
-    recording; its outputs equal the per-individual kernel's bit for bit). Returns the
+    recording; its outputs equal the per-individual kernel's bit for bit); the individuals
+    left over from its blocks may run one by one (:func:`lane_share`). Returns the
     outputs (P, B, T) and, when ``record``, the encoding and hidden spike trains
     (P, B, T, n_enc) and (P, B, T, n_hid) as booleans.
     """
@@ -371,15 +394,20 @@ def simulate(
     rec_enc, rec_hid = np.zeros(shp_e, np.bool_), np.zeros(shp_h, np.bool_)
     if lanes is None:
         lanes = not record and spec.hidden == "lif" and spec.connectivity == "pair"
+    floor = np.full(1, spec.floor_value, dtype=dtype)
+    pair = spec.connectivity == "pair"
     if lanes:
-        _get_lane_kernel()(
-            to_lanes(values), offsets(spec), ne, errors, out, n_pop
-        )
+        n_lane = lane_share(n_pop, numba.get_num_threads())
+        if n_lane:
+            lane_out = out[:n_lane]
+            _get_lane_kernel()(to_lanes(values[:n_lane]), offsets(spec), ne, errors,
+                               lane_out, n_lane)  # fmt: skip
+        if n_lane < n_pop:  # the few left over, one by one (same numbers)
+            _get_kernel()(values[n_lane:], offsets(spec), ne, nh, pair, floor, errors,
+                          out[n_lane:], rec_enc, rec_hid, False)  # fmt: skip
         return out, None, None
     _get_kernel()(
-        values, offsets(spec), ne, nh, spec.connectivity == "pair",
-        np.full(1, spec.floor_value, dtype=dtype),
-        errors, out, rec_enc, rec_hid, record,
+        values, offsets(spec), ne, nh, pair, floor, errors, out, rec_enc, rec_hid, record,
     )  # fmt: skip
     if record:
         return out, rec_enc, rec_hid
