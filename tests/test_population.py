@@ -94,3 +94,25 @@ def test_lane_share_leaves_over_only_what_one_by_one_runs_cheaper():
     assert lane_share(2, 2) == 0  # one padded block costs 8 lane slots; 2 one by one, 1.9
     assert lane_share(7, 1) == 7  # one thread: a padded block beats 7 one by one
     assert lane_share(100, 2) == 96
+
+
+def test_the_first_launch_runs_on_sleeping_workqueue_threads(tmp_path):
+    """A fresh process's first kernel launch (the lane path, which asks numba for its
+    thread count) picks the workqueue layer: asking before choosing would start numba's
+    default OpenMP pool, whose spinning threads slowed side-by-side runs 4x."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import numpy as np, numba\n"
+        "from blimp_snn_core.population import simulate\n"
+        "from blimp_snn_core.spec import NetSpec\n"
+        "s = NetSpec.for_net('pd', 'lif', 'pair')\n"
+        "simulate(s, s.random(np.random.default_rng(0), 10), np.zeros((1, 5)))\n"
+        "print(numba.threading_layer())\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_THREADING_LAYER"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, timeout=120, check=True)  # fmt: skip
+    assert out.stdout.strip().splitlines()[-1] == "workqueue"

@@ -396,17 +396,18 @@ def simulate(
         lanes = not record and spec.hidden == "lif" and spec.connectivity == "pair"
     floor = np.full(1, spec.floor_value, dtype=dtype)
     pair = spec.connectivity == "pair"
+    kernel = _get_kernel()  # (first: it picks the threading layer before any launch)
     if lanes:
+        lane_kernel = _get_lane_kernel()
         n_lane = lane_share(n_pop, numba.get_num_threads())
         if n_lane:
-            lane_out = out[:n_lane]
-            _get_lane_kernel()(to_lanes(values[:n_lane]), offsets(spec), ne, errors,
-                               lane_out, n_lane)  # fmt: skip
+            lane_kernel(to_lanes(values[:n_lane]), offsets(spec), ne, errors, out[:n_lane],
+                        n_lane)  # fmt: skip
         if n_lane < n_pop:  # the few left over, one by one (same numbers)
-            _get_kernel()(values[n_lane:], offsets(spec), ne, nh, pair, floor, errors,
-                          out[n_lane:], rec_enc, rec_hid, False)  # fmt: skip
+            kernel(values[n_lane:], offsets(spec), ne, nh, pair, floor, errors,
+                   out[n_lane:], rec_enc, rec_hid, False)  # fmt: skip
         return out, None, None
-    _get_kernel()(
+    kernel(
         values, offsets(spec), ne, nh, pair, floor, errors, out, rec_enc, rec_hid, record,
     )  # fmt: skip
     if record:
