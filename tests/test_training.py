@@ -147,6 +147,24 @@ def test_prefetch_by_default_only_with_a_separable_covariance():
     assert r._pending is None  # resampling draws between generations: never prefetched
 
 
+def test_no_default_prefetch_beside_a_spinning_openmp_pool(monkeypatch):
+    import numba
+
+    from blimp_snn_core.training import cmaes
+
+    monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
+    monkeypatch.setattr(numba, "threading_layer", lambda: "omp")
+    assert cmaes._spinning_pool()
+    s = make_searcher(sphere, 30, seed=3, center=np.full(30, 0.5), stdev=0.1, popsize=10,
+                      separable=True, resample=False)  # fmt: skip
+    s.step()
+    assert s._pending is None
+    monkeypatch.setenv("OMP_WAIT_POLICY", "PASSIVE")  # sleeping OpenMP threads: prefetch
+    assert not cmaes._spinning_pool()
+    monkeypatch.setattr(numba, "threading_layer", lambda: "workqueue")
+    assert not cmaes._spinning_pool()
+
+
 @pytest.mark.parametrize("separable", [False, True])
 def test_prefetched_draw_is_rewound_for_a_checkpoint_and_a_changed_sample_size(separable):
     """A checkpoint taken while the next draw is prefetched saves the generator's state

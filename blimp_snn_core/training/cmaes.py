@@ -28,6 +28,8 @@ declared unbounded and bounds are honoured either by resampling (above) or by ev
 from __future__ import annotations
 
 import logging
+import os
+import sys
 import threading
 import warnings
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -59,6 +61,21 @@ def _c_update_kernel(c, m, wpc, c1a, c_mu, sw, out):  # pragma: no cover - numba
 _c_update = None
 _prefetcher: ThreadPoolExecutor | None = None
 _prefetcher_lock = threading.Lock()
+
+
+def _spinning_pool() -> bool:
+    """True when numba's kernels run on an OpenMP pool whose threads spin between
+    launches (numba's default layer, chosen with NUMBA_THREADING_LAYER=omp): they hold the
+    core a helper thread would draw on, and prefetching measured 0.91-0.96x there against
+    1.05-1.18x with the default sleeping workqueue threads (docs/benchmarks.md)."""
+    nb = sys.modules.get("numba")
+    if nb is None:
+        return False
+    try:
+        layer = nb.threading_layer()
+    except ValueError:  # no parallel launch yet
+        return False
+    return layer == "omp" and os.environ.get("OMP_WAIT_POLICY", "").lower() != "passive"
 
 
 def _helper() -> ThreadPoolExecutor:
@@ -122,7 +139,8 @@ class FullCMAES(CMAES):
     turns this off), so the numbers and every result are the same as without it. None
     (default): only with a separable covariance, where the draw is most of the step;
     with a full one the O(d^2) update and O(d^3) Cholesky dominate, and prefetching
-    measured no faster at d = 361 while costing 0.5-0.8 ms more CPU a generation."""
+    measured no faster at d = 361 while costing 0.5-0.8 ms more CPU a generation; and
+    not where numba's threads spin between launches (:func:`_spinning_pool`)."""
     _pending: Future | None = None
     _rng_before: torch.Tensor | None = None
 
@@ -202,7 +220,9 @@ class FullCMAES(CMAES):
 
     def _start_prefetch(self) -> None:
         """Begin drawing the next generation's normals on the helper thread."""
-        on = self.separable if self.prefetch is None else self.prefetch
+        on = self.prefetch
+        if on is None:
+            on = self.separable and not _spinning_pool()
         if not (self.fast and on) or self._pending is not None:
             return
         self._rng_before = self._problem.generator.get_state()
