@@ -1,11 +1,14 @@
 """Training throughput: generations/s of short imitation runs, split into simulation and
 CMA-ES update, each beside a baseline measured in the same run, rounds interleaved.
 
-Baselines: for a full covariance (PD-LIF, I-IWTA-LIF, d = 361 and 441), the same
-trainer with EvoTorch's own ``update_C`` (its (popsize, d, d) rank-mu temporary); for a
-separable one (R-IWTA-LIF, d = 3,601), the same trainer without the prefetched draw
-(``prefetch = False``). The separable baseline gives the same numbers as ours, bit for
-bit (checked at the end of each run); the stock update agrees to rounding (tested).
+Baselines: for a full covariance (PD-LIF, d = 361), the same trainer with EvoTorch's own
+``update_C`` (its (popsize, d, d) rank-mu temporary); for a separable one (I-IWTA-LIF,
+d = 2,001; R-IWTA-LIF, d = 3,601), the same trainer with the prefetched draw forced on
+(``prefetch = True``, ours) and off (the baseline), whatever the default picks (off beside
+spinning OpenMP threads). No test-loss evaluations (``test_every`` beyond the run), so
+"cma ms" is the CMA-ES step with the session's bookkeeping. The separable baseline gives
+the same numbers as ours, bit for bit (checked at the end of each run); the stock update
+agrees to rounding (tested).
 Also: the CMA-ES step alone at d = 361 against EvoTorch's ``CMAES`` class, and the
 per-individual torch loop's simulation time for one generation.
 
@@ -66,14 +69,13 @@ class _Timed:
 
 
 def _trainer(net: str, hidden: str, data, tmp: str, baseline: bool) -> Trainer:
-    cfg = TrainConfig(net=net, hidden=hidden, generations=10**9, seed=0, test_every=50,
+    cfg = TrainConfig(net=net, hidden=hidden, generations=10**9, seed=0, test_every=10**9,
                       checkpoint_every=10**9)  # fmt: skip
     tr = Trainer(cfg, data, tmp)
-    if baseline:
-        if tr.separable:
-            tr.searcher.prefetch = False
-        else:  # EvoTorch's own covariance update, same everything else
-            tr.searcher.update_C = cmaes.CMAES.update_C.__get__(tr.searcher)
+    if tr.separable:
+        tr.searcher.prefetch = not baseline
+    elif baseline:  # EvoTorch's own covariance update, same everything else
+        tr.searcher.update_C = cmaes.CMAES.update_C.__get__(tr.searcher)
     return tr
 
 
@@ -178,7 +180,8 @@ def report(rows: list[dict], step: dict | None = None, naive: bool = True) -> st
             line += "  (RESULTS DIFFER from the baseline)"
         lines.append(line)
     lines.append(
-        "cma ms: a generation's wall time outside the fitness (CMA-ES step, bookkeeping);"
+        "cma ms: a generation's wall time outside the fitness (CMA-ES step, bookkeeping;"
+        " no test losses);"
         " baseline: the same trainer\nwith EvoTorch's own update_C (full covariance; same"
         " maths, other rounding) or without the\nprefetched draw (separable; the same numbers,"
         " checked)."

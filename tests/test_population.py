@@ -94,6 +94,11 @@ def test_lane_share_leaves_over_only_what_one_by_one_runs_cheaper():
     assert lane_share(2, 2) == 0  # one padded block costs 8 lane slots; 2 one by one, 1.9
     assert lane_share(7, 1) == 7  # one thread: a padded block beats 7 one by one
     assert lane_share(100, 2) == 96
+    # Sequences multiply the jobs: 10 individuals, 2 threads, one sequence: 2 blocks, one
+    # each, beat 1 block + 2 one by one on each; with two sequences, 4 blocks (2 each)
+    # lose to 1 block + 2 one by one on each.
+    assert lane_share(10, 2) == 10
+    assert lane_share(10, 2, seqs=2) == 8
 
 
 def test_the_first_launch_runs_on_sleeping_workqueue_threads(tmp_path):

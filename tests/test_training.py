@@ -135,7 +135,10 @@ def test_streamlined_step_and_fused_update_are_bit_identical(fast, fused, prefet
     assert (ours._pending is not None) == (fast and prefetch)
 
 
-def test_prefetch_by_default_only_with_a_separable_covariance():
+def test_prefetch_by_default_only_with_a_separable_covariance(monkeypatch):
+    from blimp_snn_core.training import cmaes
+
+    monkeypatch.setattr(cmaes, "_spinning_pool", lambda: False)  # (whatever ran before)
     for separable in (False, True):
         s = make_searcher(sphere, 30, seed=3, center=np.full(30, 0.5), stdev=0.1,
                           popsize=10, separable=separable, resample=False)  # fmt: skip
@@ -159,6 +162,9 @@ def test_no_default_prefetch_beside_a_spinning_openmp_pool(monkeypatch):
                       separable=True, resample=False)  # fmt: skip
     s.step()
     assert s._pending is None
+    monkeypatch.setattr(numba, "get_num_threads", lambda: 1)  # a team of one: nothing spins
+    assert not cmaes._spinning_pool()
+    monkeypatch.setattr(numba, "get_num_threads", lambda: 2)
     monkeypatch.setenv("OMP_WAIT_POLICY", "PASSIVE")  # sleeping OpenMP threads: prefetch
     assert not cmaes._spinning_pool()
     monkeypatch.setattr(numba, "threading_layer", lambda: "workqueue")
@@ -328,3 +334,55 @@ def test_resume_without_checkpoint_names_the_file(tmp_path, data):
 def test_dataset_of_the_wrong_kind_is_refused(tmp_path, data):
     with pytest.raises(ConfigError, match="kind"):
         Trainer(dataclasses.replace(CFG, net="i"), data, tmp_path / "x")
+
+
+def _continue_in_child(searcher, steps, queue):  # (runs in a forked child)
+    for _ in range(steps):
+        searcher.step()
+    queue.put(searcher.m.numpy().copy())
+
+
+def test_a_forked_child_redraws_a_pending_prefetch_and_continues_identically():
+    """A fork while a draw is prefetched: the child has no helper thread, so it redraws
+    from the state saved before the draw (the same numbers) and prefetches anew."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("fork")
+    s = make_searcher(sphere, 30, seed=5, center=np.full(30, 0.5), stdev=0.1, popsize=10,
+                      separable=True, resample=False)  # fmt: skip
+    s.prefetch = True
+    for _ in range(3):
+        s.step()
+    assert s._pending is not None
+    q = ctx.Queue()
+    child = ctx.Process(target=_continue_in_child, args=(s, 4, q))
+    child.start()
+    try:
+        m_child = q.get(timeout=60)
+    finally:
+        child.join(timeout=60)
+        if child.is_alive():
+            child.kill()
+    for _ in range(4):
+        s.step()
+    np.testing.assert_array_equal(m_child, s.m.numpy())
+
+
+def test_a_sweep_session_chooses_the_threading_layer_before_the_thread_count(tmp_path):
+    """train_session sets one numba thread; setting it starts numba's pool, so the layer
+    must be chosen first (a fresh process: the first start decides)."""
+    import os
+    import subprocess
+    import sys
+
+    (tmp_path / "result.json").write_text('{"generations": 3}')  # finished: returns at once
+    code = (
+        "import numba, sys\n"
+        "from blimp_snn_core.training.sweep import train_session\n"
+        "train_session({'generations': 3}, 'unused', sys.argv[1])\n"
+        "print(numba.threading_layer())\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_THREADING_LAYER"}
+    out = subprocess.run([sys.executable, "-c", code, str(tmp_path)], env=env,
+                         capture_output=True, text=True, timeout=120, check=True)  # fmt: skip
+    assert out.stdout.strip().splitlines()[-1] == "workqueue"

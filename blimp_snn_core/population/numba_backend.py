@@ -195,21 +195,22 @@ SCALAR_COST = 1.9
 one core: 22 M/s in lanes, 11.5 M/s per individual, measured in one run)."""
 
 
-def lane_share(n_pop: int, threads: int, lanes: int = LANES) -> int:
+def lane_share(n_pop: int, threads: int, lanes: int = LANES, seqs: int = 1) -> int:
     """How many individuals (a multiple of ``lanes``) the lane kernel should take; the
     rest run in the per-individual kernel, which gives the same numbers bit for bit.
 
-    Why: a lane block costs the same however many of its lanes are real, and the blocks
-    are split evenly over the threads. With P = 50 and 2 threads, 7 blocks put 4 on one
-    thread (32 lane slots against 25 real individuals); 6 full blocks and the 2 left over
-    one by one cost 24 + 1.9 slots. The rule compares the two by that cost model.
+    Why: a lane block costs the same however many of its lanes are real, and the jobs
+    (blocks x ``seqs`` sequences) are split evenly over the threads. With P = 50, one
+    sequence and 2 threads, 7 blocks put 4 on one thread (32 lane slots against 25 real
+    individuals); 6 full blocks and the 2 left over one by one cost 24 + 1.9 slots. The
+    rule compares the two by that cost model (the second launch is not counted).
     """
     full, rest = divmod(n_pop, lanes)
     if rest == 0:
         return n_pop
-    threads = max(1, threads)
-    one_launch = -(-(full + 1) // threads) * lanes
-    split = -(-full // threads) * lanes + -(-rest // threads) * SCALAR_COST
+    threads, seqs = max(1, threads), max(1, seqs)
+    one_launch = -(-(full + 1) * seqs // threads) * lanes
+    split = -(-full * seqs // threads) * lanes + -(-rest * seqs // threads) * SCALAR_COST
     return full * lanes if split < one_launch else n_pop
 
 
@@ -399,7 +400,7 @@ def simulate(
     kernel = _get_kernel()  # (first: it picks the threading layer before any launch)
     if lanes:
         lane_kernel = _get_lane_kernel()
-        n_lane = lane_share(n_pop, numba.get_num_threads())
+        n_lane = lane_share(n_pop, numba.get_num_threads(), seqs=n_seq)
         if n_lane:
             lane_kernel(to_lanes(values[:n_lane]), offsets(spec), ne, errors, out[:n_lane],
                         n_lane)  # fmt: skip

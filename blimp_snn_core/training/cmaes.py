@@ -75,7 +75,9 @@ def _spinning_pool() -> bool:
         layer = nb.threading_layer()
     except ValueError:  # no parallel launch yet
         return False
-    return layer == "omp" and os.environ.get("OMP_WAIT_POLICY", "").lower() != "passive"
+    if layer != "omp" or os.environ.get("OMP_WAIT_POLICY", "").lower() == "passive":
+        return False
+    return nb.get_num_threads() > 1  # (a team of one has no other thread to spin)
 
 
 def _helper() -> ThreadPoolExecutor:
@@ -85,6 +87,18 @@ def _helper() -> ThreadPoolExecutor:
         if _prefetcher is None:
             _prefetcher = ThreadPoolExecutor(max_workers=1, thread_name_prefix="cma-normals")
         return _prefetcher
+
+
+def _forget_helper() -> None:
+    """In a forked child: the parent's helper thread did not come along (its pool would
+    never run a task); make a new one on first use. A draw the parent had pending is
+    redrawn in the child from the state saved before it (``_collect``)."""
+    global _prefetcher, _prefetcher_lock
+    _prefetcher, _prefetcher_lock = None, threading.Lock()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_helper)
 
 
 def _fused_c_update():
@@ -143,6 +157,7 @@ class FullCMAES(CMAES):
     not where numba's threads spin between launches (:func:`_spinning_pool`)."""
     _pending: Future | None = None
     _rng_before: torch.Tensor | None = None
+    _pending_pid = 0
 
     def _buffers(self, like: torch.Tensor) -> dict[str, torch.Tensor]:
         b = self._buf
@@ -225,35 +240,42 @@ class FullCMAES(CMAES):
             on = self.separable and not _spinning_pool()
         if not (self.fast and on) or self._pending is not None:
             return
-        self._rng_before = self._problem.generator.get_state()
+        self._rng_before, self._pending_pid = self._problem.generator.get_state(), os.getpid()
         self._pending = _helper().submit(self._draw, self.popsize)
+
+    def _collect(self) -> torch.Tensor | None:
+        """The prefetched draw (waited for), or None: nothing pending, or the draw belongs
+        to the parent of a forked process (its helper thread did not come along)."""
+        fut, self._pending = self._pending, None
+        if fut is None or self._pending_pid != os.getpid():
+            return None
+        return fut.result()
+
+    def _rewind(self) -> None:
+        """Put the generator back to before the last prefetch (as if never drawn)."""
+        if self._rng_before is not None:
+            self._problem.generator.set_state(self._rng_before)
+            self._rng_before = None
 
     def _normals(self, n: int) -> torch.Tensor:
         """This generation's normals: the prefetched ones, or drawn now."""
-        fut = self._pending
-        if fut is not None:
-            zs = fut.result()
-            self._pending = None
-            if zs.shape[0] == n:
-                self._rng_before = None
-                return zs
-            self.drop_prefetch()  # (another sample size: as if never drawn)
+        zs = self._collect()
+        if zs is not None and zs.shape[0] == n:
+            self._rng_before = None
+            return zs
+        self._rewind()  # (another sample size, or a forked child: as if never drawn)
         return self._draw(n)
 
     def drop_prefetch(self) -> None:
         """Wait for a pending draw, forget it and rewind the generator to before it."""
-        fut, self._pending = self._pending, None
-        if fut is not None:
-            fut.result()
-        if self._rng_before is not None:
-            self._problem.generator.set_state(self._rng_before)
-            self._rng_before = None
+        self._collect()
+        self._rewind()
 
     def rng_state(self) -> torch.Tensor:
         """The generator's state as if nothing had been prefetched (what a checkpoint saves:
         a resumed run draws the prefetched numbers again, the same ones)."""
         fut = self._pending
-        if fut is not None:
+        if fut is not None and self._pending_pid == os.getpid():
             fut.result()  # (reading the state during a draw would race it)
         if self._rng_before is not None:
             return self._rng_before.clone()

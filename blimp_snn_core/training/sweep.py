@@ -27,8 +27,10 @@ def train_session(cfg_dict: dict[str, Any], data_dir: str, out_dir: str) -> dict
     import numba
 
     from blimp_snn_core.dataset import Dataset
+    from blimp_snn_core.population.numba_backend import prefer_workqueue
     from blimp_snn_core.training.trainer import Trainer
 
+    prefer_workqueue()  # (setting the thread count starts numba's pool: choose its layer first)
     numba.set_num_threads(1)
     cfg = TrainConfig(**cfg_dict)
     out = Path(out_dir)
