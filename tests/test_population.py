@@ -80,7 +80,7 @@ def test_lane_kernel_equals_per_individual_kernel_bit_for_bit(pop, monkeypatch):
         assert lanes.dtype == dtype
         np.testing.assert_array_equal(lanes, scalar)
         for n_lane in {*range(0, pop, numba_backend.LANES), pop}:  # every split
-            monkeypatch.setattr(numba_backend, "lane_share", lambda n, t, k=n_lane: k)
+            monkeypatch.setattr(numba_backend, "lane_share", lambda n, t, k=n_lane, **_: k)
             split = numba_backend.simulate(spec, values, errors, dtype=dtype, lanes=True)[0]
             np.testing.assert_array_equal(split, scalar, err_msg=f"{n_lane} in lanes")
 
