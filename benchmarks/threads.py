@@ -32,10 +32,11 @@ print(numba.threading_layer(), numba.get_num_threads(), n / (time.perf_counter()
 """
 
 CONFIGS = (
-    ("one job, default threads", 1, {}),
+    ("one job, default (crew)", 1, {}),
+    ("one job, numba workqueue threads", 1, {"NUMBA_THREADING_LAYER": "workqueue"}),
     ("one job, OpenMP threads", 1, {"NUMBA_THREADING_LAYER": "omp"}),
     ("one job, 1 thread", 1, {"NUMBA_NUM_THREADS": "1"}),
-    ("two jobs, default threads each", 2, {}),
+    ("two jobs, default (crew) each", 2, {}),
     ("two jobs, OpenMP threads each", 2, {"NUMBA_THREADING_LAYER": "omp"}),
     ("two jobs, 1 thread each", 2, {"NUMBA_NUM_THREADS": "1"}),
 )

@@ -121,3 +121,96 @@ def test_the_first_launch_runs_on_sleeping_workqueue_threads(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                          text=True, timeout=120, check=True)  # fmt: skip
     assert out.stdout.strip().splitlines()[-1] == "workqueue"
+
+
+@pytest.mark.parametrize("connectivity", ["pair", "full"])
+def test_crew_and_numba_parallel_loops_give_identical_outputs(connectivity, monkeypatch):
+    """The crew (caller + helper threads taking jobs from an atomic counter) and numba's
+    parallel loops run the same per-job code: the same outputs and spike trains."""
+    from blimp_snn_core.population import numba_backend
+    from blimp_snn_core.spec import HIDDEN_TYPES
+
+    rng = np.random.default_rng(11)
+    errors = rng.normal(0, 0.4, (2, 200))
+    for hidden in HIDDEN_TYPES:
+        spec = NetSpec.for_net("pd", hidden, connectivity)
+        for pop in (1, 13):
+            values = spec.random(rng, pop)
+            for record in (False, True):
+                got = {}
+                for crew_on in (True, False):
+                    monkeypatch.setattr(numba_backend, "use_crew", lambda c=crew_on: c)
+                    got[crew_on] = numba_backend.simulate(spec, values, errors, record=record)
+                for a, b in zip(got[True], got[False], strict=True):
+                    if a is None:
+                        assert b is None
+                    else:
+                        np.testing.assert_array_equal(a, b, err_msg=f"{hidden} P={pop}")
+
+
+def test_crew_runs_each_job_once_on_every_member_and_reraises_a_helper_error():
+    import threading
+    import time
+
+    from blimp_snn_core.population.crew import Crew
+
+    crew, lock, done, who = Crew(), threading.Lock(), [], set()
+    nxt = [0]
+
+    def member():
+        while True:
+            with lock:
+                j = nxt[0]
+                nxt[0] += 1
+            if j >= 200:
+                return
+            time.sleep(0.0005)  # long enough for the helpers to wake and join
+            with lock:
+                done.append(j)
+                who.add(threading.current_thread().name)
+
+    crew.run(member, 3)
+    assert sorted(done) == list(range(200)) and len(who) >= 2
+
+    def fails_on_helpers():
+        if threading.current_thread() is not threading.main_thread():
+            raise RuntimeError("helper failed")
+        time.sleep(0.5)  # (the helpers wake within milliseconds)
+
+    with pytest.raises(RuntimeError, match="helper failed"):
+        crew.run(fails_on_helpers, 2)
+    crew.run(lambda: None, 2)  # and the crew still works after an error
+
+
+def test_crew_serialises_concurrent_calls_and_survives_fork():
+    import multiprocessing
+    import threading
+
+    from blimp_snn_core.population import numba_backend
+
+    rng = np.random.default_rng(2)
+    spec = NetSpec.for_net("pd", "riwta", "pair")
+    values, errors = spec.random(rng, 9), rng.normal(0, 0.4, (1, 300))
+    ref = numba_backend.simulate(spec, values, errors)[0]
+    outs = [None, None]
+
+    def call(k):
+        outs[k] = numba_backend.simulate(spec, values, errors)[0]
+
+    threads = [threading.Thread(target=call, args=(k,)) for k in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=120)
+    for o in outs:
+        np.testing.assert_array_equal(o, ref)
+    ctx = multiprocessing.get_context("fork")  # the parent's crew threads stay behind
+    q = ctx.Queue()
+    child = ctx.Process(target=lambda: q.put(numba_backend.simulate(spec, values, errors)[0]))
+    child.start()
+    try:
+        np.testing.assert_array_equal(q.get(timeout=60), ref)
+    finally:
+        child.join(timeout=60)
+        if child.is_alive():
+            child.kill()

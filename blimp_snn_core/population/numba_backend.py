@@ -26,12 +26,34 @@ import os
 
 import numpy as np
 
+from blimp_snn_core.population import crew
 from blimp_snn_core.spec import NetSpec
 
 try:
     import numba
 except ImportError:  # pragma: no cover - exercised where numba is absent
     numba = None
+
+if numba is not None:
+    from numba.core import cgutils
+    from numba.extending import intrinsic
+
+    @intrinsic
+    def _fetch_add(typingctx, arr, idx, val):
+        """Atomically add ``val`` to ``arr[idx]`` (int64) and return the value before: the
+        crew's job counter (numba has no CPU atomics of its own)."""
+        if not (isinstance(arr, numba.types.Array) and arr.dtype == numba.types.int64):
+            return None
+        sig = numba.types.int64(arr, numba.types.intp, numba.types.int64)
+
+        def codegen(context, builder, signature, args):
+            a, i, v = args
+            ary = context.make_array(signature.args[0])(context, builder, a)
+            ptr = cgutils.get_item_pointer(context, builder, signature.args[0], ary, [i])
+            return builder.atomic_rmw("add", ptr, v, "seq_cst")
+
+        return sig, codegen
+
 
 # Order of the block offsets passed to the kernel (-1: the net lacks the block).
 OFFSET_NAMES: tuple[str, ...] = (
@@ -47,12 +69,10 @@ def _require_numba() -> None:
         )
 
 
-def _kernel(values, off, n_enc, n_hid, pair, th_floor, errors, out, rec_enc, rec_hid, record):
-    """Run all jobs: ``values`` (P, size) in the output dtype, ``errors`` (B, T).
-
-    ``th_floor`` is a one-element array in that dtype (a float64 scalar would promote
-    float32 arithmetic)."""
-    n_pop = values.shape[0]
+def _job(job, values, off, n_enc, n_hid, pair, th_floor, errors, out, rec_enc, rec_hid,
+         record):  # pragma: no cover
+    """One (individual, sequence) job of :func:`_kernel`: individual ``job // B``, sequence
+    ``job % B`` (numba-compiled)."""
     n_seq, n_t = errors.shape
     dt = values.dtype
     one = np.ones(1, dt)[0]
@@ -61,130 +81,138 @@ def _kernel(values, off, n_enc, n_hid, pair, th_floor, errors, out, rec_enc, rec
     has_rec = off[8] >= 0
     has_th = off[9] >= 0
     ne, nh = n_enc, n_hid
-    for job in numba.prange(n_pop * n_seq):
-        p = job // n_seq
-        b = job - p * n_seq
-        x = values[p]
-        # Parameters of individual p, as the loops read them.
-        e_w, e_b = np.empty(ne, dt), np.empty(ne, dt)
-        e_tau, e_th = np.empty(ne, dt), np.empty(ne, dt)
-        for j in range(ne):
-            k = j // 2
-            w = x[off[0] + k]
-            e_w[j] = w if j % 2 == 0 else -w
-            e_b[j] = x[off[1] + k]
-            e_tau[j] = x[off[2] + j]
-            e_th[j] = x[off[3] + j]
-        h_tsyn, h_tau, h_th = np.empty(nh, dt), np.empty(nh, dt), np.empty(nh, dt)
-        d_w, tau_th = np.empty(nh, dt), np.zeros(nh, dt)
+    p = job // n_seq
+    b = job - p * n_seq
+    x = values[p]
+    # Parameters of individual p, as the loops read them.
+    e_w, e_b = np.empty(ne, dt), np.empty(ne, dt)
+    e_tau, e_th = np.empty(ne, dt), np.empty(ne, dt)
+    for j in range(ne):
+        k = j // 2
+        w = x[off[0] + k]
+        e_w[j] = w if j % 2 == 0 else -w
+        e_b[j] = x[off[1] + k]
+        e_tau[j] = x[off[2] + j]
+        e_th[j] = x[off[3] + j]
+    h_tsyn, h_tau, h_th = np.empty(nh, dt), np.empty(nh, dt), np.empty(nh, dt)
+    d_w, tau_th = np.empty(nh, dt), np.zeros(nh, dt)
+    for i in range(nh):
+        h_tsyn[i] = x[off[5] + i]
+        h_tau[i] = x[off[6] + i]
+        h_th[i] = x[off[7] + i]
+        d_w[i] = x[off[11] + i]
+        if has_th:
+            tau_th[i] = x[off[9] + i]
+    d_tau = x[off[12]]
+    # Pair: hidden i reads encoders 2(i//2) (weight w0) and 2(i//2)+1 (weight w1).
+    # Full (and W^th, W^r): transposed, row j = the weights leaving neuron j.
+    w0, w1 = np.empty(nh, dt), np.empty(nh, dt)
+    ff_t = np.empty((ne if not pair else 1, nh), dt)
+    if pair:
         for i in range(nh):
-            h_tsyn[i] = x[off[5] + i]
-            h_tau[i] = x[off[6] + i]
-            h_th[i] = x[off[7] + i]
-            d_w[i] = x[off[11] + i]
-            if has_th:
-                tau_th[i] = x[off[9] + i]
-        d_tau = x[off[12]]
-        # Pair: hidden i reads encoders 2(i//2) (weight w0) and 2(i//2)+1 (weight w1).
-        # Full (and W^th, W^r): transposed, row j = the weights leaving neuron j.
-        w0, w1 = np.empty(nh, dt), np.empty(nh, dt)
-        ff_t = np.empty((ne if not pair else 1, nh), dt)
-        if pair:
-            for i in range(nh):
-                w0[i] = x[off[4] + 2 * i]
-                w1[i] = x[off[4] + 2 * i + 1]
-        else:
-            for i in range(nh):
-                for j in range(ne):
-                    ff_t[j, i] = x[off[4] + i * ne + j]
-        rec_t = np.empty((nh if has_rec else 1, nh), dt)
+            w0[i] = x[off[4] + 2 * i]
+            w1[i] = x[off[4] + 2 * i + 1]
+    else:
+        for i in range(nh):
+            for j in range(ne):
+                ff_t[j, i] = x[off[4] + i * ne + j]
+    rec_t = np.empty((nh if has_rec else 1, nh), dt)
+    if has_rec:
+        for i in range(nh):
+            for j in range(nh):
+                rec_t[j, i] = x[off[8] + i * nh + j]
+    th_t = np.empty((ne if has_th else 1, nh), dt)
+    if has_th:
+        for i in range(nh):
+            for j in range(ne):
+                th_t[j, i] = x[off[10] + i * ne + j]
+    # State: zeros, thresholds at their base. Spikes are 0.0 / 1.0.
+    v_e, s_e = np.zeros(ne, dt), np.zeros(ne, dt)
+    i_h, v_h, s_h = np.zeros(nh, dt), np.zeros(nh, dt), np.zeros(nh, dt)
+    th = h_th.copy()
+    ff, rec, th_in = np.zeros(nh, dt), np.zeros(nh, dt), np.zeros(nh, dt)
+    idx_e = np.zeros(ne, np.int64)
+    idx_h = np.zeros(nh, np.int64)
+    n_sh = 0
+    y = zero
+    for t in range(n_t):
+        e = errors[b, t]
+        # Encoding (tau_syn = 0): v = (tau v - s_{t-1} theta) + (w e + b).
+        for j in range(ne):
+            v = e_tau[j] * v_e[j] - s_e[j] * e_th[j] + (e_w[j] * e + e_b[j])
+            v_e[j] = v
+            s_e[j] = one if v > e_th[j] else zero
+        n_se = 0
+        if has_th or not pair:
+            for j in range(ne):  # indices of the encoders that spiked (branch-free)
+                idx_e[n_se] = j
+                n_se += s_e[j] > zero
+        # Recurrent input: the previous tick's hidden spikes, summed on its own.
         if has_rec:
             for i in range(nh):
-                for j in range(nh):
-                    rec_t[j, i] = x[off[8] + i * nh + j]
-        th_t = np.empty((ne if has_th else 1, nh), dt)
+                rec[i] = zero
+            for q in range(n_sh):
+                row = idx_h[q]
+                for i in range(nh):
+                    rec[i] += rec_t[row, i]
+        # Feed-forward input, summed on its own.
+        if pair:
+            for k in range(nh // 2):
+                sa, sb = s_e[2 * k], s_e[2 * k + 1]
+                i0, i1 = 2 * k, 2 * k + 1
+                ff[i0] = w0[i0] * sa + w1[i0] * sb
+                ff[i1] = w0[i1] * sa + w1[i1] * sb
+        else:
+            for i in range(nh):
+                ff[i] = zero
+            for q in range(n_se):
+                row = idx_e[q]
+                for i in range(nh):
+                    ff[i] += ff_t[row, i]
         if has_th:
             for i in range(nh):
-                for j in range(ne):
-                    th_t[j, i] = x[off[10] + i * ne + j]
-        # State: zeros, thresholds at their base. Spikes are 0.0 / 1.0.
-        v_e, s_e = np.zeros(ne, dt), np.zeros(ne, dt)
-        i_h, v_h, s_h = np.zeros(nh, dt), np.zeros(nh, dt), np.zeros(nh, dt)
-        th = h_th.copy()
-        ff, rec, th_in = np.zeros(nh, dt), np.zeros(nh, dt), np.zeros(nh, dt)
-        idx_e = np.zeros(ne, np.int64)
-        idx_h = np.zeros(nh, np.int64)
+                th_in[i] = zero
+            for q in range(n_se):
+                row = idx_e[q]
+                for i in range(nh):
+                    th_in[i] += th_t[row, i]
+        # Current, membrane (soft reset by the threshold crossed at t-1), threshold.
+        if has_rec:
+            for i in range(nh):
+                i_h[i] = h_tsyn[i] * i_h[i] + rec[i] + ff[i]
+        else:
+            for i in range(nh):
+                i_h[i] = h_tsyn[i] * i_h[i] + ff[i]
+        for i in range(nh):
+            v_h[i] = h_tau[i] * v_h[i] - s_h[i] * th[i] + i_h[i]
+        if has_th:
+            for i in range(nh):
+                nt = (th[i] - h_th[i]) * tau_th[i] + h_th[i] + th_in[i]
+                th[i] = nt if nt > floor else floor
+        acc = zero
         n_sh = 0
-        y = zero
-        for t in range(n_t):
-            e = errors[b, t]
-            # Encoding (tau_syn = 0): v = (tau v - s_{t-1} theta) + (w e + b).
+        for i in range(nh):
+            s = one if v_h[i] > th[i] else zero
+            s_h[i] = s
+            acc += d_w[i] * s
+            idx_h[n_sh] = i
+            n_sh += s > zero
+        y = d_tau * y + acc
+        out[p, b, t] = y
+        if record:
             for j in range(ne):
-                v = e_tau[j] * v_e[j] - s_e[j] * e_th[j] + (e_w[j] * e + e_b[j])
-                v_e[j] = v
-                s_e[j] = one if v > e_th[j] else zero
-            n_se = 0
-            if has_th or not pair:
-                for j in range(ne):  # indices of the encoders that spiked (branch-free)
-                    idx_e[n_se] = j
-                    n_se += s_e[j] > zero
-            # Recurrent input: the previous tick's hidden spikes, summed on its own.
-            if has_rec:
-                for i in range(nh):
-                    rec[i] = zero
-                for q in range(n_sh):
-                    row = idx_h[q]
-                    for i in range(nh):
-                        rec[i] += rec_t[row, i]
-            # Feed-forward input, summed on its own.
-            if pair:
-                for k in range(nh // 2):
-                    sa, sb = s_e[2 * k], s_e[2 * k + 1]
-                    i0, i1 = 2 * k, 2 * k + 1
-                    ff[i0] = w0[i0] * sa + w1[i0] * sb
-                    ff[i1] = w0[i1] * sa + w1[i1] * sb
-            else:
-                for i in range(nh):
-                    ff[i] = zero
-                for q in range(n_se):
-                    row = idx_e[q]
-                    for i in range(nh):
-                        ff[i] += ff_t[row, i]
-            if has_th:
-                for i in range(nh):
-                    th_in[i] = zero
-                for q in range(n_se):
-                    row = idx_e[q]
-                    for i in range(nh):
-                        th_in[i] += th_t[row, i]
-            # Current, membrane (soft reset by the threshold crossed at t-1), threshold.
-            if has_rec:
-                for i in range(nh):
-                    i_h[i] = h_tsyn[i] * i_h[i] + rec[i] + ff[i]
-            else:
-                for i in range(nh):
-                    i_h[i] = h_tsyn[i] * i_h[i] + ff[i]
+                rec_enc[p, b, t, j] = s_e[j] > zero
             for i in range(nh):
-                v_h[i] = h_tau[i] * v_h[i] - s_h[i] * th[i] + i_h[i]
-            if has_th:
-                for i in range(nh):
-                    nt = (th[i] - h_th[i]) * tau_th[i] + h_th[i] + th_in[i]
-                    th[i] = nt if nt > floor else floor
-            acc = zero
-            n_sh = 0
-            for i in range(nh):
-                s = one if v_h[i] > th[i] else zero
-                s_h[i] = s
-                acc += d_w[i] * s
-                idx_h[n_sh] = i
-                n_sh += s > zero
-            y = d_tau * y + acc
-            out[p, b, t] = y
-            if record:
-                for j in range(ne):
-                    rec_enc[p, b, t, j] = s_e[j] > zero
-                for i in range(nh):
-                    rec_hid[p, b, t, i] = s_h[i] > zero
+                rec_hid[p, b, t, i] = s_h[i] > zero
+
+
+def _kernel(values, off, n_enc, n_hid, pair, th_floor, errors, out, rec_enc, rec_hid, record):
+    """Run all jobs: ``values`` (P, size) in the output dtype, ``errors`` (B, T).
+
+    ``th_floor`` is a one-element array in that dtype (a float64 scalar would promote
+    float32 arithmetic)."""
+    for job in numba.prange(values.shape[0] * errors.shape[0]):
+        _job(job, values, off, n_enc, n_hid, pair, th_floor, errors, out, rec_enc, rec_hid, record)
 
 
 LANES = 8
@@ -214,6 +242,88 @@ def lane_share(n_pop: int, threads: int, lanes: int = LANES, seqs: int = 1) -> i
     return full * lanes if split < one_launch else n_pop
 
 
+def _lane_job(job, values_t, off, n_enc, errors, out, n_pop):  # pragma: no cover
+    """One (block, sequence) job of :func:`_kernel_lanes`: block ``job // B``, sequence
+    ``job % B`` (numba-compiled)."""
+    n_seq, n_t = errors.shape
+    dt = values_t.dtype
+    one = np.ones(1, dt)[0]
+    zero = np.zeros(1, dt)[0]
+    n = n_enc  # pair: n_hid == n_enc
+    half = n // 2
+    L = 8  # == LANES (a literal, so the decoder's accumulators unroll)
+    m_all, m_half = n * L, half * L
+    blk = job // n_seq
+    b = job - blk * n_seq
+    x = values_t[blk]
+    e_w, e_b = np.empty(m_all, dt), np.empty(m_all, dt)
+    e_tau, e_th = np.empty(m_all, dt), np.empty(m_all, dt)
+    h_tsyn, h_tau, h_th = np.empty(m_all, dt), np.empty(m_all, dt), np.empty(m_all, dt)
+    d_w, w0, w1 = np.empty(m_all, dt), np.empty(m_all, dt), np.empty(m_all, dt)
+    for j in range(n):
+        k, par = j // 2, j % 2
+        row = (par * half + k) * L  # flat position of neuron j
+        for q in range(L):
+            w = x[off[0] + k, q]
+            e_w[row + q] = w if par == 0 else -w
+            e_b[row + q] = x[off[1] + k, q]
+            e_tau[row + q] = x[off[2] + j, q]
+            e_th[row + q] = x[off[3] + j, q]
+            h_tsyn[row + q] = x[off[5] + j, q]
+            h_tau[row + q] = x[off[6] + j, q]
+            h_th[row + q] = x[off[7] + j, q]
+            d_w[row + q] = x[off[11] + j, q]
+            w0[row + q] = x[off[4] + 2 * j, q]
+            w1[row + q] = x[off[4] + 2 * j + 1, q]
+    d_tau = np.empty(L, dt)
+    for q in range(L):
+        d_tau[q] = x[off[12], q]
+    v_e, s_e = np.zeros(m_all, dt), np.zeros(m_all, dt)
+    i_h, v_h, s_h = np.zeros(m_all, dt), np.zeros(m_all, dt), np.zeros(m_all, dt)
+    ff, ds = np.zeros(m_all, dt), np.zeros(m_all, dt)
+    y = np.zeros(L, dt)
+    n_here = min(L, n_pop - blk * L)
+    for t in range(n_t):
+        e = errors[b, t]
+        for f in range(m_all):
+            v = e_tau[f] * v_e[f] - s_e[f] * e_th[f] + (e_w[f] * e + e_b[f])
+            v_e[f] = v
+            s_e[f] = one if v > e_th[f] else zero
+        for f in range(m_half):  # pair input: encoders 2k (evens) and 2k+1 (odds)
+            sa, sb = s_e[f], s_e[m_half + f]
+            ff[f] = w0[f] * sa + w1[f] * sb
+            ff[m_half + f] = w0[m_half + f] * sa + w1[m_half + f] * sb
+        for f in range(m_all):
+            cur = h_tsyn[f] * i_h[f] + ff[f]
+            i_h[f] = cur
+            v = h_tau[f] * v_h[f] - s_h[f] * h_th[f] + cur
+            v_h[f] = v
+            s = one if v > h_th[f] else zero
+            s_h[f] = s
+            ds[f] = d_w[f] * s
+        a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = zero
+        for i in range(n):  # decoder: neuron order 0, 1, 2, ... as the scalar kernel
+            r = ((i % 2) * half + i // 2) * L
+            a0 += ds[r]
+            a1 += ds[r + 1]
+            a2 += ds[r + 2]
+            a3 += ds[r + 3]
+            a4 += ds[r + 4]
+            a5 += ds[r + 5]
+            a6 += ds[r + 6]
+            a7 += ds[r + 7]
+        y[0] = d_tau[0] * y[0] + a0
+        y[1] = d_tau[1] * y[1] + a1
+        y[2] = d_tau[2] * y[2] + a2
+        y[3] = d_tau[3] * y[3] + a3
+        y[4] = d_tau[4] * y[4] + a4
+        y[5] = d_tau[5] * y[5] + a5
+        y[6] = d_tau[6] * y[6] + a6
+        y[7] = d_tau[7] * y[7] + a7
+        for q in range(n_here):
+            out[blk * L + q, b, t] = y[q]
+
+
 def _kernel_lanes(values_t, off, n_enc, errors, out, n_pop):
     """LIF with pair connectivity, ``LANES`` individuals per job along the innermost axis.
 
@@ -229,88 +339,32 @@ def _kernel_lanes(values_t, off, n_enc, errors, out, n_pop):
     event-driven per-individual kernel is cheaper than dense lanes.)
     """
     n_blk = values_t.shape[0]
-    n_seq, n_t = errors.shape
-    dt = values_t.dtype
-    one = np.ones(1, dt)[0]
-    zero = np.zeros(1, dt)[0]
-    n = n_enc  # pair: n_hid == n_enc
-    half = n // 2
-    L = 8  # == LANES (a literal, so the decoder's accumulators unroll)
-    m_all, m_half = n * L, half * L
+    n_seq = errors.shape[0]
     for job in numba.prange(n_blk * n_seq):
-        blk = job // n_seq
-        b = job - blk * n_seq
-        x = values_t[blk]
-        e_w, e_b = np.empty(m_all, dt), np.empty(m_all, dt)
-        e_tau, e_th = np.empty(m_all, dt), np.empty(m_all, dt)
-        h_tsyn, h_tau, h_th = np.empty(m_all, dt), np.empty(m_all, dt), np.empty(m_all, dt)
-        d_w, w0, w1 = np.empty(m_all, dt), np.empty(m_all, dt), np.empty(m_all, dt)
-        for j in range(n):
-            k, par = j // 2, j % 2
-            row = (par * half + k) * L  # flat position of neuron j
-            for q in range(L):
-                w = x[off[0] + k, q]
-                e_w[row + q] = w if par == 0 else -w
-                e_b[row + q] = x[off[1] + k, q]
-                e_tau[row + q] = x[off[2] + j, q]
-                e_th[row + q] = x[off[3] + j, q]
-                h_tsyn[row + q] = x[off[5] + j, q]
-                h_tau[row + q] = x[off[6] + j, q]
-                h_th[row + q] = x[off[7] + j, q]
-                d_w[row + q] = x[off[11] + j, q]
-                w0[row + q] = x[off[4] + 2 * j, q]
-                w1[row + q] = x[off[4] + 2 * j + 1, q]
-        d_tau = np.empty(L, dt)
-        for q in range(L):
-            d_tau[q] = x[off[12], q]
-        v_e, s_e = np.zeros(m_all, dt), np.zeros(m_all, dt)
-        i_h, v_h, s_h = np.zeros(m_all, dt), np.zeros(m_all, dt), np.zeros(m_all, dt)
-        ff, ds = np.zeros(m_all, dt), np.zeros(m_all, dt)
-        y = np.zeros(L, dt)
-        n_here = min(L, n_pop - blk * L)
-        for t in range(n_t):
-            e = errors[b, t]
-            for f in range(m_all):
-                v = e_tau[f] * v_e[f] - s_e[f] * e_th[f] + (e_w[f] * e + e_b[f])
-                v_e[f] = v
-                s_e[f] = one if v > e_th[f] else zero
-            for f in range(m_half):  # pair input: encoders 2k (evens) and 2k+1 (odds)
-                sa, sb = s_e[f], s_e[m_half + f]
-                ff[f] = w0[f] * sa + w1[f] * sb
-                ff[m_half + f] = w0[m_half + f] * sa + w1[m_half + f] * sb
-            for f in range(m_all):
-                cur = h_tsyn[f] * i_h[f] + ff[f]
-                i_h[f] = cur
-                v = h_tau[f] * v_h[f] - s_h[f] * h_th[f] + cur
-                v_h[f] = v
-                s = one if v > h_th[f] else zero
-                s_h[f] = s
-                ds[f] = d_w[f] * s
-            a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = zero
-            for i in range(n):  # decoder: neuron order 0, 1, 2, ... as the scalar kernel
-                r = ((i % 2) * half + i // 2) * L
-                a0 += ds[r]
-                a1 += ds[r + 1]
-                a2 += ds[r + 2]
-                a3 += ds[r + 3]
-                a4 += ds[r + 4]
-                a5 += ds[r + 5]
-                a6 += ds[r + 6]
-                a7 += ds[r + 7]
-            y[0] = d_tau[0] * y[0] + a0
-            y[1] = d_tau[1] * y[1] + a1
-            y[2] = d_tau[2] * y[2] + a2
-            y[3] = d_tau[3] * y[3] + a3
-            y[4] = d_tau[4] * y[4] + a4
-            y[5] = d_tau[5] * y[5] + a5
-            y[6] = d_tau[6] * y[6] + a6
-            y[7] = d_tau[7] * y[7] + a7
-            for q in range(n_here):
-                out[blk * L + q, b, t] = y[q]
+        _lane_job(job, values_t, off, n_enc, errors, out, n_pop)
+
+
+def _kernel_take(counter, n_lane_jobs, n_jobs, values_t, n_lane, values, off, n_enc,
+                 n_hid, pair, th_floor, errors, out, rest_out, rec_enc, rec_hid,
+                 record):  # pragma: no cover
+    """A crew member (:mod:`blimp_snn_core.population.crew`): take job numbers from the
+    shared ``counter`` until none is left; jobs below ``n_lane_jobs`` are lane blocks of
+    the first ``n_lane`` individuals (``values_t``, into ``out``), the rest per-individual
+    jobs of ``values`` (the others, into ``rest_out``). Serial and GIL-free (numba)."""
+    while True:
+        j = _fetch_add(counter, 0, 1)
+        if j >= n_jobs:
+            return
+        if j < n_lane_jobs:
+            _lane_job(j, values_t, off, n_enc, errors, out, n_lane)
+        else:
+            _job(j - n_lane_jobs, values, off, n_enc, n_hid, pair, th_floor, errors, rest_out,
+                 rec_enc, rec_hid, record)  # fmt: skip
 
 
 _compiled = None
 _compiled_lanes = None
+_compiled_take = None
 
 
 def prefer_workqueue() -> None:
@@ -328,11 +382,20 @@ def prefer_workqueue() -> None:
         numba.config.THREADING_LAYER = "workqueue"
 
 
+def _jit_jobs() -> None:
+    """Compile the per-job functions the kernels call (their globals, by name)."""
+    g = globals()
+    for name in ("_job", "_lane_job"):
+        if not isinstance(g[name], numba.core.dispatcher.Dispatcher):
+            g[name] = numba.njit(cache=True, nogil=True)(g[name])
+
+
 def _get_kernel():
     global _compiled
     _require_numba()
     prefer_workqueue()
     if _compiled is None:
+        _jit_jobs()
         _compiled = numba.njit(parallel=True, cache=True, nogil=True)(_kernel)
     return _compiled
 
@@ -342,8 +405,25 @@ def _get_lane_kernel():
     _require_numba()
     prefer_workqueue()
     if _compiled_lanes is None:
+        _jit_jobs()
         _compiled_lanes = numba.njit(parallel=True, cache=True, nogil=True)(_kernel_lanes)
     return _compiled_lanes
+
+
+def _get_take_kernel():
+    global _compiled_take
+    _require_numba()
+    if _compiled_take is None:
+        _jit_jobs()
+        _compiled_take = numba.njit(cache=True, nogil=True)(_kernel_take)
+    return _compiled_take
+
+
+def use_crew() -> bool:
+    """Share a call's jobs between the caller and helper threads (:mod:`crew`), unless the
+    user chose numba's own threads with NUMBA_THREADING_LAYER (then its parallel loops;
+    spinning OpenMP threads measured fastest for one job alone, docs/benchmarks.md)."""
+    return "NUMBA_THREADING_LAYER" not in os.environ
 
 
 def to_lanes(values: np.ndarray, lanes: int = LANES) -> np.ndarray:
@@ -359,6 +439,22 @@ def to_lanes(values: np.ndarray, lanes: int = LANES) -> np.ndarray:
         out[full, :, :rest] = values[full * lanes :].T
         out[full, :, rest:] = values[-1][:, None]
     return out
+
+
+def _crew_call(spec, values, errors, out, rec_enc, rec_hid, record, n_lane, threads) -> None:
+    """One call's jobs (lane blocks of the first ``n_lane`` individuals first, the larger
+    jobs, then one per remaining individual and sequence) shared by the crew."""
+    n_pop, n_seq = values.shape[0], errors.shape[0]
+    values_t = to_lanes(values[:n_lane]) if n_lane else np.zeros((1, 1, LANES), values.dtype)
+    n_lane_jobs = values_t.shape[0] * n_seq if n_lane else 0
+    n_jobs = n_lane_jobs + (n_pop - n_lane) * n_seq
+    counter = np.zeros(1, np.int64)
+    take = _get_take_kernel()
+    floor = np.full(1, spec.floor_value, dtype=values.dtype)
+    args = (counter, n_lane_jobs, n_jobs, values_t, n_lane, values[n_lane:], offsets(spec),
+            spec.n_enc, spec.n_hid, spec.connectivity == "pair", floor, errors, out,
+            out[n_lane:], rec_enc, rec_hid, record)  # fmt: skip
+    crew.run(lambda: take(*args), min(threads, n_jobs))
 
 
 def offsets(spec: NetSpec) -> np.ndarray:
@@ -380,7 +476,8 @@ def simulate(
 
     ``lanes`` picks the population-innermost kernel (default: for LIF/pair when not
     recording; its outputs equal the per-individual kernel's bit for bit); the individuals
-    left over from its blocks may run one by one (:func:`lane_share`). Returns the
+    left over from its blocks may run one by one (:func:`lane_share`). The jobs run on the
+    crew (:func:`use_crew`) or on numba's parallel loops. Returns the
     outputs (P, B, T) and, when ``record``, the encoding and hidden spike trains
     (P, B, T, n_enc) and (P, B, T, n_hid) as booleans.
     """
@@ -393,24 +490,22 @@ def simulate(
     shp_e = (n_pop, n_seq, n_t, ne) if record else (1, 1, 1, 1)
     shp_h = (n_pop, n_seq, n_t, nh) if record else (1, 1, 1, 1)
     rec_enc, rec_hid = np.zeros(shp_e, np.bool_), np.zeros(shp_h, np.bool_)
-    if lanes is None:
+    if lanes is None or record:  # (the lane kernel records no spikes)
         lanes = not record and spec.hidden == "lif" and spec.connectivity == "pair"
     floor = np.full(1, spec.floor_value, dtype=dtype)
     pair = spec.connectivity == "pair"
     kernel = _get_kernel()  # (first: it picks the threading layer before any launch)
-    if lanes:
-        lane_kernel = _get_lane_kernel()
-        n_lane = lane_share(n_pop, numba.get_num_threads(), seqs=n_seq)
+    threads = numba.get_num_threads()
+    n_lane = lane_share(n_pop, threads, seqs=n_seq) if lanes else 0
+    if use_crew():
+        _crew_call(spec, values, errors, out, rec_enc, rec_hid, record, n_lane, threads)
+    else:
         if n_lane:
-            lane_kernel(to_lanes(values[:n_lane]), offsets(spec), ne, errors, out[:n_lane],
-                        n_lane)  # fmt: skip
-        if n_lane < n_pop:  # the few left over, one by one (same numbers)
-            kernel(values[n_lane:], offsets(spec), ne, nh, pair, floor, errors,
-                   out[n_lane:], rec_enc, rec_hid, False)  # fmt: skip
-        return out, None, None
-    kernel(
-        values, offsets(spec), ne, nh, pair, floor, errors, out, rec_enc, rec_hid, record,
-    )  # fmt: skip
+            _get_lane_kernel()(to_lanes(values[:n_lane]), offsets(spec), ne, errors,
+                               out[:n_lane], n_lane)  # fmt: skip
+        if n_lane < n_pop:  # (lanes: the few left over, one by one; the same numbers)
+            kernel(values[n_lane:], offsets(spec), ne, nh, pair, floor, errors, out[n_lane:],
+                   rec_enc, rec_hid, record)  # fmt: skip
     if record:
         return out, rec_enc, rec_hid
     return out, None, None
