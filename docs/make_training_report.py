@@ -525,8 +525,10 @@ def main(argv: list[str] | None = None) -> int:
 
 Imitation ran at the paper's budget, 50,000 generations of 50 individuals, for every
 seed listed (`bash docs/train_behaviour.sh`, resumable; a seed not listed was not run).
-With several jobs on the 2 cores, run each with `NUMBA_NUM_THREADS=1`: measured 4x more
-generations/s than with numba's default threads (OpenMP waits spin). Logs and curves:
+These runs, several at a time on the 2 cores, ran with `NUMBA_NUM_THREADS=1` each
+(measured 4x more generations/s than numba's spinning OpenMP threads then); the default
+now (a crew of sleeping threads, docs/benchmarks.md) does not collapse side by side, and
+one thread each stays the safe choice with more jobs than cores. Logs and curves:
 docs/training_runs/.
 
 ### Seeds

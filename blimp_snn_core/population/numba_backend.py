@@ -368,16 +368,18 @@ _compiled_take = None
 
 
 def prefer_workqueue() -> None:
-    """Run the kernels on numba's ``workqueue`` threads unless the user chose a layer
-    (NUMBA_THREADING_LAYER). The default here is OpenMP, whose threads spin while they
-    wait, at the end of every parallel region too: with more runnable threads than cores
-    (training runs side by side) a spinning thread holds the core the thread it waits
-    for needs, and a PD-LIF generation took 30-40 ms of wall and of CPU instead of 7.5
-    (2 cores, 2 other jobs). workqueue threads sleep while they wait. OMP_WAIT_POLICY=
-    passive would do the same, but libgomp reads it once, when torch loads it, before
-    this module runs. Limit: workqueue refuses launches from two threads at once (the
-    project launches from one; Ray tasks are processes). Results do not depend on the
-    layer: each job is computed on its own. Set before the first parallel launch."""
+    """Give numba's parallel loops ``workqueue`` threads unless the user chose a layer
+    (NUMBA_THREADING_LAYER). They run the closed-loop flights, and the population kernels
+    when that variable is set (else those run on the crew, :func:`use_crew`). numba's
+    default is OpenMP, whose threads spin while they wait, at the end of every parallel
+    region too: with more runnable threads than cores (training runs side by side) a
+    spinning thread holds the core the thread it waits for needs, and a PD-LIF generation
+    took 30-40 ms of wall and of CPU instead of 7.5 (2 cores, 2 other jobs). workqueue
+    threads sleep while they wait. OMP_WAIT_POLICY=passive would do the same, but libgomp
+    reads it once, when torch loads it, before this module runs. Limit: workqueue refuses
+    launches from two threads at once (the project launches from one; Ray tasks are
+    processes). Results do not depend on the layer: each job is computed on its own. Set
+    before the first parallel launch (asking numba for its thread count launches)."""
     if "NUMBA_THREADING_LAYER" not in os.environ and numba.config.THREADING_LAYER == "default":
         numba.config.THREADING_LAYER = "workqueue"
 
