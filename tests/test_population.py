@@ -156,57 +156,122 @@ def test_crew_runs_each_job_once_on_every_member_and_reraises_a_helper_error():
 
     crew, lock, done, who = Crew(), threading.Lock(), [], set()
     nxt = [0]
+    both_in = threading.Barrier(2, timeout=30)  # (no timing luck: both members start)
 
     def member():
+        both_in.wait()
         while True:
             with lock:
                 j = nxt[0]
                 nxt[0] += 1
             if j >= 200:
                 return
-            time.sleep(0.0005)  # long enough for the helpers to wake and join
+            time.sleep(0.001)  # (a job's length: the other member takes the next)
             with lock:
                 done.append(j)
                 who.add(threading.current_thread().name)
 
-    crew.run(member, 3)
-    assert sorted(done) == list(range(200)) and len(who) >= 2
+    crew.run(member, 2)
+    assert sorted(done) == list(range(200)) and len(who) == 2
+
+    raised = threading.Event()
 
     def fails_on_helpers():
         if threading.current_thread() is not threading.main_thread():
+            raised.set()
             raise RuntimeError("helper failed")
-        time.sleep(0.5)  # (the helpers wake within milliseconds)
+        assert raised.wait(30)
 
     with pytest.raises(RuntimeError, match="helper failed"):
         crew.run(fails_on_helpers, 2)
     crew.run(lambda: None, 2)  # and the crew still works after an error
 
 
-def test_crew_serialises_concurrent_calls_and_survives_fork():
+def test_crew_never_runs_more_members_than_asked():
+    import threading
+    import time
+
+    from blimp_snn_core.population.crew import Crew
+
+    crew = Crew()
+    crew.run(lambda: time.sleep(0.05), 4)  # three helpers exist from now on
+    inside, most, lock = [0], [0], threading.Lock()
+
+    def member():
+        with lock:
+            inside[0] += 1
+            most[0] = max(most[0], inside[0])
+        time.sleep(0.2)  # (every helper has woken by then)
+        with lock:
+            inside[0] -= 1
+
+    crew.run(member, 2)
+    assert most[0] <= 2
+
+
+def test_crew_serialises_concurrent_calls():
+    import threading
+    import time
+
+    from blimp_snn_core.population.crew import Crew
+
+    crew, spans, lock = Crew(), [], threading.Lock()
+
+    def member():
+        t0 = time.perf_counter()
+        time.sleep(0.05)
+        with lock:
+            spans.append((t0, time.perf_counter()))
+
+    callers = [threading.Thread(target=crew.run, args=(member, 2)) for _ in range(3)]
+    for t in callers:
+        t.start()
+    for t in callers:
+        t.join(timeout=60)
+    # members of one call overlap; members of different calls never do
+    spans.sort()
+    calls, cur = [], [spans[0]]
+    for a, b in spans[1:]:
+        if a < max(e for _, e in cur):
+            cur.append((a, b))
+        else:
+            calls.append(cur)
+            cur = [(a, b)]
+    calls.append(cur)
+    assert len(calls) == 3 and all(len(c) <= 2 for c in calls)
+
+
+def _simulate_in_child(spec, values, errors, queue):  # (runs in a forked child)
+    from blimp_snn_core.population import numba_backend
+
+    queue.put(numba_backend.simulate(spec, values, errors)[0])
+
+
+def test_a_child_forked_during_a_crew_call_gets_a_crew_of_its_own():
+    """Fork while another thread is inside a crew call: the parent's call lock is held
+    and its helpers do not come along; the child's crew must be a fresh one."""
     import multiprocessing
     import threading
+    import time
 
-    from blimp_snn_core.population import numba_backend
+    from blimp_snn_core.population import crew, numba_backend
 
     rng = np.random.default_rng(2)
     spec = NetSpec.for_net("pd", "riwta", "pair")
     values, errors = spec.random(rng, 9), rng.normal(0, 0.4, (1, 300))
     ref = numba_backend.simulate(spec, values, errors)[0]
-    outs = [None, None]
+    started = threading.Event()
 
-    def call(k):
-        outs[k] = numba_backend.simulate(spec, values, errors)[0]
+    def long_call():
+        started.set()
+        time.sleep(1.0)
 
-    threads = [threading.Thread(target=call, args=(k,)) for k in range(2)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join(timeout=120)
-    for o in outs:
-        np.testing.assert_array_equal(o, ref)
-    ctx = multiprocessing.get_context("fork")  # the parent's crew threads stay behind
+    busy = threading.Thread(target=crew.run, args=(long_call, 2))
+    busy.start()
+    assert started.wait(30)
+    ctx = multiprocessing.get_context("fork")
     q = ctx.Queue()
-    child = ctx.Process(target=lambda: q.put(numba_backend.simulate(spec, values, errors)[0]))
+    child = ctx.Process(target=_simulate_in_child, args=(spec, values, errors, q))
     child.start()
     try:
         np.testing.assert_array_equal(q.get(timeout=60), ref)
@@ -214,3 +279,4 @@ def test_crew_serialises_concurrent_calls_and_survives_fork():
         child.join(timeout=60)
         if child.is_alive():
             child.kill()
+        busy.join(timeout=60)

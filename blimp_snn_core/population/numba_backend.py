@@ -453,6 +453,8 @@ def _crew_call(spec, values, errors, out, rec_enc, rec_hid, record, n_lane, thre
     counter = np.zeros(1, np.int64)
     take = _get_take_kernel()
     floor = np.full(1, spec.floor_value, dtype=values.dtype)
+    if record:  # (rows of the individuals run one by one, as their outputs)
+        rec_enc, rec_hid = rec_enc[n_lane:], rec_hid[n_lane:]
     args = (counter, n_lane_jobs, n_jobs, values_t, n_lane, values[n_lane:], offsets(spec),
             spec.n_enc, spec.n_hid, spec.connectivity == "pair", floor, errors, out,
             out[n_lane:], rec_enc, rec_hid, record)  # fmt: skip
