@@ -157,6 +157,7 @@ def test_no_default_prefetch_beside_a_spinning_openmp_pool(monkeypatch):
 
     monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
     monkeypatch.setattr(numba, "threading_layer", lambda: "omp")
+    monkeypatch.setattr(numba, "get_num_threads", lambda: 2)  # (whatever ran before)
     assert cmaes._spinning_pool()
     s = make_searcher(sphere, 30, seed=3, center=np.full(30, 0.5), stdev=0.1, popsize=10,
                       separable=True, resample=False)  # fmt: skip
