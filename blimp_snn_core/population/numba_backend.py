@@ -443,21 +443,20 @@ def to_lanes(values: np.ndarray, lanes: int = LANES) -> np.ndarray:
     return out
 
 
-def _crew_call(spec, values, errors, out, rec_enc, rec_hid, record, n_lane, threads) -> None:
+def _crew_call(values, errors, off, n_enc, n_hid, pair, floor, out, rec_enc, rec_hid, record,
+               n_lane, threads) -> None:
     """One call's jobs (lane blocks of the first ``n_lane`` individuals first, the larger
     jobs, then one per remaining individual and sequence) shared by the crew."""
     n_pop, n_seq = values.shape[0], errors.shape[0]
     values_t = to_lanes(values[:n_lane]) if n_lane else np.zeros((1, 1, LANES), values.dtype)
     n_lane_jobs = values_t.shape[0] * n_seq if n_lane else 0
     n_jobs = n_lane_jobs + (n_pop - n_lane) * n_seq
-    counter = np.zeros(1, np.int64)
-    take = _get_take_kernel()
-    floor = np.full(1, spec.floor_value, dtype=values.dtype)
     if record:  # (rows of the individuals run one by one, as their outputs)
         rec_enc, rec_hid = rec_enc[n_lane:], rec_hid[n_lane:]
-    args = (counter, n_lane_jobs, n_jobs, values_t, n_lane, values[n_lane:], offsets(spec),
-            spec.n_enc, spec.n_hid, spec.connectivity == "pair", floor, errors, out,
-            out[n_lane:], rec_enc, rec_hid, record)  # fmt: skip
+    args = (np.zeros(1, np.int64), n_lane_jobs, n_jobs, values_t, n_lane, values[n_lane:], off,
+            n_enc, n_hid, pair, floor, errors, out, out[n_lane:], rec_enc, rec_hid,
+            record)  # fmt: skip
+    take = _get_take_kernel()
     crew.run(lambda: take(*args), min(threads, n_jobs))
 
 
@@ -497,19 +496,21 @@ def simulate(
     if lanes is None or record:  # (the lane kernel records no spikes)
         lanes = not record and spec.hidden == "lif" and spec.connectivity == "pair"
     floor = np.full(1, spec.floor_value, dtype=dtype)
-    pair = spec.connectivity == "pair"
-    kernel = _get_kernel()  # (first: it picks the threading layer before any launch)
+    pair, off = spec.connectivity == "pair", offsets(spec)
+    _require_numba()
+    prefer_workqueue()  # (before asking for the thread count: asking launches numba's pool)
     threads = numba.get_num_threads()
     n_lane = lane_share(n_pop, threads, seqs=n_seq) if lanes else 0
     if use_crew():
-        _crew_call(spec, values, errors, out, rec_enc, rec_hid, record, n_lane, threads)
+        _crew_call(values, errors, off, ne, nh, pair, floor, out, rec_enc, rec_hid, record,
+                   n_lane, threads)  # fmt: skip
     else:
         if n_lane:
-            _get_lane_kernel()(to_lanes(values[:n_lane]), offsets(spec), ne, errors,
-                               out[:n_lane], n_lane)  # fmt: skip
+            _get_lane_kernel()(to_lanes(values[:n_lane]), off, ne, errors, out[:n_lane],
+                               n_lane)  # fmt: skip
         if n_lane < n_pop:  # (lanes: the few left over, one by one; the same numbers)
-            kernel(values[n_lane:], offsets(spec), ne, nh, pair, floor, errors, out[n_lane:],
-                   rec_enc, rec_hid, record)  # fmt: skip
+            _get_kernel()(values[n_lane:], off, ne, nh, pair, floor, errors, out[n_lane:],
+                          rec_enc, rec_hid, record)  # fmt: skip
     if record:
         return out, rec_enc, rec_hid
     return out, None, None
