@@ -205,20 +205,25 @@ def test_blimp_snn_sim_interrupted_ends_cleanly_with_a_valid_mcap(tmp_path):
     assert _mcap_is_finalised(tmp_path / "sim_pid.mcap"), out
 
 
+LOCKSTEP_STEPS = "0.5,1.0,0.5,1.0,0.5,1.0,0.5"
+"""Three up and three down steps: the test compares each direction's mean (see below)."""
+
+
 def _lockstep_steps(out: Path, speed: str) -> list:
-    """Fly 0.5 -> 1.0 -> 0.5 m (12 s holds) in lockstep at ``speed``; the recording's steps."""
+    """Fly LOCKSTEP_STEPS (12 s holds) in lockstep at ``speed``; the recording's steps."""
     from blimp_snn_core.records.analyze import analyze_flight, cut_flight
     from blimp_snn_core.records.flights import load_flight
 
     r = subprocess.run(
         [str(BIN / "blimp-snn"), "sim", "--mode", "pid", "--lockstep", "--speed", speed,
-         "--steps", "0.5,1.0,0.5", "--hold", "12", "--out", str(out),
+         "--steps", LOCKSTEP_STEPS, "--hold", "12", "--out", str(out),
          "--domain-id", str(domain())],
-        capture_output=True, text=True, timeout=180,
+        capture_output=True, text=True, timeout=240,
     )  # fmt: skip
     assert r.returncode == 0, r.stdout + r.stderr
     assert "lockstep: no " not in (out / "sim.log").read_text()
-    return analyze_flight(cut_flight(load_flight(out / "sim_pid.mcap"), 36.0, 0.5)).steps
+    duration = 12.0 * len(LOCKSTEP_STEPS.split(","))
+    return analyze_flight(cut_flight(load_flight(out / "sim_pid.mcap"), duration, 0.5)).steps
 
 
 def test_lockstep_figures_do_not_depend_on_the_speed(tmp_path):
@@ -226,11 +231,18 @@ def test_lockstep_figures_do_not_depend_on_the_speed(tmp_path):
     in lockstep each tick waits for its command, so 5x and unpaced fly the same steps."""
     slow = _lockstep_steps(tmp_path / "x5", "5")
     fast = _lockstep_steps(tmp_path / "x0", "0")
-    assert [s.direction for s in slow] == [s.direction for s in fast] == ["hold", "up", "down"]
-    for a, b in zip(slow[1:], fast[1:], strict=True):
-        # Lockstep is not bit-deterministic: the range a tick reads can be one 20 ms sample
-        # older or newer. Measured between 5x and unpaced on a loaded clean clone: 3.5 cm of
-        # overshoot and 1.0 s of rise on the down step. Paced 30x moved the overshoot by up
-        # to 17 cm and the rise by ~3 s (docs/benchmarks.md).
-        assert abs(a.overshoot_m - b.overshoot_m) < 0.07, (a, b)
-        assert abs(a.rise_time_s - b.rise_time_s) < 1.5, (a, b)
+    dirs = ["hold"] + ["up", "down"] * 3
+    assert [s.direction for s in slow] == [s.direction for s in fast] == dirs
+    # Lockstep is not bit-deterministic: the range a tick reads can be one 20 ms sample
+    # older or newer (range and /clock are different topics; their order of delivery is
+    # not fixed). Single steps measured between 5x and unpaced, 6 pairs on a loaded
+    # machine: up to 7.2 cm of down-step overshoot, and once 11.8 cm (a failed clean-clone
+    # run), so each direction is compared by its mean over three steps. Paced 30x moved
+    # the overshoot by up to 17 cm and the rise by ~3 s (docs/benchmarks.md).
+    for direction in ("up", "down"):
+        a = [s for s in slow if s.direction == direction]
+        b = [s for s in fast if s.direction == direction]
+        os_a, os_b = (np.mean([s.overshoot_m for s in x]) for x in (a, b))
+        rise_a, rise_b = (np.mean([s.rise_time_s for s in x]) for x in (a, b))
+        assert abs(os_a - os_b) < 0.07, (direction, a, b)
+        assert abs(rise_a - rise_b) < 1.5, (direction, a, b)
