@@ -135,7 +135,7 @@ def test_streamlined_step_and_fused_update_are_bit_identical(fast, fused, prefet
     assert (ours._pending is not None) == (fast and prefetch)
 
 
-def test_prefetch_by_default_only_with_a_separable_covariance(monkeypatch):
+def test_prefetch_by_default_with_either_covariance_but_not_when_resampling(monkeypatch):
     from blimp_snn_core.training import cmaes
 
     monkeypatch.setattr(cmaes, "_spinning_pool", lambda: False)  # (whatever ran before)
@@ -143,7 +143,7 @@ def test_prefetch_by_default_only_with_a_separable_covariance(monkeypatch):
         s = make_searcher(sphere, 30, seed=3, center=np.full(30, 0.5), stdev=0.1,
                           popsize=10, separable=separable, resample=False)  # fmt: skip
         s.step()
-        assert (s._pending is not None) == separable
+        assert s._pending is not None
     r = make_searcher(sphere, 30, seed=3, center=np.full(30, 0.5), stdev=0.1, popsize=10,
                       separable=True, resample=True)  # fmt: skip
     r.step()
@@ -159,10 +159,11 @@ def test_no_default_prefetch_beside_a_spinning_openmp_pool(monkeypatch):
     monkeypatch.setattr(numba, "threading_layer", lambda: "omp")
     monkeypatch.setattr(numba, "get_num_threads", lambda: 2)  # (whatever ran before)
     assert cmaes._spinning_pool()
-    s = make_searcher(sphere, 30, seed=3, center=np.full(30, 0.5), stdev=0.1, popsize=10,
-                      separable=True, resample=False)  # fmt: skip
-    s.step()
-    assert s._pending is None
+    for separable in (False, True):
+        s = make_searcher(sphere, 30, seed=3, center=np.full(30, 0.5), stdev=0.1,
+                          popsize=10, separable=separable, resample=False)  # fmt: skip
+        s.step()
+        assert s._pending is None
     monkeypatch.setattr(numba, "get_num_threads", lambda: 1)  # a team of one: nothing spins
     assert not cmaes._spinning_pool()
     monkeypatch.setattr(numba, "get_num_threads", lambda: 2)

@@ -151,10 +151,11 @@ class FullCMAES(CMAES):
     during the serial update. ``normal_`` releases the GIL. Nothing else draws from the
     Problem's generator between the two points (the resampling subclass does, so it
     turns this off), so the numbers and every result are the same as without it. None
-    (default): only with a separable covariance, where the draw is most of the step;
-    with a full one the O(d^2) update and O(d^3) Cholesky dominate, and prefetching
-    measured no faster at d = 361 while costing 0.5-0.8 ms more CPU a generation; and
-    not where numba's threads spin between launches (:func:`_spinning_pool`)."""
+    (default): on, except where numba's threads spin between launches
+    (:func:`_spinning_pool`). With a full covariance (d = 361) it measured 1.02-1.07x in
+    PD-LIF training alone (5 same-run A/Bs) and 0.96-1.03x with two runs side by side,
+    for 0.1-0.3 ms more CPU a generation (2026-12-16, sixth session, with the crew;
+    before the crew it measured no gain; docs/benchmarks.md)."""
     _pending: Future | None = None
     _rng_before: torch.Tensor | None = None
     _pending_pid = 0
@@ -237,7 +238,7 @@ class FullCMAES(CMAES):
         """Begin drawing the next generation's normals on the helper thread."""
         on = self.prefetch
         if on is None:
-            on = self.separable and not _spinning_pool()
+            on = not _spinning_pool()
         if not (self.fast and on) or self._pending is not None:
             return
         self._rng_before, self._pending_pid = self._problem.generator.get_state(), os.getpid()
