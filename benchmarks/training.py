@@ -116,8 +116,10 @@ def bench(generations: int = 100, rounds: int = 6, nets=NETS) -> list[dict]:
 
 
 def cma_step(rounds: int = 8, steps: int = 20, dim: int = 361) -> dict:
-    """CMA-ES step alone (trivial objective), ours against EvoTorch's ``CMAES`` class,
-    popsize 50, full covariance, one torch thread; medians of interleaved rounds."""
+    """CMA-ES step alone (trivial objective), ours (the default: the next draw prefetched
+    on a helper thread) against ours without the prefetch and EvoTorch's ``CMAES`` class,
+    popsize 50, full covariance, one torch thread; medians of interleaved rounds. CPU is
+    the process's (the helper's draw included) and the calling thread's."""
     import torch
 
     torch.set_num_threads(1)
@@ -127,22 +129,26 @@ def cma_step(rounds: int = 8, steps: int = 20, dim: int = 361) -> dict:
                                    center=np.full(dim, 0.5), stdev=0.1, popsize=50,
                                    separable=False, resample=False)  # fmt: skip
 
-    ours, stock = make(), make()
+    ours, serial, stock = make(), make(), make()
+    ours.prefetch, serial.prefetch = True, False
     stock.__class__ = cmaes.CMAES
-    res: dict[str, list] = {"ours": [], "stock": []}
-    for s in (ours, stock):
+    runs = (("ours", ours), ("serial", serial), ("stock", stock))
+    res: dict[str, list] = {k: [] for k, _ in runs}
+    for _, s in runs:
         for _ in range(5):
             s.step()
     for _ in range(rounds):
-        for k, s in (("ours", ours), ("stock", stock)):
-            n = steps if k == "ours" else max(2, steps // 10)
-            t0, c0 = time.perf_counter(), time.thread_time()
+        for k, s in runs:
+            n = max(2, steps // 10) if k == "stock" else steps
+            t0, c0, p0 = time.perf_counter(), time.thread_time(), time.process_time()
             for _ in range(n):
                 s.step()
-            res[k].append(((time.perf_counter() - t0) / n, (time.thread_time() - c0) / n))
+            res[k].append(((time.perf_counter() - t0) / n, (time.process_time() - p0) / n,
+                           (time.thread_time() - c0) / n))  # fmt: skip
     med = {k: np.median(np.array(v), axis=0) * 1e3 for k, v in res.items()}
     return {"dim": dim, "wall_ms": med["ours"][0], "cpu_ms": med["ours"][1],
-            "stock_wall_ms": med["stock"][0]}  # fmt: skip
+            "thread_cpu_ms": med["ours"][2], "serial_wall_ms": med["serial"][0],
+            "serial_cpu_ms": med["serial"][1], "stock_wall_ms": med["stock"][0]}  # fmt: skip
 
 
 def naive_sim_ms(net: str, hidden: str) -> float:
@@ -191,8 +197,11 @@ def report(rows: list[dict], step: dict | None = None, naive: bool = True) -> st
     if step:
         lines.append(
             f"CMA-ES step alone, d = {step['dim']}, popsize 50, full: {step['wall_ms']:.2f} ms "
-            f"wall, {step['cpu_ms']:.2f} ms thread CPU; EvoTorch's CMAES "
-            f"{step['stock_wall_ms']:.1f} ms ({step['stock_wall_ms'] / step['wall_ms']:.0f}x)."
+            f"wall, {step['cpu_ms']:.2f} ms CPU ({step['thread_cpu_ms']:.2f} on the calling "
+            f"thread, the rest the prefetched draw);\nwithout the prefetch "
+            f"{step['serial_wall_ms']:.2f} ms wall, {step['serial_cpu_ms']:.2f} ms CPU; "
+            f"EvoTorch's CMAES {step['stock_wall_ms']:.1f} ms "
+            f"({step['stock_wall_ms'] / step['wall_ms']:.0f}x)."
         )
     lines.append("targets: PD-LIF >= 250 gen/s, R-IWTA-LIF >= 40 gen/s, CMA-ES step <= 2 ms.")
     return "\n".join(lines)
