@@ -17,6 +17,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import closed_loop
 import onboard
 import population
+import step_floor
 import training
 
 
@@ -48,6 +49,8 @@ def main(argv: list[str] | None = None) -> int:
     nets = training.NETS[:1] + training.NETS[-1:] if args.quick else training.NETS
     print(training.report(training.bench(args.generations, nets=nets), training.cma_step(),
                           naive=not args.quick))  # fmt: skip
+    print()
+    print(step_floor.report(step_floor.bench(rounds=4 if args.quick else 8)))
     return 0
 
 
