@@ -48,7 +48,8 @@ def main(argv: list[str] | None = None) -> int:
     print()
     nets = training.NETS[:1] + training.NETS[-1:] if args.quick else training.NETS
     print(training.report(training.bench(args.generations, nets=nets), training.cma_step(),
-                          naive=not args.quick))  # fmt: skip
+                          naive=not args.quick,
+                          prec=training.precision(2 * args.generations)))  # fmt: skip
     print()
     print(step_floor.report(step_floor.bench(rounds=4 if args.quick else 8)))
     return 0

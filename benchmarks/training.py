@@ -115,6 +115,34 @@ def bench(generations: int = 100, rounds: int = 6, nets=NETS) -> list[dict]:
     return rows
 
 
+def precision(generations: int = 120, rounds: int = 6, net: str = "pd",
+              hidden: str = "lif") -> dict:
+    """The same trainer with the simulation in float32 (``precision``) against float64,
+    rounds interleaved; whether the two runs' search distributions are still the same
+    numbers at the end (they are while every generation ranks the same: CMA-ES uses
+    only the ranking)."""
+    data = D.build(net, count=8, seed=0)
+    per_round = max(1, generations // rounds)
+    runs = {}
+    with tempfile.TemporaryDirectory() as a, tempfile.TemporaryDirectory() as b:
+        for p, tmp in (("float32", a), ("float64", b)):
+            cfg = TrainConfig(net=net, hidden=hidden, generations=10**9, seed=0,
+                              test_every=10**9, checkpoint_every=10**9, precision=p)  # fmt: skip
+            runs[p] = _Timed(Trainer(cfg, data, tmp))
+            runs[p].run(3)
+        res: dict[str, list] = {k: [] for k in runs}
+        for i in range(rounds):
+            for k in (("float32", "float64") if i % 2 == 0 else ("float64", "float32")):
+                res[k].append(runs[k].run(per_round))
+        same = bool(np.array_equal(runs["float32"].tr.searcher.m.numpy(),
+                                   runs["float64"].tr.searcher.m.numpy()))  # fmt: skip
+    med = {k: np.median(np.array(v), axis=0) for k, v in res.items()}
+    return {"net": f"{net.upper()}-{hidden}", "gen_per_s": 1 / med["float32"][0],
+            "sim_ms": 1e3 * med["float32"][1], "base_gen_per_s": 1 / med["float64"][0],
+            "base_sim_ms": 1e3 * med["float64"][1], "same": same,
+            "generations": 3 + rounds * per_round}  # fmt: skip
+
+
 def cma_step(rounds: int = 8, steps: int = 20, dim: int = 361) -> dict:
     """CMA-ES step alone (trivial objective), ours (the default: the next draw prefetched
     on a helper thread) against ours without the prefetch and EvoTorch's ``CMAES`` class,
@@ -165,7 +193,8 @@ def naive_sim_ms(net: str, hidden: str) -> float:
     return 1e3 * (time.perf_counter() - t0) * full_len / steps
 
 
-def report(rows: list[dict], step: dict | None = None, naive: bool = True) -> str:
+def report(rows: list[dict], step: dict | None = None, naive: bool = True,
+           prec: dict | None = None) -> str:
     lines = [
         "Training, population 50, float64, numba backend; medians of interleaved rounds",
         f"{'net':<12}{'genes':>7}{'cov':>6}{'gen/s':>8}{'sim ms':>8}{'cma ms':>8}"
@@ -203,6 +232,15 @@ def report(rows: list[dict], step: dict | None = None, naive: bool = True) -> st
             f"EvoTorch's CMAES {step['stock_wall_ms']:.1f} ms "
             f"({step['stock_wall_ms'] / step['wall_ms']:.0f}x)."
         )
+    if prec:
+        lines.append(
+            f"{prec['net']} with the simulation in float32 (--precision float32): "
+            f"{prec['gen_per_s']:.1f} gen/s (sim {prec['sim_ms']:.2f} ms) against float64 "
+            f"{prec['base_gen_per_s']:.1f} (sim {prec['base_sim_ms']:.2f} ms), "
+            f"{prec['gen_per_s'] / prec['base_gen_per_s']:.2f}x; search distributions after "
+            f"{prec['generations']} generations: "
+            + ("the same numbers" if prec["same"] else "DIFFERENT (a ranking differed)")
+        )
     lines.append("targets: PD-LIF >= 250 gen/s, R-IWTA-LIF >= 40 gen/s, CMA-ES step <= 2 ms.")
     return "\n".join(lines)
 
@@ -213,7 +251,7 @@ def main(argv=None) -> int:
                     help="generations per trainer and net (default 300)")  # fmt: skip
     args = ap.parse_args(argv)
     rows = bench(args.generations)
-    print(report(rows, cma_step()))
+    print(report(rows, cma_step(), prec=precision(args.generations)))
     return 0
 
 

@@ -56,6 +56,44 @@ def test_float32_population_tracks_float64(backend):
     assert np.median(np.abs(r32 - r64)) < 1e-3
 
 
+@pytest.mark.skipif(
+    __import__("platform").machine().lower() not in ("x86_64", "amd64"), reason="x86 MXCSR"
+)
+def test_float32_kernels_flush_subnormals_only_inside_and_float64_never():
+    """float32 jobs run with subnormals flushed to zero (a decaying state would otherwise
+    crawl through microcode assists); the thread's setting is restored afterwards, so
+    numpy or torch on the same thread keep IEEE subnormals; float64 never flushes."""
+    import numba
+
+    from blimp_snn_core.population import numba_backend as nb
+
+    nb._jit_jobs()
+    tiny = np.float32(np.finfo(np.float32).tiny)  # smallest normal float32
+
+    @numba.njit
+    def probe(flush, a):  # (through memory, as the kernels' loops: the calls fence it)
+        old = nb._flush_on(flush)
+        for i in range(1, a.size):
+            a[i] = a[i - 1] * np.float32(0.5)
+        nb._flush_off(old)
+        return old, nb._mxcsr_read()
+
+    a = np.full(4, tiny)
+    old, after = probe(True, a)
+    assert a[1] == 0.0 and old >= 0 and after == old  # flushed inside, restored after
+    a = np.full(4, tiny)
+    old, after = probe(False, a)
+    assert a[1] == tiny / 2 and a[1] > 0 and old == -1  # no flush asked: IEEE subnormal
+    read = numba.njit(lambda: nb._mxcsr_read())
+    before = read()
+    spec = NetSpec.for_net("pd", "lif")
+    values = spec.random(np.random.default_rng(1), 12)
+    for lanes in (True, False):
+        nb.simulate(spec, values, np.zeros((1, 50)), dtype=np.float32, lanes=lanes)
+        assert read() == before  # the calling thread (a crew member) is restored
+    assert np.float32(tiny) / np.float32(2) > 0  # numpy here keeps subnormals
+
+
 def test_wrong_parameter_width_is_refused():
     spec = NetSpec("lif")
     with pytest.raises(ValueError, match="expected"):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import filecmp
+import json
 
 import numpy as np
 import pytest
@@ -326,6 +327,51 @@ def test_resume_with_other_config_is_refused(tmp_path, data):
     other = Trainer(dataclasses.replace(CFG, seed=4), data, tmp_path / "run")
     with pytest.raises(ConfigError, match="seed"):
         other.resume()
+
+
+def test_float32_training_runs_resumes_and_records_its_precision(tmp_path, data):
+    """``precision: float32`` simulates in float32 (the loss stays float64), resumes
+    exactly, and says so in the controller's provenance; resuming it as float64 is
+    refused; an unknown precision is refused with the field named."""
+    cfg = dataclasses.replace(CFG, precision="float32")
+    Trainer(cfg, data, tmp_path / "straight").run(progress=False)
+    first = Trainer(cfg, data, tmp_path / "resumed")
+    stop_at(first, 13)
+    assert first.run(progress=False) is False
+    second = Trainer(cfg, data, tmp_path / "resumed")
+    second.resume()
+    assert second.run(progress=False)
+    assert same_run(tmp_path / "straight", tmp_path / "resumed")
+    prov = ControllerFile.load(tmp_path / "straight" / "snn_pd_lif.json").provenance
+    assert prov["config"]["precision"] == "float32"
+    f32 = Trainer(cfg, data, tmp_path / "x").evaluate(second.best_genes, data.test[0].error,
+                                                      data.test[0].target)  # fmt: skip
+    f64 = Trainer(CFG, data, tmp_path / "y").evaluate(second.best_genes, data.test[0].error,
+                                                      data.test[0].target)  # fmt: skip
+    assert f32.dtype == np.float64 and abs(f32[0] - f64[0]) < 1e-4 * abs(f64[0]) and f32 != f64
+    with pytest.raises(ConfigError, match="precision"):
+        Trainer(CFG, data, tmp_path / "resumed").resume()
+    with pytest.raises(ConfigError, match="precision"):
+        dataclasses.replace(CFG, precision="float16")
+
+
+def test_checkpoint_from_before_a_config_field_existed_resumes_with_its_default(tmp_path, data):
+    """A checkpoint written before ``precision`` existed (its config lacks the key) resumes
+    as the default, float64, the only arithmetic there was."""
+    first = Trainer(dataclasses.replace(CFG, generations=8), data, tmp_path / "run")
+    first.run(progress=False)
+    path = tmp_path / "run" / "checkpoint.npz"
+    with np.load(path) as z:
+        st = {k: z[k] for k in z.files}
+    meta = json.loads(str(st["meta"]))
+    del meta["config"]["precision"]
+    st["meta"] = np.array(json.dumps(meta))
+    np.savez(path, **st)
+    again = Trainer(CFG, data, tmp_path / "run")
+    again.resume()
+    assert again.generation == 8
+    with pytest.raises(ConfigError, match="precision"):
+        Trainer(dataclasses.replace(CFG, precision="float32"), data, tmp_path / "run").resume()
 
 
 def test_resume_without_checkpoint_names_the_file(tmp_path, data):

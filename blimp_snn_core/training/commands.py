@@ -98,6 +98,11 @@ def _add_training(p: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     p.add_argument("--backend", choices=("numba", "torch"), default="numba")
     p.add_argument(
+        "--precision", choices=("float64", "float32"), default="float64",
+        help="simulation arithmetic: float64 (the reference's numbers) or float32 (faster; "
+             "docs/benchmarks.md); the loss is float64 either way",
+    )  # fmt: skip
+    p.add_argument(
         "--data", type=Path, default=None,
         help="dataset folder (sweep: a folder with pd/ and i/); default: build one",
     )  # fmt: skip
@@ -132,7 +137,7 @@ def _config(args: argparse.Namespace, net: str, hidden: str, seed: int):
         net=net, hidden=hidden, connectivity=args.connectivity, generations=args.generations,
         popsize=args.popsize, seed=seed, test_every=args.test_every,
         checkpoint_every=args.checkpoint_every, covariance=args.covariance, bounds=args.bounds,
-        backend=args.backend,
+        backend=args.backend, precision=args.precision,
     )  # fmt: skip
 
 

@@ -81,6 +81,11 @@ class TrainConfig:
     bounds: str = "clip"
     penalty: float = 1.0
     backend: str = "numba"
+    precision: str = "float64"
+    """Arithmetic of the population simulation: float64 (default; the numpy reference's
+    numbers, and replays of the shipped nets bit for bit) or float32 (numba: 1.3-1.9x
+    faster simulation for LIF/pair; spike trains and rankings measured in
+    docs/benchmarks.md). The loss is computed in float64 either way."""
 
     def __post_init__(self) -> None:
         src = "training config"
@@ -88,6 +93,7 @@ class TrainConfig:
             "covariance": self.covariance in ("auto", "full", "separable"),
             "bounds": self.bounds in ("clip", "resample"),
             "backend": self.backend in ("numba", "torch"),
+            "precision": self.precision in ("float64", "float32"),
             "generations": self.generations >= 1,
             "popsize": self.popsize >= 4,
             "test_every": self.test_every >= 1,
@@ -268,8 +274,12 @@ class Session:
         except (OSError, ValueError) as exc:
             raise ConfigError(str(path), None, f"unreadable checkpoint: {exc}") from None
         meta = json.loads(str(st.pop("meta")))
-        if meta["config"] != self.identity():
-            diff = sorted(k for k in meta["config"] if meta["config"][k] != self.identity()[k])
+        ident, saved = self.identity(), dict(meta["config"])
+        for f in dataclasses.fields(self.cfg):  # a field added since: the run had its default
+            if f.name in ident and f.name not in saved and f.default is not dataclasses.MISSING:
+                saved[f.name] = f.default
+        if saved != ident:
+            diff = sorted(k for k in set(saved) | set(ident) if saved.get(k) != ident.get(k))
             field = diff[0] if diff else None
             raise ConfigError(str(path), field, "differs from this run's config")
         self.best_genes = st.pop("best_genes")
@@ -322,8 +332,10 @@ class Trainer(Session):
     def evaluate(self, genes: np.ndarray, error: np.ndarray, target: np.ndarray) -> np.ndarray:
         """Loss (paper eq. 5) of each row of genes run open loop on one error signal."""
         values = self.spec.from_genes(np.atleast_2d(genes))
-        out = simulate(self.spec, values, error[None, :], backend=self.cfg.backend).output
-        return loss_rows(out[:, 0, :], target)  # = loss(...), compiled
+        dtype = np.float32 if self.cfg.precision == "float32" else np.float64
+        out = simulate(self.spec, values, error[None, :], backend=self.cfg.backend,
+                       dtype=dtype).output  # fmt: skip
+        return loss_rows(out[:, 0, :].astype(np.float64, copy=False), target)  # compiled
 
     def test_loss(self, genes: np.ndarray) -> np.ndarray:
         """Mean loss over the held-out test sequences."""
