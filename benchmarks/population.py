@@ -93,9 +93,17 @@ def bench(
     fast = {name: pop * steps / _median_time(
         lambda s=spec, v=values: simulate(s, v, errors, backend="numba"), repeats)
         for name, spec, values in nets}  # fmt: skip
+    fast32 = {name: pop * steps / _median_time(
+        lambda s=spec, v=values: simulate(s, v, errors, backend="numba", dtype=np.float32),
+        repeats) for name, spec, values in nets}  # fmt: skip
     rows = []
     for name, spec, values in nets:
-        row = {"net": name, "genes": spec.size, "numba": fast[name]}
+        row = {"net": name, "genes": spec.size, "numba": fast[name], "numba32": fast32[name]}
+        # float32's exactness on the same nets: hidden spikes that differ from float64
+        a = simulate(spec, values, errors, backend="numba", record=True).hid_spikes
+        b = simulate(spec, values, errors, backend="numba", record=True,
+                     dtype=np.float32).hid_spikes  # fmt: skip
+        row["flips32"] = float(np.mean(a != b))
         t = _median_time(lambda s=spec, v=values: simulate(s, v, errors, backend="torch"), repeats)
         row["torch"] = pop * steps / t
         d = dense(spec, spec.unflatten(values))
@@ -125,14 +133,17 @@ def report(rows: list[dict], pop: int, steps: int) -> str:
         f"Population simulator, P = {pop}, B = 1, T = {steps}, float64; "
         "million individual-steps/s (median)",
         f"{'net':<14}{'genes':>7}{'numba':>9}{'torch':>9}{'baseline':>10}{'snntorch':>10}"
-        f"{'numba/base':>12}{'numba/snnT':>12}",
+        f"{'numba/base':>12}{'numba/snnT':>12}{'numba f32':>11}{'f32 flips':>11}",
     ]
     for r in rows:
         lines.append(
             f"{r['net']:<14}{r['genes']:>7}{r['numba'] / 1e6:>9.2f}{r['torch'] / 1e6:>9.2f}"
             f"{r['baseline'] / 1e6:>10.3f}{r['snntorch'] / 1e6:>10.3f}"
             f"{r['numba'] / r['baseline']:>11.0f}x{r['numba'] / r['snntorch']:>11.0f}x"
+            f"{r['numba32'] / 1e6:>11.2f}{100 * r['flips32']:>10.3f}%"
         )
     lines.append("baseline: torch, one individual at a time (per-individual loop);")
     lines.append("snntorch: the population batched through snnTorch Leaky/Synaptic and bmm.")
+    lines.append("numba f32: the same in float32 (subnormals flushed); f32 flips: hidden"
+                 " neuron-steps whose spike differs from float64, same nets and inputs.")
     return "\n".join(lines)
