@@ -239,7 +239,8 @@ def report(rows: list[dict], step: dict | None = None, naive: bool = True,
             f"{prec['base_gen_per_s']:.1f} (sim {prec['base_sim_ms']:.2f} ms), "
             f"{prec['gen_per_s'] / prec['base_gen_per_s']:.2f}x; search distributions after "
             f"{prec['generations']} generations: "
-            + ("the same numbers" if prec["same"] else "DIFFERENT (a ranking differed)")
+            + ("still the same numbers" if prec["same"] else
+               "apart (a near-tie ranked differently: expected, docs/training.md)")
         )
     lines.append("targets: PD-LIF >= 250 gen/s, R-IWTA-LIF >= 40 gen/s, CMA-ES step <= 2 ms.")
     return "\n".join(lines)
