@@ -56,42 +56,97 @@ def test_float32_population_tracks_float64(backend):
     assert np.median(np.abs(r32 - r64)) < 1e-3
 
 
-@pytest.mark.skipif(
-    __import__("platform").machine().lower() not in ("x86_64", "amd64"), reason="x86 MXCSR"
-)
-def test_float32_kernels_flush_subnormals_only_inside_and_float64_never():
+X86 = __import__("platform").machine().lower() in ("x86_64", "amd64")
+TINY32, TINY64 = float(np.finfo(np.float32).tiny), float(np.finfo(np.float64).tiny)
+
+
+def decaying_case(n_t: int = 1000):
+    """Two nets that spike for 100 steps, then fall silent (no bias, zero error), so the
+    decoder's output decays by 0.3 a step through the float32 and float64 subnormal
+    ranges (< 1.2e-38 after ~70 silent steps, < 2.2e-308 after ~600)."""
+    spec = NetSpec.for_net("pd", "lif", "pair")
+    p = spec.unflatten(spec.random(np.random.default_rng(3), 2).copy())
+    p["enc_b"][:] = 0.0
+    p["dec_tau_mem"][:] = 0.3
+    errors = np.zeros((1, n_t))
+    errors[0, :100] = np.random.default_rng(4).normal(0, 1.0, 100)
+    return spec, spec.flatten(p), errors
+
+
+def subnormals(x: np.ndarray, tiny: float) -> int:
+    return int(np.sum((x != 0) & (np.abs(x) < tiny)))
+
+
+@pytest.mark.skipif(not X86, reason="x86 MXCSR")
+def test_float32_kernels_flush_subnormals_and_float64_never():
     """float32 jobs run with subnormals flushed to zero (a decaying state would otherwise
-    crawl through microcode assists); the thread's setting is restored afterwards, so
-    numpy or torch on the same thread keep IEEE subnormals; float64 never flushes."""
+    crawl through microcode assists); float64 kernels keep IEEE subnormals, equal to the
+    numpy reference bit for bit through the subnormal range."""
+    spec, values, errors = decaying_case()
+    r64 = simulate(spec, values, errors, backend="numba").output
+    assert subnormals(r64, TINY64) > 0  # float64 went through the subnormal range ...
+    np.testing.assert_array_equal(r64, reference(spec, values, errors)[0])  # ... unflushed
+    assert np.sum((np.abs(r64) > 1e-45) & (np.abs(r64) < TINY32)) > 0  # float32's range too
+    from blimp_snn_core.population import numba_backend as nb
+
+    for lanes in (True, False):
+        r32 = nb.simulate(spec, values, errors, dtype=np.float32, lanes=lanes)[0]
+        assert subnormals(r32, TINY32) == 0 and np.any(r32 != 0)
+
+
+@pytest.mark.skipif(not X86, reason="x86 MXCSR")
+def test_float32_flush_is_undone_on_every_thread_that_ran_a_job():
+    """After a float32 call the calling thread and the crew's helpers are back to IEEE
+    subnormals (their MXCSR has no flush bits), so numpy, torch or a float64 kernel on
+    those threads is unaffected; the same with numba's own parallel loops (a fresh
+    process with NUMBA_THREADING_LAYER set)."""
+    import subprocess
+    import sys
+    import threading
+    import time
+
     import numba
 
+    from blimp_snn_core.population import crew
     from blimp_snn_core.population import numba_backend as nb
 
     nb._jit_jobs()
-    tiny = np.float32(np.finfo(np.float32).tiny)  # smallest normal float32
-
-    @numba.njit
-    def probe(flush, a):  # (through memory, as the kernels' loops: the calls fence it)
-        old = nb._flush_on(flush)
-        for i in range(1, a.size):
-            a[i] = a[i - 1] * np.float32(0.5)
-        nb._flush_off(old)
-        return old, nb._mxcsr_read()
-
-    a = np.full(4, tiny)
-    old, after = probe(True, a)
-    assert a[1] == 0.0 and old >= 0 and after == old  # flushed inside, restored after
-    a = np.full(4, tiny)
-    old, after = probe(False, a)
-    assert a[1] == tiny / 2 and a[1] > 0 and old == -1  # no flush asked: IEEE subnormal
     read = numba.njit(lambda: nb._mxcsr_read())
-    before = read()
-    spec = NetSpec.for_net("pd", "lif")
-    values = spec.random(np.random.default_rng(1), 12)
-    for lanes in (True, False):
-        nb.simulate(spec, values, np.zeros((1, 50)), dtype=np.float32, lanes=lanes)
-        assert read() == before  # the calling thread (a crew member) is restored
-    assert np.float32(tiny) / np.float32(2) > 0  # numpy here keeps subnormals
+    spec, values, errors = decaying_case(300)
+    seen = {}
+
+    def record():
+        time.sleep(0.05)  # (long enough for the helper to join)
+        seen[threading.current_thread().name] = read()
+
+    for _ in range(3):
+        nb.simulate(spec, np.repeat(values, 10, axis=0), errors, dtype=np.float32)
+        crew.run(record, 2)
+        assert seen and all(v >= 0 and v & nb.FLUSH_BITS == 0 for v in seen.values()), seen
+    assert np.float32(TINY32) / np.float32(2) > 0  # numpy here keeps subnormals
+    code = (
+        "import numpy as np, numba\n"
+        "from blimp_snn_core.population import numba_backend as nb\n"
+        "from tests.test_population import decaying_case, subnormals, TINY32\n"
+        "spec, values, errors = decaying_case()\n"
+        "r = nb.simulate(spec, np.repeat(values, 10, axis=0), errors, dtype=np.float32)[0]\n"
+        "assert subnormals(r, TINY32) == 0 and np.any(r != 0)\n"
+        "@numba.njit(parallel=True)\n"
+        "def each(n):\n"
+        "    out = np.zeros(n, np.int64)\n"
+        "    for i in numba.prange(n):\n"
+        "        out[i] = nb._mxcsr_read()\n"
+        "    return out\n"
+        "nb._jit_jobs()\n"
+        "assert not np.any(each(64) & nb.FLUSH_BITS)\n"
+        "print(numba.threading_layer())\n"
+    )
+    env = {**__import__("os").environ, "NUMBA_THREADING_LAYER": "workqueue"}
+    root = str(__import__("pathlib").Path(__file__).resolve().parents[1])
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, timeout=180, cwd=root)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1] == "workqueue"
 
 
 def test_wrong_parameter_width_is_refused():

@@ -40,3 +40,23 @@ def test_tiny_sweep_on_local_ray(tmp_path):
     again = train_session(dataclasses.asdict(cfg), str(tmp_path / "data" / "pd"), str(run_dir))
     assert again["test_loss"] == results[configs.index(cfg)]["test_loss"]
     assert not (run_dir / "checkpoint.npz").exists()
+
+
+def test_a_finished_session_is_skipped_only_for_its_own_config(tmp_path):
+    """A float32 session has its own folder; ``result.json`` of another config (here the
+    float64 run's) is refused with the field named, never reported as this one's; a
+    result written before ``precision`` existed still counts as the float64 run's."""
+    from blimp_snn_core.errors import ConfigError
+    from blimp_snn_core.training.sweep import session_dir
+
+    cfg64 = TrainConfig(net="pd", hidden="lif", generations=3)
+    cfg32 = dataclasses.replace(cfg64, precision="float32")
+    assert session_dir(tmp_path, cfg64).name == "pd_lif_pair_s000"
+    assert session_dir(tmp_path, cfg32).name == "pd_lif_pair_s000_float32"
+    run = tmp_path / "run"
+    run.mkdir()
+    old = {k: v for k, v in dataclasses.asdict(cfg64).items() if k != "precision"}
+    (run / "result.json").write_text(json.dumps({**old, "test_loss": 0.5}))
+    assert train_session(dataclasses.asdict(cfg64), "unused", str(run))["test_loss"] == 0.5
+    with pytest.raises(ConfigError, match="precision"):
+        train_session(dataclasses.asdict(cfg32), "unused", str(run))

@@ -137,18 +137,47 @@ def test_streamlined_step_and_fused_update_are_bit_identical(fast, fused, prefet
 
 
 def test_prefetch_by_default_with_either_covariance_but_not_when_resampling(monkeypatch):
+    """The default prefetch rule; a one-thread job (a sweep's task) with a full covariance
+    draws in line."""
     from blimp_snn_core.training import cmaes
 
     monkeypatch.setattr(cmaes, "_spinning_pool", lambda: False)  # (whatever ran before)
-    for separable in (False, True):
-        s = make_searcher(sphere, 30, seed=3, center=np.full(30, 0.5), stdev=0.1,
-                          popsize=10, separable=separable, resample=False)  # fmt: skip
-        s.step()
-        assert s._pending is not None
+    for spare in (True, False):
+        monkeypatch.setattr(cmaes, "_spare_core", lambda spare=spare: spare)
+        for separable in (False, True):
+            s = make_searcher(sphere, 30, seed=3, center=np.full(30, 0.5), stdev=0.1,
+                              popsize=10, separable=separable, resample=False)  # fmt: skip
+            s.step()
+            # a full covariance prefetches only with a core to spare (not a sweep's task)
+            assert (s._pending is not None) == (separable or spare)
     r = make_searcher(sphere, 30, seed=3, center=np.full(30, 0.5), stdev=0.1, popsize=10,
                       separable=True, resample=True)  # fmt: skip
     r.step()
     assert r._pending is None  # resampling draws between generations: never prefetched
+
+
+def test_spare_core_reads_numbas_thread_count_without_starting_its_pool():
+    """One numba thread (a sweep task, NUMBA_NUM_THREADS=1): no spare core; asking must not
+    launch numba's pool (that would pick its default OpenMP layer before ours)."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import numba\n"
+        "from blimp_snn_core.training import cmaes\n"
+        "print(cmaes._spare_core())\n"
+        "try:\n"
+        "    numba.threading_layer()\n"
+        "    print('launched')\n"
+        "except ValueError:\n"
+        "    print('not launched')\n"
+    )
+    for n, want in (("1", "False"), ("2", "True")):
+        env = {**os.environ, "NUMBA_NUM_THREADS": n}
+        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                             text=True, timeout=120, check=True)  # fmt: skip
+        assert out.stdout.split() == [want, "not", "launched"]
 
 
 def test_no_default_prefetch_beside_a_spinning_openmp_pool(monkeypatch):
@@ -423,7 +452,8 @@ def test_a_sweep_session_chooses_the_threading_layer_before_the_thread_count(tmp
     import subprocess
     import sys
 
-    (tmp_path / "result.json").write_text('{"generations": 3}')  # finished: returns at once
+    done = {**dataclasses.asdict(TrainConfig(generations=3)), "test_loss": 0.5}
+    (tmp_path / "result.json").write_text(json.dumps(done))  # finished: returns at once
     code = (
         "import numba, sys\n"
         "from blimp_snn_core.training.sweep import train_session\n"

@@ -106,9 +106,11 @@ def _flush_on(flush):  # pragma: no cover - numba-compiled
     geometrically, and in float32 it reaches the subnormal range (< 1.2e-38) within a few
     hundred steps; every operation on a subnormal then takes a microcode assist (~100
     cycles): the float32 LIF/pair lane kernel measured 1.9x slower than float64 without the
-    flush and 1.85x faster with it. Values below 1.2e-38 become 0, far below any
-    threshold, so spikes do not change; float64 kernels never flush (they stay
-    bit-identical to the numpy reference)."""
+    flush and 1.85x faster with it. Values below 1.2e-38 become 0, far below the
+    thresholds (a spec's threshold floor keeps them >= 0.05; without a floor a threshold
+    could itself decay that far), so spikes do not change; float64 kernels never flush
+    (they stay bit-identical to the numpy reference). numba has no ``finally``: a job that
+    raised (in practice only MemoryError) would leave its thread flushed."""
     if not flush:
         return -1
     old = _mxcsr_read()

@@ -80,6 +80,21 @@ def _spinning_pool() -> bool:
     return nb.get_num_threads() > 1  # (a team of one has no other thread to spin)
 
 
+def _spare_core() -> bool:
+    """True when this job's numba kernels run on more than one thread, i.e. the job owns a
+    core beyond the one that runs the CMA-ES step (a sweep's tasks run one thread each,
+    side by side: there a helper thread only competes). Asks numba only once its pool runs
+    (asking earlier would start numba's default OpenMP pool)."""
+    nb = sys.modules.get("numba")
+    if nb is None:
+        return (os.cpu_count() or 1) > 1
+    try:
+        nb.threading_layer()
+    except ValueError:  # no parallel launch yet
+        return nb.config.NUMBA_NUM_THREADS > 1
+    return nb.get_num_threads() > 1
+
+
 def _helper() -> ThreadPoolExecutor:
     """The one helper thread that draws prefetched normal numbers (made on first use)."""
     global _prefetcher
@@ -152,10 +167,12 @@ class FullCMAES(CMAES):
     Problem's generator between the two points (the resampling subclass does, so it
     turns this off), so the numbers and every result are the same as without it. None
     (default): on, except where numba's threads spin between launches
-    (:func:`_spinning_pool`). With a full covariance (d = 361) it measured 1.02-1.07x in
-    PD-LIF training alone (5 same-run A/Bs) and 0.96-1.03x with two runs side by side,
-    for 0.1-0.3 ms more CPU a generation (2026-12-16, sixth session, with the crew;
-    before the crew it measured no gain; docs/benchmarks.md)."""
+    (:func:`_spinning_pool`), and with a full covariance only where the job has a spare
+    core (:func:`_spare_core`: not in a sweep's one-thread tasks). With a full covariance
+    (d = 361) it measured 1.02-1.07x in PD-LIF training alone (5 same-run A/Bs) and
+    0.96-1.03x with two 2-thread runs side by side, for 0.1-0.3 ms more CPU a generation
+    (2026-12-16, sixth session, with the crew; before the crew it measured no gain;
+    docs/benchmarks.md)."""
     _pending: Future | None = None
     _rng_before: torch.Tensor | None = None
     _pending_pid = 0
@@ -238,7 +255,7 @@ class FullCMAES(CMAES):
         """Begin drawing the next generation's normals on the helper thread."""
         on = self.prefetch
         if on is None:
-            on = not _spinning_pool()
+            on = not _spinning_pool() and (self.separable or _spare_core())
         if not (self.fast and on) or self._pending is not None:
             return
         self._rng_before, self._pending_pid = self._problem.generator.get_state(), os.getpid()

@@ -28,7 +28,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -83,9 +83,14 @@ class TrainConfig:
     backend: str = "numba"
     precision: str = "float64"
     """Arithmetic of the population simulation: float64 (default; the numpy reference's
-    numbers, and replays of the shipped nets bit for bit) or float32 (numba: 1.3-1.9x
-    faster simulation for LIF/pair; spike trains and rankings measured in
+    numbers, and replays of the shipped nets bit for bit) or float32 (numba: the LIF/pair
+    simulation 1.45-1.85x faster; spike trains and rankings measured in
     docs/benchmarks.md). The loss is computed in float64 either way."""
+
+    ADDED_FIELDS: ClassVar[dict[str, Any]] = {"precision": "float64"}
+    """Fields added after runs were first checkpointed, with the value that reproduces what
+    a run saved before then did (a resume or a sweep's skip fills them in; not simply the
+    current default, which may have changed since)."""
 
     def __post_init__(self) -> None:
         src = "training config"
@@ -274,10 +279,8 @@ class Session:
         except (OSError, ValueError) as exc:
             raise ConfigError(str(path), None, f"unreadable checkpoint: {exc}") from None
         meta = json.loads(str(st.pop("meta")))
-        ident, saved = self.identity(), dict(meta["config"])
-        for f in dataclasses.fields(self.cfg):  # a field added since: the run had its default
-            if f.name in ident and f.name not in saved and f.default is not dataclasses.MISSING:
-                saved[f.name] = f.default
+        ident = self.identity()
+        saved = {**getattr(self.cfg, "ADDED_FIELDS", {}), **meta["config"]}
         if saved != ident:
             diff = sorted(k for k in set(saved) | set(ident) if saved.get(k) != ident.get(k))
             field = diff[0] if diff else None
