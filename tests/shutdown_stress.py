@@ -124,7 +124,7 @@ def one_round(k: int, rng: random.Random, window_s: float, workdir: Path, log,
     from blimp_snn_ros.graph.conductor import child_env
 
     domain = 1 + (os.getpid() + k) % 100 + 100
-    env = child_env(domain)
+    env = {**child_env(domain), "PYTHONFAULTHANDLER": "1"}  # a hung node's stacks on SIGABRT
     mode = modes[k % len(modes)]
     lidar = FakeLidar()
     cmds = commands(mode, workdir / f"round{k}.mcap", lidar.path)
@@ -183,10 +183,14 @@ def one_round(k: int, rng: random.Random, window_s: float, workdir: Path, log,
         for name, p in procs.items():
             delay, sig, _ = sent[name]
             problem = ""
-            if p.poll() is None:
-                p.kill()
-                p.wait()
-                problem = f"did not exit within {STOP_TIMEOUT_S:g} s"
+            if p.poll() is None:  # hung: SIGABRT first, so its log shows every thread's stack
+                p.send_signal(signal.SIGABRT)
+                try:
+                    p.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+                problem = f"did not exit within {STOP_TIMEOUT_S:g} s (stacks below)"
             outs[name].flush()
             outs[name].seek(0)
             text = outs[name].read()

@@ -40,7 +40,9 @@ def domain() -> int:
 
 
 def env_for(dom: int) -> dict[str, str]:
-    return {**os.environ, "ROS_DOMAIN_ID": str(dom), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    # PYTHONFAULTHANDLER: a node that hangs at exit dumps every thread's stack on SIGABRT
+    return {**os.environ, "ROS_DOMAIN_ID": str(dom), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+            "PYTHONFAULTHANDLER": "1"}  # fmt: skip
 
 
 def start(exe: str, dom: int, *params: str) -> subprocess.Popen:
@@ -51,11 +53,32 @@ def start(exe: str, dom: int, *params: str) -> subprocess.Popen:
                             stderr=subprocess.STDOUT, text=True)  # fmt: skip
 
 
-def stop(procs: list[subprocess.Popen]) -> list[int]:
+def stop(procs: list[subprocess.Popen], timeout_s: float = 20.0) -> list[int]:
+    """SIGINT every node and collect its exit code and output (``p.output``), reading the
+    pipe while waiting (``wait`` alone can deadlock on a full pipe). A node still running
+    after ``timeout_s`` gets SIGABRT, which makes it print every thread's stack
+    (``PYTHONFAULTHANDLER``), and the test fails with that stack, not a bare timeout."""
     for p in procs:
         if p.poll() is None:
             p.send_signal(signal.SIGINT)
-    return [p.wait(timeout=20) for p in procs]
+    codes, hung = [], []
+    for p in procs:
+        try:
+            p.output, _ = p.communicate(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            p.send_signal(signal.SIGABRT)
+            try:
+                p.output, _ = p.communicate(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.output, _ = p.communicate()
+            hung.append(p)
+        codes.append(p.returncode)
+    if hung:
+        pytest.fail("\n".join(f"{Path(p.args[0]).name} did not exit {timeout_s:g} s after "
+                              f"SIGINT; its output and stacks:\n{p.output[-6000:]}"
+                              for p in hung))  # fmt: skip
+    return codes
 
 
 class Probe:
@@ -138,7 +161,7 @@ def test_controller_script_with_snn_files_publishes_commands_from_another_proces
     finally:
         probe.node.destroy_timer(feed)
         codes = stop([proc])
-        out = proc.stdout.read()
+        out = proc.output
         probe.close()
     assert codes == [0], out
     assert "mode snn_full" in out
