@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from blimp_snn_core.errors import ConfigError
-from blimp_snn_core.training.trainer import TrainConfig
+from blimp_snn_core.training.trainer import TrainConfig, config_diff
 
 
 def session_dir(out: Path, cfg: TrainConfig) -> Path:
@@ -24,13 +24,6 @@ def session_dir(out: Path, cfg: TrainConfig) -> Path:
     precisions of one (net, hidden, seed) can sit side by side in one sweep folder."""
     tag = "" if cfg.precision == "float64" else f"_{cfg.precision}"
     return out / "runs" / f"{cfg.net}_{cfg.hidden}_{cfg.connectivity}_s{cfg.seed:03d}{tag}"
-
-
-def _same_session(result: dict[str, Any], cfg: TrainConfig) -> bool:
-    """``result.json`` is this config's (the generations aside; fields added since it was
-    written read as :attr:`TrainConfig.ADDED_FIELDS`)."""
-    saved = {**TrainConfig.ADDED_FIELDS, **result}
-    return all(saved.get(k) == v for k, v in asdict(cfg).items() if k != "generations")
 
 
 def train_session(cfg_dict: dict[str, Any], data_dir: str, out_dir: str) -> dict[str, Any]:
@@ -48,9 +41,10 @@ def train_session(cfg_dict: dict[str, Any], data_dir: str, out_dir: str) -> dict
     done = out / "result.json"
     if done.exists():
         result = json.loads(done.read_text())
-        if not _same_session(result, cfg):
-            diff = sorted(k for k, v in asdict(cfg).items() if k != "generations"
-                          and {**TrainConfig.ADDED_FIELDS, **result}.get(k) != v)  # fmt: skip
+        ident = {k: v for k, v in asdict(cfg).items() if k != "generations"}
+        diff = config_diff({k: result[k] for k in ident if k in result}, ident,
+                           TrainConfig.ADDED_FIELDS)  # fmt: skip
+        if diff:  # (another config's finished session: never report it as this one's)
             raise ConfigError(str(done), diff[0], "is another config's finished session")
         if result.get("generations") == cfg.generations:
             return result

@@ -64,6 +64,15 @@ LOG_FIELDS = (
 )  # fmt: skip
 
 
+def config_diff(saved: dict[str, Any], ident: dict[str, Any],
+                added: dict[str, Any]) -> list[str]:
+    """The fields where a saved config differs from ``ident``; a field missing from
+    ``saved`` because it was added since reads as ``added`` says (see
+    :attr:`TrainConfig.ADDED_FIELDS`)."""
+    saved = {**added, **saved}
+    return sorted(k for k in set(saved) | set(ident) if saved.get(k) != ident.get(k))
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """Everything that determines a training run (``generations`` may grow on resume)."""
@@ -279,12 +288,9 @@ class Session:
         except (OSError, ValueError) as exc:
             raise ConfigError(str(path), None, f"unreadable checkpoint: {exc}") from None
         meta = json.loads(str(st.pop("meta")))
-        ident = self.identity()
-        saved = {**getattr(self.cfg, "ADDED_FIELDS", {}), **meta["config"]}
-        if saved != ident:
-            diff = sorted(k for k in set(saved) | set(ident) if saved.get(k) != ident.get(k))
-            field = diff[0] if diff else None
-            raise ConfigError(str(path), field, "differs from this run's config")
+        diff = config_diff(meta["config"], self.identity(), getattr(self.cfg, "ADDED_FIELDS", {}))
+        if diff:
+            raise ConfigError(str(path), diff[0], "differs from this run's config")
         self.best_genes = st.pop("best_genes")
         set_state(self.searcher, st)
         self.generation = int(meta["generation"])
