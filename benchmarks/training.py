@@ -115,37 +115,44 @@ def bench(generations: int = 100, rounds: int = 6, nets=NETS) -> list[dict]:
     return rows
 
 
+VARIANTS = (("float64", "evotorch"), ("float32", "evotorch"), ("float64", "compiled"),
+            ("float32", "compiled"))
+"""(precision, cma_step) of :func:`precision`; the first is the default and the baseline."""
+
+
 def precision(generations: int = 120, rounds: int = 6, net: str = "pd",
               hidden: str = "lif") -> dict:
-    """The same trainer with the simulation in float32 (``precision``) against float64,
-    rounds interleaved; whether the two runs' search distributions are still the same
-    numbers at the end (they are while every generation ranks the same: CMA-ES uses
-    only the ranking)."""
+    """The same trainer in the four (``precision``, ``cma_step``) variants, rounds
+    interleaved: float32 simulation and the compiled CMA-ES step against the default
+    (float64, EvoTorch's step); per variant, whether its search distribution is still the
+    default's numbers at the end (float32: while every generation ranks the same;
+    compiled: never exactly, it rounds otherwise, so how far apart)."""
     data = D.build(net, count=8, seed=0)
     per_round = max(1, generations // rounds)
     runs = {}
-    with tempfile.TemporaryDirectory() as a, tempfile.TemporaryDirectory() as b:
-        for p, tmp in (("float32", a), ("float64", b)):
+    with tempfile.TemporaryDirectory() as tmp:
+        for p, c in VARIANTS:
             cfg = TrainConfig(net=net, hidden=hidden, generations=10**9, seed=0,
-                              test_every=10**9, checkpoint_every=10**9, precision=p)  # fmt: skip
-            runs[p] = _Timed(Trainer(cfg, data, tmp))
-            runs[p].run(3)
-        res: dict[str, list] = {k: [] for k in runs}
+                              test_every=10**9, checkpoint_every=10**9, precision=p,
+                              cma_step=c)  # fmt: skip
+            runs[p, c] = _Timed(Trainer(cfg, data, Path(tmp) / f"{p}_{c}"))
+            runs[p, c].run(3)
+        res: dict[tuple, list] = {k: [] for k in runs}
         for i in range(rounds):
-            for k in (("float32", "float64") if i % 2 == 0 else ("float64", "float32")):
+            for k in (VARIANTS if i % 2 == 0 else VARIANTS[::-1]):
                 res[k].append(runs[k].run(per_round))
-        same = bool(np.array_equal(runs["float32"].tr.searcher.m.numpy(),
-                                   runs["float64"].tr.searcher.m.numpy()))  # fmt: skip
+        m0 = runs[VARIANTS[0]].tr.searcher.m.numpy()
+        apart = {k: float(np.abs(r.tr.searcher.m.numpy() - m0).max()) for k, r in runs.items()}
     med = {k: np.median(np.array(v), axis=0) for k, v in res.items()}
-    return {"net": f"{net.upper()}-{hidden}", "gen_per_s": 1 / med["float32"][0],
-            "sim_ms": 1e3 * med["float32"][1], "base_gen_per_s": 1 / med["float64"][0],
-            "base_sim_ms": 1e3 * med["float64"][1], "same": same,
-            "generations": 3 + rounds * per_round}  # fmt: skip
+    return {"net": f"{net.upper()}-{hidden}", "generations": 3 + rounds * per_round,
+            "variants": {k: {"gen_per_s": 1 / med[k][0], "sim_ms": 1e3 * med[k][1],
+                             "m_apart": apart[k]} for k in VARIANTS}}  # fmt: skip
 
 
 def cma_step(rounds: int = 8, steps: int = 20, dim: int = 361) -> dict:
     """CMA-ES step alone (trivial objective), ours (the default: the next draw prefetched
-    on a helper thread) against ours without the prefetch and EvoTorch's ``CMAES`` class,
+    on a helper thread) against ours without the prefetch, the compiled step (``compiled``,
+    prefetched) and EvoTorch's ``CMAES`` class,
     popsize 50, full covariance, one torch thread; medians of interleaved rounds. CPU is
     the process's (the helper's draw included) and the calling thread's."""
     import torch
@@ -157,10 +164,11 @@ def cma_step(rounds: int = 8, steps: int = 20, dim: int = 361) -> dict:
                                    center=np.full(dim, 0.5), stdev=0.1, popsize=50,
                                    separable=False, resample=False)  # fmt: skip
 
-    ours, serial, stock = make(), make(), make()
+    ours, serial, compiled, stock = make(), make(), make(), make()
     ours.prefetch, serial.prefetch = True, False
+    compiled.prefetch, compiled.compiled = True, True
     stock.__class__ = cmaes.CMAES
-    runs = (("ours", ours), ("serial", serial), ("stock", stock))
+    runs = (("ours", ours), ("serial", serial), ("compiled", compiled), ("stock", stock))
     res: dict[str, list] = {k: [] for k, _ in runs}
     for _, s in runs:
         for _ in range(5):
@@ -176,7 +184,8 @@ def cma_step(rounds: int = 8, steps: int = 20, dim: int = 361) -> dict:
     med = {k: np.median(np.array(v), axis=0) * 1e3 for k, v in res.items()}
     return {"dim": dim, "wall_ms": med["ours"][0], "cpu_ms": med["ours"][1],
             "thread_cpu_ms": med["ours"][2], "serial_wall_ms": med["serial"][0],
-            "serial_cpu_ms": med["serial"][1], "stock_wall_ms": med["stock"][0]}  # fmt: skip
+            "serial_cpu_ms": med["serial"][1], "compiled_wall_ms": med["compiled"][0],
+            "stock_wall_ms": med["stock"][0]}  # fmt: skip
 
 
 def naive_sim_ms(net: str, hidden: str) -> float:
@@ -228,20 +237,22 @@ def report(rows: list[dict], step: dict | None = None, naive: bool = True,
             f"CMA-ES step alone, d = {step['dim']}, popsize 50, full: {step['wall_ms']:.2f} ms "
             f"wall, {step['cpu_ms']:.2f} ms CPU ({step['thread_cpu_ms']:.2f} on the calling "
             f"thread, the rest the prefetched draw);\nwithout the prefetch "
-            f"{step['serial_wall_ms']:.2f} ms wall, {step['serial_cpu_ms']:.2f} ms CPU; "
+            f"{step['serial_wall_ms']:.2f} ms wall, {step['serial_cpu_ms']:.2f} ms CPU; the "
+            f"compiled step {step['compiled_wall_ms']:.2f} ms wall; "
             f"EvoTorch's CMAES {step['stock_wall_ms']:.1f} ms "
             f"({step['stock_wall_ms'] / step['wall_ms']:.0f}x)."
         )
     if prec:
-        lines.append(
-            f"{prec['net']} with the simulation in float32 (--precision float32): "
-            f"{prec['gen_per_s']:.1f} gen/s (sim {prec['sim_ms']:.2f} ms) against float64 "
-            f"{prec['base_gen_per_s']:.1f} (sim {prec['base_sim_ms']:.2f} ms), "
-            f"{prec['gen_per_s'] / prec['base_gen_per_s']:.2f}x; search distributions after "
-            f"{prec['generations']} generations: "
-            + ("still the same numbers" if prec["same"] else
-               "apart (a near-tie ranked differently: expected, docs/training.md)")
-        )
+        v = prec["variants"]
+        base = v[VARIANTS[0]]["gen_per_s"]
+        lines.append(f"{prec['net']}, --precision and --cma-step, same rounds, "
+                     f"{prec['generations']} generations each:")  # fmt: skip
+        for (p, c), r in v.items():
+            apart = ("the default run" if (p, c) == VARIANTS[0] else
+                     "m equal to the default's" if r["m_apart"] == 0 else
+                     f"m {r['m_apart']:.1e} from the default's")  # fmt: skip
+            lines.append(f"  {p} {c:<9}{r['gen_per_s']:7.1f} gen/s (sim {r['sim_ms']:.2f} ms)"
+                         f" {r['gen_per_s'] / base:5.2f}x   {apart}")  # fmt: skip
     lines.append("targets: PD-LIF >= 250 gen/s, R-IWTA-LIF >= 40 gen/s, CMA-ES step <= 2 ms.")
     return "\n".join(lines)
 

@@ -28,6 +28,7 @@ declared unbounded and bounds are honoured either by resampling (above) or by ev
 from __future__ import annotations
 
 import logging
+import math
 import os
 import sys
 import threading
@@ -58,7 +59,58 @@ def _c_update_kernel(c, m, wpc, c1a, c_mu, sw, out):  # pragma: no cover - numba
             out[i, j] = (cij + r1) + rmu
 
 
+def _after_ranking_kernel(zs, ys, w, m, p_s, p_c, sigma, c_m, one_cs, vds, expect, cs_damp,
+                         csa_sq, denom, h_thr, one_cc, vdc, active, m_out, ps_out, pc_out,
+                         yw, yk):  # pragma: no cover - numba-compiled
+    """The step between ranking and the covariance update, in one pass (``compiled``):
+    EvoTorch's ``update_m``, ``update_p_sigma``, ``update_sigma``, ``_h_sig`` and
+    ``update_p_c``, and the rank-mu operands ``yw = (w_k y_k)`` and ``yk = (y_k)`` over the
+    rows with a weight (active CMA: negative weights scaled by d / |z_k|^2, as EvoTorch's
+    ``update_C``). The same formulas; the sums run in population order, one rounding each
+    (no FMA), so the last bits differ from torch's reductions. Returns (sigma, h_sig, rows).
+    """
+    n, d = zs.shape
+    loc = np.zeros(d)
+    sh = np.zeros(d)
+    for i in range(n):  # weighted recombination: the positive weights are the top mu
+        wi = w[i]
+        if wi > 0.0:
+            for j in range(d):
+                loc[j] += wi * zs[i, j]
+                sh[j] += wi * ys[i, j]
+    ss = 0.0
+    for j in range(d):
+        m_out[j] = m[j] + c_m * sigma * sh[j]
+        v = one_cs * p_s[j] + vds * loc[j]
+        ps_out[j] = v
+        ss += v * v
+    if csa_sq:
+        expo = (ss / d - 1.0) / 2.0
+    else:
+        expo = np.sqrt(ss) / expect - 1.0
+    new_sigma = sigma * np.exp(cs_damp * expo)
+    h = 1.0 if (ss / denom) / d - 1.0 < h_thr else 0.0
+    for j in range(d):
+        pc_out[j] = one_cc * p_c[j] + h * vdc * sh[j]
+    k = 0
+    for i in range(n):
+        wi = w[i]
+        if wi == 0.0 or (wi < 0.0 and not active):
+            continue
+        if wi < 0.0:
+            zz = 0.0
+            for j in range(d):
+                zz += zs[i, j] * zs[i, j]
+            wi = d * wi / zz
+        for j in range(d):
+            yw[k, j] = wi * ys[i, j]
+            yk[k, j] = ys[i, j]
+        k += 1
+    return new_sigma, h, k
+
+
 _c_update = None
+_after_ranking = None
 _prefetcher: ThreadPoolExecutor | None = None
 _prefetcher_lock = threading.Lock()
 
@@ -129,6 +181,19 @@ def _fused_c_update():
     return _c_update or None
 
 
+def _compiled_after_ranking():
+    """The compiled step after ranking (``FullCMAES.compiled``), or None without numba."""
+    global _after_ranking
+    if _after_ranking is None:
+        try:
+            import numba
+        except ImportError:  # pragma: no cover - exercised where numba is absent
+            _after_ranking = False
+        else:
+            _after_ranking = numba.njit(cache=True, nogil=True)(_after_ranking_kernel)
+    return _after_ranking or None
+
+
 class FullCMAES(CMAES):
     """EvoTorch CMA-ES with a cheaper rank-mu covariance update; the same maths.
 
@@ -158,6 +223,13 @@ class FullCMAES(CMAES):
     """Use the compiled elementwise update where numba is installed (False: torch passes)."""
     fast = True
     """Use the streamlined step, sampling and ranking (False: EvoTorch's own)."""
+    compiled = False
+    """With ``fast`` and a full covariance: the step after ranking as compiled loops
+    (:meth:`_compiled_update`): EvoTorch's maths on the same samples, rounded otherwise
+    (so not bit-identical to EvoTorch's step; deterministic). Why: the ~20 small torch
+    operations it replaces cost 0.35-0.6 ms a generation on caches the simulation left
+    cold (docs/benchmarks.md). Off by default: the default reproduces EvoTorch, and the
+    shipped nets' training runs, bit for bit (``TrainConfig.cma_step``)."""
     prefetch: bool | None = None
     """With ``fast``: draw the next generation's normal numbers on a helper thread while
     this one is ranked and updated. Why: drawing is a fixed serial cost (torch's float64
@@ -211,6 +283,10 @@ class FullCMAES(CMAES):
         d = self._problem.solution_length
         zs, ys, xs = self.sample_distribution()
         weights = self.get_population_weights(xs)
+        if self.compiled and self._compiled_update(zs, ys, weights):
+            if (self._steps_count + 1) % self.decompose_C_freq == 0:
+                self.decompose_C()
+            return None
         local_m, shaped_m = self.update_m(zs, ys, weights)
         k = self._scalars()
         self.p_sigma = k["1-cs"] * self.p_sigma + k["vds"] * local_m  # update_p_sigma
@@ -229,6 +305,55 @@ class FullCMAES(CMAES):
         if (self._steps_count + 1) % self.decompose_C_freq == 0:
             self.decompose_C()
         return None
+
+    def _compiled_update(self, zs, ys, weights) -> bool:
+        """``compiled``: everything between ranking and the Cholesky factorisation in two
+        compiled calls and one matrix product; False (nothing done) where it cannot run
+        (no numba, not float64 on the CPU), and the stock path runs instead.
+
+        EvoTorch's formulas with EvoTorch's constants on the same samples; what differs is
+        the rounding of the sums, norms and transcendentals, done here in population
+        order in compiled loops instead of torch's reductions (about 1e-16 relative a
+        step, tested against the stock step from the same state). The normal draws, ``A
+        z``, the rank-mu product (MKL, over the rows with a weight, in population order),
+        the elementwise C update and the Cholesky factorisation are the stock path's.
+        """
+        after = _compiled_after_ranking()
+        kernel = _fused_c_update()
+        if after is None or kernel is None or self.C.dtype != torch.float64 or (
+            self.C.device.type != "cpu"
+        ):
+            return False
+        d, n = ys.shape[1], ys.shape[0]
+        b = self._buffers(self.C)
+        if b.get("yw") is None or b["yw"].shape != (n, d):  # rank-mu operands, kept rows first
+            b["yw"], b["yk"] = (torch.empty((n, d), dtype=torch.float64) for _ in range(2))
+        yw, yk = b["yw"], b["yk"]
+        k = self._scalars()
+        cs = float(self.c_sigma)
+        m_out, ps_out, pc_out = (torch.empty(d, dtype=torch.float64) for _ in range(3))
+        sigma, h, rows = after(
+            zs.numpy(), ys.numpy(), weights.numpy(), self.m.numpy(), _vector(self.p_sigma, d),
+            _vector(self.p_c, d), float(self.sigma), float(self.c_m), k["1-cs"], k["vds"],
+            float(self.unbiased_expectation), k["cs/damp"], bool(self.csa_squared),
+            1 - (1 - cs) ** (2 * self._steps_count + 1), 1 + 4.0 / (d + 1), k["1-cc"],
+            k["vdc"], bool(self.active), m_out.numpy(), ps_out.numpy(), pc_out.numpy(),
+            yw.numpy(), yk.numpy(),
+        )  # fmt: skip
+        self.m, self.p_sigma, self.p_c = m_out, ps_out, pc_out
+        self.sigma = torch.tensor(sigma, dtype=torch.float64)
+        rmu = b["rmu"]
+        torch.matmul(yw[:rows].T, yk[:rows], out=rmu)  # (Y^T W) Y
+        c_1, c_c = float(self.c_1), float(self.c_c)
+        c1a = c_1 * (1 - (1 - h * h) * c_c * (2 - c_c))
+        wpc = math.sqrt(c_1 / (c1a + 1e-23)) * pc_out.numpy()
+        sw = b.get("sw")
+        if sw is None:
+            sw = b["sw"] = float(torch.sum(self.weights))
+        out = self._c_out()
+        kernel(self.C.numpy(), rmu.numpy(), wpc, c1a, float(self.c_mu), sw, out.numpy())
+        self.C = out
+        return True
 
     def get_population_weights(self, xs):
         """As EvoTorch's: evaluate, rank, weight; the ranks as ``argsort`` of the sorting
@@ -378,6 +503,13 @@ class ResampleCMAES(FullCMAES):
         return zs, ys, (self.m + self.sigma * ys).clamp(0.0, 1.0)
 
 
+def _vector(x, d: int) -> np.ndarray:
+    """An evolution path as a float64 array (EvoTorch starts them as the number 0.0)."""
+    if isinstance(x, torch.Tensor) and x.dim() == 1:
+        return x.numpy()
+    return np.full(d, float(x))
+
+
 def clip_penalty(genes: np.ndarray, weight: float) -> tuple[np.ndarray, np.ndarray]:
     """Genes clipped into [0, 1] and the penalty ``weight * |x - clip(x)|^2`` per row."""
     clipped = np.clip(genes, 0.0, 1.0)
@@ -394,13 +526,18 @@ def make_searcher(
     popsize: int,
     separable: bool,
     resample: bool,
+    compiled: bool = False,
 ) -> CMAES:
     """A CMA-ES over genes with float64 arithmetic and a seeded generator of its own.
 
     ``fitness`` maps a (popsize, dim) float64 numpy array of genes to (popsize,) losses.
+    ``compiled``: the compiled step after ranking (:attr:`FullCMAES.compiled`; a full
+    covariance only).
     """
     if resample and not separable:
         raise ValueError("coordinate-wise resampling is exact only for a separable covariance")
+    if compiled and separable:
+        raise ValueError("the compiled CMA-ES step is for a full covariance")
 
     def evaluate(x: torch.Tensor) -> torch.Tensor:
         return torch.as_tensor(fitness(x.numpy()), dtype=x.dtype)
@@ -413,10 +550,12 @@ def make_searcher(
     cls = ResampleCMAES if resample else FullCMAES
     with warnings.catch_warnings():  # evotorch copy-constructs a tensor from a tensor here
         warnings.simplefilter("ignore", UserWarning)
-        return cls(
+        searcher = cls(
             problem, stdev_init=stdev, popsize=popsize,
             center_init=np.asarray(center, dtype=np.float64), separable=separable,
         )  # fmt: skip
+    searcher.compiled = compiled
+    return searcher
 
 
 def get_state(s: CMAES) -> dict[str, np.ndarray]:

@@ -103,6 +103,11 @@ def _add_training(p: argparse.ArgumentParser) -> None:
              "docs/benchmarks.md); the loss is float64 either way",
     )  # fmt: skip
     p.add_argument(
+        "--cma-step", choices=("evotorch", "compiled"), default="evotorch",
+        help="CMA-ES arithmetic: evotorch (EvoTorch's step bit for bit) or compiled (the same "
+             "maths rounded otherwise, faster; full covariance only; docs/training.md)",
+    )  # fmt: skip
+    p.add_argument(
         "--data", type=Path, default=None,
         help="dataset folder (sweep: a folder with pd/ and i/); default: build one",
     )  # fmt: skip
@@ -137,7 +142,7 @@ def _config(args: argparse.Namespace, net: str, hidden: str, seed: int):
         net=net, hidden=hidden, connectivity=args.connectivity, generations=args.generations,
         popsize=args.popsize, seed=seed, test_every=args.test_every,
         checkpoint_every=args.checkpoint_every, covariance=args.covariance, bounds=args.bounds,
-        backend=args.backend, precision=args.precision,
+        backend=args.backend, precision=args.precision, cma_step=args.cma_step,
     )  # fmt: skip
 
 

@@ -20,9 +20,11 @@ from blimp_snn_core.training.trainer import TrainConfig, config_diff
 
 
 def session_dir(out: Path, cfg: TrainConfig) -> Path:
-    """The session's folder; a float32 session gets its own (``..._float32``), so the two
-    precisions of one (net, hidden, seed) can sit side by side in one sweep folder."""
+    """The session's folder; a float32 or compiled-step session gets its own
+    (``..._float32``, ``..._compiled``, ``..._float32_compiled``), so the variants of one
+    (net, hidden, seed) can sit side by side in one sweep folder."""
     tag = "" if cfg.precision == "float64" else f"_{cfg.precision}"
+    tag += "" if cfg.cma_step == "evotorch" else f"_{cfg.cma_step}"
     return out / "runs" / f"{cfg.net}_{cfg.hidden}_{cfg.connectivity}_s{cfg.seed:03d}{tag}"
 
 

@@ -42,6 +42,7 @@ from blimp_snn_core.spec import NetSpec
 from blimp_snn_core.training.cmaes import clip_penalty, get_state, make_searcher, set_state
 
 FULL_COVARIANCE_MAX_DIM = 1000
+CMA_STEPS = ("evotorch", "compiled")
 """``covariance="auto"``: full covariance up to this many genes, separable above (cost)."""
 
 def check_config(cfg: Any, src: str, checks: dict[str, bool]) -> None:
@@ -96,7 +97,13 @@ class TrainConfig:
     simulation 1.45-1.85x faster; spike trains and rankings measured in
     docs/benchmarks.md). The loss is computed in float64 either way."""
 
-    ADDED_FIELDS: ClassVar[dict[str, Any]] = {"precision": "float64"}
+    cma_step: str = "evotorch"
+    """CMA-ES arithmetic after ranking: ``evotorch`` (default; EvoTorch's step bit for bit,
+    so the shipped nets' training runs replay exactly) or ``compiled`` (full covariance
+    only: the same maths in compiled loops, rounded otherwise; a PD-LIF generation
+    measured 1.1x faster; docs/training.md, "CMA-ES step")."""
+
+    ADDED_FIELDS: ClassVar[dict[str, Any]] = {"precision": "float64", "cma_step": "evotorch"}
     """Fields added after runs were first checkpointed, with the value that reproduces what
     a run saved before then did (a resume or a sweep's skip fills them in; not simply the
     current default, which may have changed since)."""
@@ -108,6 +115,7 @@ class TrainConfig:
             "bounds": self.bounds in ("clip", "resample"),
             "backend": self.backend in ("numba", "torch"),
             "precision": self.precision in ("float64", "float32"),
+            "cma_step": self.cma_step in CMA_STEPS,
             "generations": self.generations >= 1,
             "popsize": self.popsize >= 4,
             "test_every": self.test_every >= 1,
@@ -151,10 +159,15 @@ class Session:
             center = np.random.default_rng(s_init).uniform(0.0, 1.0, dim)
         self.pick = np.random.default_rng(s_pick)
         self.separable = cfg.separable(dim)
+        compiled = getattr(cfg, "cma_step", "evotorch") == "compiled"
+        if compiled and self.separable:
+            raise ConfigError("training config", "cma_step", f"'compiled' needs a full "
+                              f"covariance; these {dim} genes use a separable one")  # fmt: skip
         self.searcher = make_searcher(
             self._fitness, dim,
             seed=int(s_cma.generate_state(1)[0]), center=center, stdev=stdev,
             popsize=cfg.popsize, separable=self.separable, resample=cfg.bounds == "resample",
+            compiled=compiled,
         )  # fmt: skip
         self.generation = 0
         self.best_test = float("inf")

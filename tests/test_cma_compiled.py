@@ -1,0 +1,189 @@
+"""The compiled CMA-ES step (``FullCMAES.compiled``, ``TrainConfig.cma_step``): EvoTorch's
+maths up to rounding, in every branch of its step; deterministic; resumable."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import warnings
+
+import numpy as np
+import pytest
+import torch
+from evotorch import Problem
+from test_training import same_run, stop_at
+
+from blimp_snn_core import dataset as D
+from blimp_snn_core.errors import ConfigError
+from blimp_snn_core.netfile import ControllerFile
+from blimp_snn_core.training.cmaes import FullCMAES, get_state, make_searcher, set_state
+from blimp_snn_core.training.trainer import TrainConfig, Trainer
+
+pytest.importorskip("numba")
+
+STATE = ("m", "C", "A", "sigma", "p_sigma", "p_c")
+
+
+def rosen(genes: np.ndarray) -> np.ndarray:
+    """A curved valley: the covariance has to learn a shape, not just a scale."""
+    x = 4 * genes - 2
+    return np.sum(100 * (x[:, 1:] - x[:, :-1] ** 2) ** 2 + (1 - x[:, :-1]) ** 2, axis=1)
+
+
+def searcher(dim: int, popsize: int, **cma: object) -> FullCMAES:
+    def evaluate(x: torch.Tensor) -> torch.Tensor:
+        return torch.as_tensor(rosen(x.numpy()), dtype=x.dtype)
+
+    problem = Problem("min", evaluate, solution_length=dim, vectorized=True,
+                      initial_bounds=(0.0, 1.0), dtype=torch.float64, seed=11,
+                      store_solution_stats=False)  # fmt: skip
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        return FullCMAES(problem, stdev_init=0.1, popsize=popsize,
+                         center_init=np.full(dim, 0.3), **cma)  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "active, csa_squared, stall",
+    [(True, False, False), (False, False, False), (True, True, False), (True, False, True)],
+)
+def test_compiled_step_is_evotorchs_step_from_the_same_state_up_to_rounding(
+    active, csa_squared, stall
+):
+    """From the state EvoTorch's step reached, one compiled step and one EvoTorch step (the
+    same normals: the generator state is copied too) give the same m, paths, sigma, C and
+    A to ~1e-13 relative, generation after generation: active and plain CMA, the squared
+    step-size rule, and a stalled rank-one path (h_sig = 0, forced by a long p_sigma)."""
+    ref = searcher(24, 12, active=active, csa_squared=csa_squared)
+    ours = searcher(24, 12, active=active, csa_squared=csa_squared)
+    ours.compiled = True
+    differs = False
+    for gen in range(25):
+        if gen > 0:  # (generation 0: both fresh from the same seed; the paths are 0.0)
+            if stall:  # |p_sigma|^2 / d = 3, above h_sig's 2 + 4 / (d + 1): h_sig = 0
+                ref.p_sigma = ref.p_sigma * (3 * 24) ** 0.5 / torch.norm(ref.p_sigma)
+            set_state(ours, get_state(ref))
+        ref.step()
+        ours.step()
+        for k in STATE:
+            a, b = getattr(ref, k), getattr(ours, k)
+            scale = float(a.abs().max())
+            assert float((a - b).abs().max()) <= 1e-13 * scale, (gen, k)
+            differs |= not torch.equal(a, b)
+        assert torch.equal(ref.population.values, ours.population.values)  # same samples
+    assert differs  # (it is a different rounding, not EvoTorch's code run twice)
+
+
+def test_compiled_searcher_is_deterministic_and_resumes_bit_identically():
+    def make():
+        return make_searcher(rosen, 30, seed=7, center=np.full(30, 0.4), stdev=0.1, popsize=10,
+                             separable=False, resample=False, compiled=True)  # fmt: skip
+
+    a, b = make(), make()
+    for _ in range(14):
+        a.step()
+    for _ in range(7):
+        b.step()
+    c = make()
+    set_state(c, get_state(b))
+    for _ in range(7):
+        c.step()
+    for k in STATE:
+        assert torch.equal(getattr(a, k), getattr(c, k)), k
+
+
+def test_compiled_searcher_optimises_as_well_as_evotorchs():
+    """Same samples, same maths: after 150 generations on a curved valley both reach the
+    same loss to a few digits (a near-tie in the ranking may part them later)."""
+    best = {}
+    for compiled in (False, True):
+        s = make_searcher(rosen, 12, seed=2, center=np.full(12, 0.3), stdev=0.1, popsize=12,
+                          separable=False, resample=False, compiled=compiled)  # fmt: skip
+        for _ in range(150):
+            s.step()
+        best[compiled] = float(rosen(s.m.numpy()[None])[0])
+    assert best[True] < 0.1 * float(rosen(np.full((1, 12), 0.3))[0])
+    assert best[True] == pytest.approx(best[False], rel=1e-3, abs=1e-9)
+
+
+def test_compiled_step_needs_a_full_covariance():
+    with pytest.raises(ValueError, match="full covariance"):
+        make_searcher(rosen, 10, seed=1, center=np.full(10, 0.5), stdev=0.1, popsize=8,
+                      separable=True, resample=False, compiled=True)  # fmt: skip
+
+
+CFG = TrainConfig(net="pd", hidden="lif", generations=20, seed=3, test_every=5,
+                  checkpoint_every=5, popsize=12, cma_step="compiled")  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def data():
+    ds = D.build("pd", count=4, seed=5)
+    ds.test[0] = D.Sequence(ds.test[0].error[:1200], ds.test[0].target[:1200], {})
+    return ds
+
+
+def test_compiled_training_resumes_exactly_and_records_its_step(tmp_path, data):
+    straight = Trainer(CFG, data, tmp_path / "straight")
+    straight.run(progress=False)
+    assert straight.searcher.compiled
+    first = Trainer(CFG, data, tmp_path / "resumed")
+    stop_at(first, 10)
+    assert first.run(progress=False) is False
+    second = Trainer(CFG, data, tmp_path / "resumed")
+    second.resume()
+    assert second.run(progress=False)
+    assert same_run(tmp_path / "straight", tmp_path / "resumed")
+    prov = ControllerFile.load(tmp_path / "straight" / "snn_pd_lif.json").provenance
+    assert prov["config"]["cma_step"] == "compiled"
+    with pytest.raises(ConfigError, match="cma_step"):  # resumed as the EvoTorch step
+        Trainer(dataclasses.replace(CFG, cma_step="evotorch"), data,
+                tmp_path / "resumed").resume()  # fmt: skip
+
+
+def test_training_config_refuses_an_unknown_step_and_a_compiled_separable_run(tmp_path, data):
+    with pytest.raises(ConfigError, match="cma_step"):
+        dataclasses.replace(CFG, cma_step="fast")
+    with pytest.raises(ConfigError, match=r"cma_step.*full covariance"):
+        Trainer(dataclasses.replace(CFG, covariance="separable"), data, tmp_path / "x")
+
+
+def test_checkpoint_from_before_cma_step_existed_resumes_as_evotorchs_step(tmp_path, data):
+    cfg = dataclasses.replace(CFG, cma_step="evotorch", generations=5)
+    Trainer(cfg, data, tmp_path / "run").run(progress=False)
+    path = tmp_path / "run" / "checkpoint.npz"
+    with np.load(path) as z:
+        st = {k: z[k] for k in z.files}
+    meta = json.loads(str(st["meta"]))
+    del meta["config"]["cma_step"]
+    st["meta"] = np.array(json.dumps(meta))
+    np.savez(path, **st)
+    again = Trainer(cfg, data, tmp_path / "run")
+    again.resume()
+    assert again.generation == 5 and not again.searcher.compiled
+    with pytest.raises(ConfigError, match="cma_step"):
+        Trainer(dataclasses.replace(cfg, cma_step="compiled"), data, tmp_path / "run").resume()
+
+
+def test_cli_trains_with_the_compiled_step_and_refuses_an_unknown_one(tmp_path, data, capsys):
+    from blimp_snn_ros.cli import main
+
+    data.save(tmp_path / "data")
+    args = ["train", "--net", "pd", "--hidden", "lif", "--data", str(tmp_path / "data"),
+            "--generations", "3", "--popsize", "6", "--quiet", "--out", str(tmp_path / "t")]
+    assert main([*args, "--cma-step", "compiled"]) == 0
+    prov = ControllerFile.load(tmp_path / "t" / "snn_pd_lif.json").provenance
+    assert prov["config"]["cma_step"] == "compiled"
+    assert main([*args, "--cma-step", "fast"]) == 2  # argparse's usage error
+    assert "invalid choice: 'fast'" in capsys.readouterr().err
+
+
+def test_sweep_gives_compiled_sessions_their_own_folder(tmp_path):
+    from blimp_snn_core.training.sweep import session_dir
+
+    cfg = TrainConfig(net="pd", hidden="lif")
+    names = [session_dir(tmp_path, dataclasses.replace(cfg, precision=p, cma_step=c)).name
+             for p, c in (("float64", "evotorch"), ("float64", "compiled"),
+                          ("float32", "compiled"))]  # fmt: skip
+    assert names == ["pd_lif_pair_s000", "pd_lif_pair_s000_compiled",
+                     "pd_lif_pair_s000_float32_compiled"]  # fmt: skip
