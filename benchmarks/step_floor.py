@@ -5,6 +5,7 @@ trainer measures ~4.5-5 ms. This script shows where the floor is, in one run, ro
 interleaved:
 
 * ``trainer``: ``Trainer.step`` (P = 50, T = 1150, the crew, the prefetched draw);
+* ``compiled``: the same with the compiled CMA-ES step (``cma_step="compiled"``);
 * ``big ops``: the real fitness, and around it only the step's big operations on the
   trainer's own tensors: normal draw, ``A z``, ``m + sigma y``, argsort, rank-mu product,
   the compiled C update, Cholesky. A CMA-ES step made of a few compiled calls would cost
@@ -22,6 +23,7 @@ generation's time goes"). Run: `.venv/bin/python benchmarks/step_floor.py [--rou
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import tempfile
 import time
 
@@ -81,11 +83,13 @@ def bench(rounds: int = 8, per_round: int = 100) -> dict[str, float]:
     data = D.build("pd", count=8, seed=0)
     cfg = TrainConfig(net="pd", hidden="lif", generations=10**9, seed=0,
                       test_every=10**9, checkpoint_every=10**9)  # fmt: skip
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as tmp, tempfile.TemporaryDirectory() as tmp2:
         tr = Trainer(cfg, data, tmp)
+        comp = Trainer(dataclasses.replace(cfg, cma_step="compiled"), data, tmp2)
         for _ in range(30):  # warm-up; the distribution moves off its start
             tr.step()
-        runs = {"trainer": tr.step, "big ops": _skeleton(tr, False),
+            comp.step()
+        runs = {"trainer": tr.step, "compiled": comp.step, "big ops": _skeleton(tr, False),
                 "+ small ops": _skeleton(tr, True)}  # fmt: skip
         for f in runs.values():
             for _ in range(5):
@@ -107,8 +111,9 @@ def report(ms: dict[str, float]) -> str:
     base = ms["trainer"]
     for k, v in ms.items():
         lines.append(f"  {k:<12}{v:7.2f} ms {1e3 / v:7.0f}/s {base / v:6.2f}x the trainer")
-    lines.append("big ops: a step of only its big operations; + small ops: with the ~20 torch"
-                 " operations a step bit-identical to EvoTorch's keeps. Target 250/s (4 ms).")
+    lines.append("compiled: the trainer with --cma-step compiled; big ops: a step of only its"
+                 " big operations;\n+ small ops: with the ~20 torch operations a step"
+                 " bit-identical to EvoTorch's keeps. Target 250/s (4 ms).")
     return "\n".join(lines)
 
 
