@@ -6,10 +6,11 @@
 Prints a markdown table (the one in docs/training.md, "CMA-ES step"): per seed and
 precision, the best test loss of each step after the runs' generations, the generation
 where the two runs part (the first whose best train loss differs by more than 1e-9
-relative: before it they are the same run up to rounding) and each run's seconds per 1,000
-generations (the runs ran one after another on a shared machine: a rough figure; the
-benchmarks time the steps side by side). ``--store`` first copies each run's log to
-docs/training_runs/cma_step/<name>/log.csv.gz; without runs/ it reads those copies.
+relative: before it they are the same run up to rounding) and the largest relative
+difference of the best train loss before that. No speeds: the runs ran one after another
+on a shared machine (benchmarks/training.py times the steps side by side). ``--store``
+first copies each run's log to docs/training_runs/cma_step/<name>/log.csv.gz; without
+runs/ it reads those copies.
 """
 
 from __future__ import annotations
@@ -46,13 +47,17 @@ def parted(a: list[dict[str, str]], b: list[dict[str, str]]) -> int | None:
     return None
 
 
-def s_per_1000(rows: list[dict[str, str]]) -> float:
-    return 1000 * float(rows[-1]["elapsed_s"]) / int(rows[-1]["generation"])
+def largest_gap(a: list[dict[str, str]], b: list[dict[str, str]], until: int | None) -> float:
+    """The largest relative difference of the best train loss before the runs part."""
+    gaps = [abs(float(ra["train_best"]) - float(rb["train_best"])) / abs(float(ra["train_best"]))
+            for ra, rb in zip(a, b, strict=False)
+            if until is None or int(ra["generation"]) < until]  # fmt: skip
+    return max(gaps, default=0.0)
 
 
 def table() -> str:
     lines = ["| seed | precision | best test loss, EvoTorch's step | compiled step | runs part at"
-             " generation | s / 1,000 generations, EvoTorch's / compiled |",
+             " generation | best train loss, largest relative gap before |",
              "|---:|---|---:|---:|---:|---:|"]  # fmt: skip
     seeds = sorted({int(p.name.rsplit("_s", 1)[1]) for base in (RUNS, STORE) if base.exists()
                     for p in base.iterdir()})  # fmt: skip
@@ -66,7 +71,7 @@ def table() -> str:
                 f"| {s} | {prec} | {float(ev[-1]['best_test']):.4f} | "
                 f"{float(co[-1]['best_test']):.4f} | "
                 f"{'never' if p is None else p} (of {ev[-1]['generation']}) | "
-                f"{s_per_1000(ev):.1f} / {s_per_1000(co):.1f} |"
+                f"{largest_gap(ev, co, p):.1e} |"
             )
     return "\n".join(lines)
 

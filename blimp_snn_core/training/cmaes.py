@@ -64,10 +64,11 @@ def _after_ranking_kernel(zs, ys, w, m, p_s, p_c, sigma, c_m, one_cs, vds, expec
                          yw, yk):  # pragma: no cover - numba-compiled
     """The step between ranking and the covariance update, in one pass (``compiled``):
     EvoTorch's ``update_m``, ``update_p_sigma``, ``update_sigma``, ``_h_sig`` and
-    ``update_p_c``, and the rank-mu operands ``yw = (w_k y_k)`` and ``yk = (y_k)`` over the
-    rows with a weight (active CMA: negative weights scaled by d / |z_k|^2, as EvoTorch's
-    ``update_C``). The same formulas; the sums run in population order, one rounding each
-    (no FMA), so the last bits differ from torch's reductions. Returns (sigma, h_sig, rows).
+    ``update_p_c``, and the rank-mu operands, rows ``yw[k] = w_k y_k`` and ``yk[k] = y_k``
+    for the rows with a weight in population order (active CMA: negative weights scaled by
+    d / |z_k|^2, as EvoTorch's ``update_C``). The same formulas; the sums run in population
+    order, one rounding each (no FMA), so the last bits differ from torch's reductions.
+    Returns (sigma, h_sig, rows).
     """
     n, d = zs.shape
     loc = np.zeros(d)
@@ -227,9 +228,10 @@ class FullCMAES(CMAES):
     """With ``fast`` and a full covariance: the step after ranking as compiled loops
     (:meth:`_compiled_update`): EvoTorch's maths on the same samples, rounded otherwise
     (so not bit-identical to EvoTorch's step; deterministic). Why: the ~20 small torch
-    operations it replaces cost 0.35-0.6 ms a generation on caches the simulation left
-    cold (docs/benchmarks.md). Off by default: the default reproduces EvoTorch, and the
-    shipped nets' training runs, bit for bit (``TrainConfig.cma_step``)."""
+    operations and the elementwise passes it replaces cost 0.35-0.6 ms a generation on
+    caches the simulation left cold (docs/benchmarks.md). Off by default: the default
+    reproduces EvoTorch, and the shipped nets' training runs, bit for bit
+    (``TrainConfig.cma_step``)."""
     prefetch: bool | None = None
     """With ``fast``: draw the next generation's normal numbers on a helper thread while
     this one is ranked and updated. Why: drawing is a fixed serial cost (torch's float64
@@ -307,27 +309,24 @@ class FullCMAES(CMAES):
         return None
 
     def _compiled_update(self, zs, ys, weights) -> bool:
-        """``compiled``: everything between ranking and the Cholesky factorisation in two
-        compiled calls and one matrix product; False (nothing done) where it cannot run
+        """``compiled``: everything between ranking and the Cholesky factorisation as one
+        compiled call and one matrix product; False (nothing done) where it cannot run
         (no numba, not float64 on the CPU), and the stock path runs instead.
 
         EvoTorch's formulas with EvoTorch's constants on the same samples; what differs is
-        the rounding of the sums, norms and transcendentals, done here in population
-        order in compiled loops instead of torch's reductions (about 1e-16 relative a
-        step, tested against the stock step from the same state). The normal draws, ``A
-        z``, the rank-mu product (MKL, over the rows with a weight, in population order),
-        the elementwise C update and the Cholesky factorisation are the stock path's.
+        the rounding: the sums, norms and ``exp`` in population order in a compiled loop
+        instead of torch's reductions, and the covariance update as one scaled product
+        (``addmm``) instead of a product and elementwise passes (about 1e-16 relative a
+        step; tested against the stock step from the same state). The normal draws, ``A
+        z`` and the Cholesky factorisation are the stock path's.
         """
         after = _compiled_after_ranking()
-        kernel = _fused_c_update()
-        if after is None or kernel is None or self.C.dtype != torch.float64 or (
-            self.C.device.type != "cpu"
-        ):
+        if after is None or self.C.dtype != torch.float64 or self.C.device.type != "cpu":
             return False
         d, n = ys.shape[1], ys.shape[0]
         b = self._buffers(self.C)
-        if b.get("yw") is None or b["yw"].shape != (n, d):  # rank-mu operands, kept rows first
-            b["yw"], b["yk"] = (torch.empty((n, d), dtype=torch.float64) for _ in range(2))
+        if b.get("yw") is None or b["yw"].shape != (n + 1, d):  # rank-mu and rank-one operands
+            b["yw"], b["yk"] = (torch.empty((n + 1, d), dtype=torch.float64) for _ in range(2))
         yw, yk = b["yw"], b["yk"]
         k = self._scalars()
         cs = float(self.c_sigma)
@@ -342,17 +341,19 @@ class FullCMAES(CMAES):
         )  # fmt: skip
         self.m, self.p_sigma, self.p_c = m_out, ps_out, pc_out
         self.sigma = torch.tensor(sigma, dtype=torch.float64)
-        rmu = b["rmu"]
-        torch.matmul(yw[:rows].T, yk[:rows], out=rmu)  # (Y^T W) Y
-        c_1, c_c = float(self.c_1), float(self.c_c)
-        c1a = c_1 * (1 - (1 - h * h) * c_c * (2 - c_c))
-        wpc = math.sqrt(c_1 / (c1a + 1e-23)) * pc_out.numpy()
+        # C + c1a (pc pc^T - C) + c_mu ((Y^T W) Y - sum(w) C), EvoTorch's update, as one
+        # product with the rank-one term as one more row: (1 - c1a - c_mu sum(w)) C +
+        # c_mu [YW; (c1a / c_mu) pc]^T [Y; pc] (pc weighted as EvoTorch weights it).
+        c_1, c_c, c_mu = float(self.c_1), float(self.c_c), float(self.c_mu)
+        c1a = c_1 * (1 - (1 - h * h) * c_c * (2 - c_c))  # h_sig**2: h is 0 or 1
+        wpc = math.sqrt(c_1 / (c1a + 1e-23)) * pc_out
+        yk[rows] = wpc
+        yw[rows] = (c1a / c_mu) * wpc
         sw = b.get("sw")
         if sw is None:
             sw = b["sw"] = float(torch.sum(self.weights))
-        out = self._c_out()
-        kernel(self.C.numpy(), rmu.numpy(), wpc, c1a, float(self.c_mu), sw, out.numpy())
-        self.C = out
+        self.C = torch.addmm(self.C, yw[: rows + 1].T, yk[: rows + 1],
+                             beta=1 - c1a - c_mu * sw, alpha=c_mu)  # fmt: skip
         return True
 
     def get_population_weights(self, xs):
