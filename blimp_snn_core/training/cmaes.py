@@ -321,7 +321,10 @@ class FullCMAES(CMAES):
         z`` and the Cholesky factorisation are the stock path's.
         """
         after = _compiled_after_ranking()
-        if after is None or self.C.dtype != torch.float64 or self.C.device.type != "cpu":
+        c_1, c_c, c_mu = float(self.c_1), float(self.c_c), float(self.c_mu)
+        if after is None or self.C.dtype != torch.float64 or self.C.device.type != "cpu" or (
+            c_mu <= 0  # (the rank-one row is scaled by 1 / c_mu)
+        ):
             return False
         d, n = ys.shape[1], ys.shape[0]
         b = self._buffers(self.C)
@@ -344,7 +347,6 @@ class FullCMAES(CMAES):
         # C + c1a (pc pc^T - C) + c_mu ((Y^T W) Y - sum(w) C), EvoTorch's update, as one
         # product with the rank-one term as one more row: (1 - c1a - c_mu sum(w)) C +
         # c_mu [YW; (c1a / c_mu) pc]^T [Y; pc] (pc weighted as EvoTorch weights it).
-        c_1, c_c, c_mu = float(self.c_1), float(self.c_c), float(self.c_mu)
         c1a = c_1 * (1 - (1 - h * h) * c_c * (2 - c_c))  # h_sig**2: h is 0 or 1
         wpc = math.sqrt(c_1 / (c1a + 1e-23)) * pc_out
         yk[rows] = wpc
