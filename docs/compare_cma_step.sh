@@ -10,7 +10,8 @@ for s in 0 1 2 3 4; do
   for p in float64 float32; do
     for c in evotorch compiled; do
       out=runs/cma_step/${p}_${c}_s$s
-      [ -f $out/snn_pd_lif.json ] && continue
+      # finished: the log reached 5,000 (a run stopped by Ctrl-C also writes its controller)
+      [ -f $out/log.csv ] && [ "$(tail -1 $out/log.csv | cut -d, -f1)" = 5000 ] && continue
       resume=""
       [ -f $out/checkpoint.npz ] && resume="--resume"
       $B train --net pd --hidden lif --generations 5000 --seed $s --data runs/data/pd \

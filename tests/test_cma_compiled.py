@@ -31,6 +31,7 @@ def rosen(genes: np.ndarray) -> np.ndarray:
 
 
 def searcher(dim: int, popsize: int, **cma: object) -> FullCMAES:
+    """Our FullCMAES built directly (make_searcher does not pass EvoTorch's options)."""
     def evaluate(x: torch.Tensor) -> torch.Tensor:
         return torch.as_tensor(rosen(x.numpy()), dtype=x.dtype)
 
@@ -43,34 +44,60 @@ def searcher(dim: int, popsize: int, **cma: object) -> FullCMAES:
                          center_init=np.full(dim, 0.3), **cma)  # fmt: skip
 
 
-@pytest.mark.parametrize(
-    "active, csa_squared, stall",
-    [(True, False, False), (False, False, False), (True, True, False), (True, False, True)],
-)
-def test_compiled_step_is_evotorchs_step_from_the_same_state_up_to_rounding(
-    active, csa_squared, stall
-):
+CASES = {
+    "active": dict(active=True),
+    "plain": dict(active=False),
+    "csa squared": dict(active=True, csa_squared=True),
+    "stalled h_sig": dict(active=True, stall=True),
+    "c_m 0.5, odd popsize": dict(active=True, c_m=0.5, popsize=13),
+    "plain, odd popsize": dict(active=False, popsize=13),
+    "decomposed every 2nd": dict(active=True, popsize=6, dim=100),
+}
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_compiled_step_is_evotorchs_step_from_the_same_state_up_to_rounding(case, monkeypatch):
     """From the state EvoTorch's step reached, one compiled step and one EvoTorch step (the
     same normals: the generator state is copied too) give the same m, paths, sigma, C and
-    A to ~1e-13 relative, generation after generation: active and plain CMA, the squared
-    step-size rule, and a stalled rank-one path (h_sig = 0, forced by a long p_sigma)."""
-    ref = searcher(24, 12, active=active, csa_squared=csa_squared)
-    ours = searcher(24, 12, active=active, csa_squared=csa_squared)
+    A to 1e-14 relative, generation after generation, in each branch of the step: active
+    and plain CMA, the squared step-size rule, a stalled rank-one path (h_sig = 0, forced
+    by a long p_sigma), c_m != 1, an odd popsize (a zero middle weight), and a covariance
+    factorised every other generation."""
+    from blimp_snn_core.training import cmaes
+
+    kw = dict(CASES[case])
+    stall, dim, popsize = kw.pop("stall", False), kw.pop("dim", 24), kw.pop("popsize", 12)
+    ref, ours = searcher(dim, popsize, **kw), searcher(dim, popsize, **kw)
     ours.compiled = True
+    if case == "decomposed every 2nd":
+        assert ref.decompose_C_freq == 2
+    real, h_seen = cmaes._compiled_after_ranking(), []
+
+    def spy(*args):
+        out = real(*args)
+        h_seen.append(out[1])
+        return out
+
+    monkeypatch.setattr(cmaes, "_after_ranking", spy)
     differs = False
     for gen in range(25):
         if gen > 0:  # (generation 0: both fresh from the same seed; the paths are 0.0)
-            if stall:  # |p_sigma|^2 / d = 3, above h_sig's 2 + 4 / (d + 1): h_sig = 0
-                ref.p_sigma = ref.p_sigma * (3 * 24) ** 0.5 / torch.norm(ref.p_sigma)
+            if stall:  # |p_sigma|^2 / d = 10, far above h_sig's 2 + 4 / (d + 1): h_sig = 0
+                ref.p_sigma = ref.p_sigma * (10 * dim) ** 0.5 / torch.norm(ref.p_sigma)
             set_state(ours, get_state(ref))
         ref.step()
         ours.step()
         for k in STATE:
             a, b = getattr(ref, k), getattr(ours, k)
             scale = float(a.abs().max())
-            assert float((a - b).abs().max()) <= 1e-13 * scale, (gen, k)
+            assert float((a - b).abs().max()) <= 1e-14 * scale, (gen, k)
             differs |= not torch.equal(a, b)
         assert torch.equal(ref.population.values, ours.population.values)  # same samples
+    assert len(h_seen) == 25
+    if stall:
+        assert h_seen[1:] == [0.0] * 24
+    else:
+        assert 1.0 in h_seen  # (the rank-one path ran, not only the stalled early steps)
     assert differs  # (it is a different rounding, not EvoTorch's code run twice)
 
 
@@ -94,7 +121,7 @@ def test_compiled_searcher_is_deterministic_and_resumes_bit_identically():
 
 def test_compiled_searcher_optimises_as_well_as_evotorchs():
     """Same samples, same maths: after 150 generations on a curved valley both reach the
-    same loss to a few digits (a near-tie in the ranking may part them later)."""
+    same loss (to 1e-9; measured 9e-16 apart: no ranking differed)."""
     best = {}
     for compiled in (False, True):
         s = make_searcher(rosen, 12, seed=2, center=np.full(12, 0.3), stdev=0.1, popsize=12,
@@ -103,7 +130,7 @@ def test_compiled_searcher_optimises_as_well_as_evotorchs():
             s.step()
         best[compiled] = float(rosen(s.m.numpy()[None])[0])
     assert best[True] < 0.1 * float(rosen(np.full((1, 12), 0.3))[0])
-    assert best[True] == pytest.approx(best[False], rel=1e-3, abs=1e-9)
+    assert best[True] == pytest.approx(best[False], rel=1e-9)
 
 
 def test_compiled_step_needs_a_full_covariance():
@@ -141,11 +168,17 @@ def test_compiled_training_resumes_exactly_and_records_its_step(tmp_path, data):
                 tmp_path / "resumed").resume()  # fmt: skip
 
 
-def test_training_config_refuses_an_unknown_step_and_a_compiled_separable_run(tmp_path, data):
+def test_training_config_refuses_an_unknown_step_and_a_compiled_separable_run():
+    """Refused when the config is made (before a sweep starts its tasks or a run its
+    folder), with the way out: an explicit separable covariance, or a net whose genes
+    ``auto`` gives a separable one (IWTA/pair, 2,001 genes)."""
     with pytest.raises(ConfigError, match="cma_step"):
         dataclasses.replace(CFG, cma_step="fast")
-    with pytest.raises(ConfigError, match=r"cma_step.*full covariance"):
-        Trainer(dataclasses.replace(CFG, covariance="separable"), data, tmp_path / "x")
+    with pytest.raises(ConfigError, match=r"cma_step.*full covariance.*--covariance full"):
+        dataclasses.replace(CFG, covariance="separable")
+    with pytest.raises(ConfigError, match=r"cma_step.*2001 genes"):
+        dataclasses.replace(CFG, hidden="iwta")
+    assert dataclasses.replace(CFG, hidden="iwta", covariance="full").cma_step == "compiled"
 
 
 def test_checkpoint_from_before_cma_step_existed_resumes_as_evotorchs_step(tmp_path, data):
@@ -187,3 +220,17 @@ def test_sweep_gives_compiled_sessions_their_own_folder(tmp_path):
                           ("float32", "compiled"))]  # fmt: skip
     assert names == ["pd_lif_pair_s000", "pd_lif_pair_s000_compiled",
                      "pd_lif_pair_s000_float32_compiled"]  # fmt: skip
+
+
+def test_sweep_skips_a_finished_session_only_for_its_own_step(tmp_path):
+    """A ``result.json`` written before ``cma_step`` existed is EvoTorch's step's; the
+    compiled config refuses it with the field named instead of reporting it as its own."""
+    from blimp_snn_core.training.sweep import train_session
+
+    cfg = TrainConfig(net="pd", hidden="lif", generations=3)
+    old = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("cma_step", "precision")}
+    (tmp_path / "result.json").write_text(json.dumps({**old, "test_loss": 0.5}))
+    assert train_session(dataclasses.asdict(cfg), "unused", str(tmp_path))["test_loss"] == 0.5
+    with pytest.raises(ConfigError, match="cma_step"):
+        train_session(dataclasses.asdict(dataclasses.replace(cfg, cma_step="compiled")),
+                      "unused", str(tmp_path))  # fmt: skip

@@ -11,6 +11,9 @@ Changes:
   non-zero weight instead of a (popsize, d, d) temporary, its d x d elementwise part
   as one compiled loop, and a step with fewer tensor operations: same maths, bit for
   bit (see the class; 54 -> about 2.2 ms per generation at d = 361).
+* ``FullCMAES.compiled`` (opt-in, ``TrainConfig.cma_step``): the step after ranking as
+  one compiled pass and one ``addmm``; EvoTorch's maths, rounded otherwise (so not bit
+  for bit); 1.04-1.13x a PD-LIF generation.
 * The next generation's normal numbers are drawn on a helper thread while this
   generation is ranked and the distribution updated (``prefetch``): the same draws from
   the same generator in the same order, so results do not change; a checkpoint saves
@@ -219,6 +222,7 @@ class FullCMAES(CMAES):
     """
 
     _buf: dict[str, torch.Tensor] | None = None
+    _cbuf: dict | None = None
     _k: dict[str, float] | None = None
     fused = True
     """Use the compiled elementwise update where numba is installed (False: torch passes)."""
@@ -311,7 +315,7 @@ class FullCMAES(CMAES):
     def _compiled_update(self, zs, ys, weights) -> bool:
         """``compiled``: everything between ranking and the Cholesky factorisation as one
         compiled call and one matrix product; False (nothing done) where it cannot run
-        (no numba, not float64 on the CPU), and the stock path runs instead.
+        (no numba, not float64 on the CPU, ``c_mu`` 0), and the stock path runs instead.
 
         EvoTorch's formulas with EvoTorch's constants on the same samples; what differs is
         the rounding: the sums, norms and ``exp`` in population order in a compiled loop
@@ -327,9 +331,10 @@ class FullCMAES(CMAES):
         ):
             return False
         d, n = ys.shape[1], ys.shape[0]
-        b = self._buffers(self.C)
-        if b.get("yw") is None or b["yw"].shape != (n + 1, d):  # rank-mu and rank-one operands
-            b["yw"], b["yk"] = (torch.empty((n + 1, d), dtype=torch.float64) for _ in range(2))
+        b = self._cbuf  # (its own: the stock path's d x d buffers are not needed here)
+        if b is None or b["yw"].shape != (n + 1, d):  # rank-mu and rank-one operands
+            b = self._cbuf = {k: torch.empty((n + 1, d), dtype=torch.float64) for k in ("yw", "yk")}
+            b["sw"] = float(torch.sum(self.weights))
         yw, yk = b["yw"], b["yk"]
         k = self._scalars()
         cs = float(self.c_sigma)
@@ -351,11 +356,8 @@ class FullCMAES(CMAES):
         wpc = math.sqrt(c_1 / (c1a + 1e-23)) * pc_out
         yk[rows] = wpc
         yw[rows] = (c1a / c_mu) * wpc
-        sw = b.get("sw")
-        if sw is None:
-            sw = b["sw"] = float(torch.sum(self.weights))
         self.C = torch.addmm(self.C, yw[: rows + 1].T, yk[: rows + 1],
-                             beta=1 - c1a - c_mu * sw, alpha=c_mu)  # fmt: skip
+                             beta=1 - c1a - c_mu * b["sw"], alpha=c_mu)  # fmt: skip
         return True
 
     def get_population_weights(self, xs):

@@ -42,8 +42,10 @@ from blimp_snn_core.spec import NetSpec
 from blimp_snn_core.training.cmaes import clip_penalty, get_state, make_searcher, set_state
 
 FULL_COVARIANCE_MAX_DIM = 1000
-CMA_STEPS = ("evotorch", "compiled")
 """``covariance="auto"``: full covariance up to this many genes, separable above (cost)."""
+CMA_STEPS = ("evotorch", "compiled")
+"""``TrainConfig.cma_step``: EvoTorch's step (bit for bit) or the compiled one."""
+
 
 def check_config(cfg: Any, src: str, checks: dict[str, bool]) -> None:
     """Raise ConfigError naming the first field whose check is False (for both configs)."""
@@ -123,6 +125,11 @@ class TrainConfig:
             "penalty": self.penalty >= 0,
         }
         check_config(self, src, checks)
+        if self.cma_step == "compiled" and self.separable(self.spec().size):
+            raise ConfigError(src, "cma_step", f"'compiled' needs a full covariance, and these "
+                              f"{self.spec().size} genes get a separable one; use --covariance "
+                              "full, a net with 1,000 genes or fewer (LIF, pair), or --cma-step "
+                              "evotorch")  # fmt: skip
 
     def spec(self) -> NetSpec:
         return NetSpec.for_net(self.net, self.hidden, self.connectivity, self.neurons)
@@ -159,10 +166,7 @@ class Session:
             center = np.random.default_rng(s_init).uniform(0.0, 1.0, dim)
         self.pick = np.random.default_rng(s_pick)
         self.separable = cfg.separable(dim)
-        compiled = getattr(cfg, "cma_step", "evotorch") == "compiled"
-        if compiled and self.separable:
-            raise ConfigError("training config", "cma_step", f"'compiled' needs a full "
-                              f"covariance; these {dim} genes use a separable one")  # fmt: skip
+        compiled = getattr(cfg, "cma_step", "evotorch") == "compiled"  # (refused if separable)
         self.searcher = make_searcher(
             self._fitness, dim,
             seed=int(s_cma.generate_state(1)[0]), center=center, stdev=stdev,
@@ -373,6 +377,8 @@ class Trainer(Session):
 
     def _controller(self, genes: np.ndarray) -> ControllerFile:
         d = self.data
+        algorithm = "CMA-ES (evotorch" + (", compiled step)" if self.cfg.cma_step == "compiled"
+                                          else ")")  # fmt: skip
         prov = {
             "dataset": {"kind": d.kind, "seed": d.meta.get("seed"), "count": len(d.train),
                         "source": d.meta.get("source", "simulation"),
@@ -382,7 +388,7 @@ class Trainer(Session):
             "seed": self.cfg.seed,
             "test_loss": self.best_test if np.isfinite(self.best_test) else None,  # None: untested
             "loss": "MAE (V) + 1 - pearson, paper eq. (5), mean over the test set",
-            "optimizer": {"algorithm": "CMA-ES (evotorch)", "popsize": self.cfg.popsize,
+            "optimizer": {"algorithm": algorithm, "popsize": self.cfg.popsize,
                           "covariance": "separable" if self.separable else "full",
                           "bounds": self.cfg.bounds, "stdev_init": 0.1},
             "config": dataclasses.asdict(self.cfg),
