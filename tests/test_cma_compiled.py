@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 from evotorch import Problem
-from test_training import same_run, stop_at
+from test_training import drop_config_field, resumed_equals_straight
 
 from blimp_snn_core import dataset as D
 from blimp_snn_core.errors import ConfigError
@@ -78,7 +78,7 @@ def test_compiled_step_is_evotorchs_step_from_the_same_state_up_to_rounding(case
         h_seen.append(out[1])
         return out
 
-    monkeypatch.setattr(cmaes, "_after_ranking", spy)
+    monkeypatch.setattr(cmaes, "_compiled_after_ranking", lambda: spy)
     differs = False
     for gen in range(25):
         if gen > 0:  # (generation 0: both fresh from the same seed; the paths are 0.0)
@@ -151,16 +151,7 @@ def data():
 
 
 def test_compiled_training_resumes_exactly_and_records_its_step(tmp_path, data):
-    straight = Trainer(CFG, data, tmp_path / "straight")
-    straight.run(progress=False)
-    assert straight.searcher.compiled
-    first = Trainer(CFG, data, tmp_path / "resumed")
-    stop_at(first, 10)
-    assert first.run(progress=False) is False
-    second = Trainer(CFG, data, tmp_path / "resumed")
-    second.resume()
-    assert second.run(progress=False)
-    assert same_run(tmp_path / "straight", tmp_path / "resumed")
+    assert resumed_equals_straight(CFG, data, tmp_path, 10).searcher.compiled
     prov = ControllerFile.load(tmp_path / "straight" / "snn_pd_lif.json").provenance
     assert prov["config"]["cma_step"] == "compiled"
     with pytest.raises(ConfigError, match="cma_step"):  # resumed as the EvoTorch step
@@ -184,13 +175,7 @@ def test_training_config_refuses_an_unknown_step_and_a_compiled_separable_run():
 def test_checkpoint_from_before_cma_step_existed_resumes_as_evotorchs_step(tmp_path, data):
     cfg = dataclasses.replace(CFG, cma_step="evotorch", generations=5)
     Trainer(cfg, data, tmp_path / "run").run(progress=False)
-    path = tmp_path / "run" / "checkpoint.npz"
-    with np.load(path) as z:
-        st = {k: z[k] for k in z.files}
-    meta = json.loads(str(st["meta"]))
-    del meta["config"]["cma_step"]
-    st["meta"] = np.array(json.dumps(meta))
-    np.savez(path, **st)
+    drop_config_field(tmp_path / "run" / "checkpoint.npz", "cma_step")
     again = Trainer(cfg, data, tmp_path / "run")
     again.resume()
     assert again.generation == 5 and not again.searcher.compiled

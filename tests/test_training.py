@@ -317,6 +317,21 @@ def same_run(a, b) -> bool:
     return rows[0] == rows[1]
 
 
+def resumed_equals_straight(cfg: TrainConfig, data, tmp_path, stop: int) -> Trainer:
+    """Train ``cfg`` straight (``tmp_path / "straight"``) and stopped after ``stop``
+    generations then resumed (``"resumed"``); assert both give the same files; return the
+    resumed trainer."""
+    Trainer(cfg, data, tmp_path / "straight").run(progress=False)
+    first = Trainer(cfg, data, tmp_path / "resumed")
+    stop_at(first, stop)
+    assert first.run(progress=False) is False
+    second = Trainer(cfg, data, tmp_path / "resumed")
+    second.resume()
+    assert second.run(progress=False)
+    assert same_run(tmp_path / "straight", tmp_path / "resumed")
+    return second
+
+
 @pytest.mark.parametrize("covariance", ["full", "separable"])
 def test_interrupted_then_resumed_equals_uninterrupted(tmp_path, data, covariance):
     cfg = dataclasses.replace(CFG, covariance=covariance)
@@ -363,14 +378,7 @@ def test_float32_training_runs_resumes_and_records_its_precision(tmp_path, data)
     exactly, and says so in the controller's provenance; resuming it as float64 is
     refused; an unknown precision is refused with the field named."""
     cfg = dataclasses.replace(CFG, precision="float32")
-    Trainer(cfg, data, tmp_path / "straight").run(progress=False)
-    first = Trainer(cfg, data, tmp_path / "resumed")
-    stop_at(first, 13)
-    assert first.run(progress=False) is False
-    second = Trainer(cfg, data, tmp_path / "resumed")
-    second.resume()
-    assert second.run(progress=False)
-    assert same_run(tmp_path / "straight", tmp_path / "resumed")
+    second = resumed_equals_straight(cfg, data, tmp_path, 13)
     prov = ControllerFile.load(tmp_path / "straight" / "snn_pd_lif.json").provenance
     assert prov["config"]["precision"] == "float32"
     f32 = Trainer(cfg, data, tmp_path / "x").evaluate(second.best_genes, data.test[0].error,
@@ -384,18 +392,22 @@ def test_float32_training_runs_resumes_and_records_its_precision(tmp_path, data)
         dataclasses.replace(CFG, precision="float16")
 
 
+def drop_config_field(path, field: str) -> None:
+    """Rewrite the checkpoint at ``path`` as one written before ``field`` existed."""
+    with np.load(path) as z:
+        st = {k: z[k] for k in z.files}
+    meta = json.loads(str(st["meta"]))
+    del meta["config"][field]
+    st["meta"] = np.array(json.dumps(meta))
+    np.savez(path, **st)
+
+
 def test_checkpoint_from_before_a_config_field_existed_resumes_with_its_default(tmp_path, data):
     """A checkpoint written before ``precision`` existed (its config lacks the key) resumes
     as the default, float64, the only arithmetic there was."""
     first = Trainer(dataclasses.replace(CFG, generations=8), data, tmp_path / "run")
     first.run(progress=False)
-    path = tmp_path / "run" / "checkpoint.npz"
-    with np.load(path) as z:
-        st = {k: z[k] for k in z.files}
-    meta = json.loads(str(st["meta"]))
-    del meta["config"]["precision"]
-    st["meta"] = np.array(json.dumps(meta))
-    np.savez(path, **st)
+    drop_config_field(tmp_path / "run" / "checkpoint.npz", "precision")
     again = Trainer(CFG, data, tmp_path / "run")
     again.resume()
     assert again.generation == 8

@@ -113,8 +113,7 @@ def _after_ranking_kernel(zs, ys, w, m, p_s, p_c, sigma, c_m, one_cs, vds, expec
     return new_sigma, h, k
 
 
-_c_update = None
-_after_ranking = None
+_compiled_kernels: dict[str, object] = {}
 _prefetcher: ThreadPoolExecutor | None = None
 _prefetcher_lock = threading.Lock()
 
@@ -172,30 +171,28 @@ if hasattr(os, "register_at_fork"):
     os.register_at_fork(after_in_child=_forget_helper)
 
 
-def _fused_c_update():
-    """The compiled elementwise C update, or None without numba (torch passes instead)."""
-    global _c_update
-    if _c_update is None:
+def _njit(kernel):
+    """``kernel`` compiled by numba (once per process), or None without numba."""
+    got = _compiled_kernels.get(kernel.__name__)
+    if got is None:
         try:
             import numba
         except ImportError:  # pragma: no cover - exercised where numba is absent
-            _c_update = False
+            got = False
         else:
-            _c_update = numba.njit(cache=True, nogil=True)(_c_update_kernel)
-    return _c_update or None
+            got = numba.njit(cache=True, nogil=True)(kernel)
+        _compiled_kernels[kernel.__name__] = got
+    return got or None
+
+
+def _fused_c_update():
+    """The compiled elementwise C update, or None without numba (torch passes instead)."""
+    return _njit(_c_update_kernel)
 
 
 def _compiled_after_ranking():
     """The compiled step after ranking (``FullCMAES.compiled``), or None without numba."""
-    global _after_ranking
-    if _after_ranking is None:
-        try:
-            import numba
-        except ImportError:  # pragma: no cover - exercised where numba is absent
-            _after_ranking = False
-        else:
-            _after_ranking = numba.njit(cache=True, nogil=True)(_after_ranking_kernel)
-    return _after_ranking or None
+    return _njit(_after_ranking_kernel)
 
 
 class FullCMAES(CMAES):
