@@ -153,8 +153,10 @@ def cma_step(rounds: int = 8, steps: int = 20, dim: int = 361) -> dict:
     """CMA-ES step alone (trivial objective), ours (the default: the next draw prefetched
     on a helper thread) against ours without the prefetch, the compiled step (``compiled``,
     prefetched) and EvoTorch's ``CMAES`` class,
-    popsize 50, full covariance, one torch thread; medians of interleaved rounds. CPU is
-    the process's (the helper's draw included) and the calling thread's."""
+    popsize 50, full covariance, one torch thread; medians of interleaved rounds of 20
+    steps (and, for ours and the compiled step, of 100: the other searchers' matrices then
+    leave the caches far less often, as in training, where one searcher steps). CPU is the
+    process's (the helper's draw included) and the calling thread's."""
     import torch
 
     torch.set_num_threads(1)
@@ -181,8 +183,16 @@ def cma_step(rounds: int = 8, steps: int = 20, dim: int = 361) -> dict:
                 s.step()
             res[k].append(((time.perf_counter() - t0) / n, (time.process_time() - p0) / n,
                            (time.thread_time() - c0) / n))  # fmt: skip
+    long = {"ours": [], "compiled": []}  # rounds of 100 steps: a searcher stepping alone
+    for _ in range(3):
+        for k, s in (("ours", ours), ("compiled", compiled)):
+            t0 = time.perf_counter()
+            for _ in range(100):
+                s.step()
+            long[k].append((time.perf_counter() - t0) / 100)
     med = {k: np.median(np.array(v), axis=0) * 1e3 for k, v in res.items()}
-    return {"dim": dim, "wall_ms": med["ours"][0], "cpu_ms": med["ours"][1],
+    return {"dim": dim, "alone_ms": {k: 1e3 * float(np.median(v)) for k, v in long.items()},
+            "wall_ms": med["ours"][0], "cpu_ms": med["ours"][1],
             "thread_cpu_ms": med["ours"][2], "serial_wall_ms": med["serial"][0],
             "serial_cpu_ms": med["serial"][1], "compiled_wall_ms": med["compiled"][0],
             "stock_wall_ms": med["stock"][0]}  # fmt: skip
@@ -240,7 +250,10 @@ def report(rows: list[dict], step: dict | None = None, naive: bool = True,
             f"{step['serial_wall_ms']:.2f} ms wall, {step['serial_cpu_ms']:.2f} ms CPU; the "
             f"compiled step {step['compiled_wall_ms']:.2f} ms wall; "
             f"EvoTorch's CMAES {step['stock_wall_ms']:.1f} ms "
-            f"({step['stock_wall_ms'] / step['wall_ms']:.0f}x)."
+            f"({step['stock_wall_ms'] / step['wall_ms']:.0f}x);\nin rounds of 100 steps (a"
+            f" searcher stepping alone; above: rounds of 20 beside the others) ours "
+            f"{step['alone_ms']['ours']:.2f} ms, the compiled step "
+            f"{step['alone_ms']['compiled']:.2f} ms."
         )
     if prec:
         v = prec["variants"]
