@@ -103,7 +103,7 @@ class TrainConfig:
     """CMA-ES arithmetic after ranking: ``evotorch`` (default; EvoTorch's step bit for bit,
     so the shipped nets' training runs replay exactly) or ``compiled`` (full covariance
     only: the same maths in compiled loops, rounded otherwise; a PD-LIF generation
-    measured 1.1x faster; docs/training.md, "CMA-ES step")."""
+    measured 1.04-1.13x faster; docs/training.md, "CMA-ES step")."""
 
     ADDED_FIELDS: ClassVar[dict[str, Any]] = {"precision": "float64", "cma_step": "evotorch"}
     """Fields added after runs were first checkpointed, with the value that reproduces what
