@@ -219,3 +219,16 @@ def test_sweep_skips_a_finished_session_only_for_its_own_step(tmp_path):
     with pytest.raises(ConfigError, match="cma_step"):
         train_session(dataclasses.asdict(dataclasses.replace(cfg, cma_step="compiled")),
                       "unused", str(tmp_path))  # fmt: skip
+
+
+def test_sweep_cli_refuses_a_compiled_separable_net_before_building_anything(tmp_path, capsys):
+    """``sweep --cma-step compiled`` over every hidden type (the default list): exit 2 with
+    the field and the way out, and no dataset or folder written."""
+    from blimp_snn_ros.cli import main
+
+    out = tmp_path / "sweep"
+    assert main(["sweep", "--cma-step", "compiled", "--out", str(out), "--seeds", "1",
+                 "--generations", "2"]) == 2  # fmt: skip
+    err = capsys.readouterr().err
+    assert "cma_step" in err and "--covariance full" in err
+    assert not out.exists()

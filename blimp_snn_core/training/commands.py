@@ -178,18 +178,18 @@ def add_sweep(p: argparse.ArgumentParser) -> None:
 def run_sweep(args: argparse.Namespace) -> int:
     from blimp_snn_core.training.sweep import run_sweep as sweep
 
+    configs = [  # first: a config refused (say, --cma-step compiled for a separable net)
+        _config(args, net, hidden, seed)  # stops the sweep before any dataset is built
+        for net in args.net
+        for hidden in args.hidden
+        for seed in range(args.seeds)
+    ]
     data_dirs = {}
     for net in args.net:
         folder = (args.data if args.data is not None else args.out / "data") / net
         if not (folder / "meta.json").exists():
             _dataset(net, None, args.data_seed).save(folder)
         data_dirs[net] = folder
-    configs = [
-        _config(args, net, hidden, seed)
-        for net in args.net
-        for hidden in args.hidden
-        for seed in range(args.seeds)
-    ]
     results = sweep(configs, data_dirs, args.out, address=args.address, num_cpus=args.num_cpus)
     print((args.out / "summary.md").read_text(), end="")
     unfinished = [r for r in results if not r["finished"]]
