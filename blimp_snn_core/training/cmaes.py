@@ -219,7 +219,7 @@ class FullCMAES(CMAES):
     """
 
     _buf: dict[str, torch.Tensor] | None = None
-    _cbuf: dict | None = None
+    _cbuf: tuple[torch.Tensor, torch.Tensor] | None = None
     _k: dict[str, float] | None = None
     fused = True
     """Use the compiled elementwise update where numba is installed (False: torch passes)."""
@@ -261,7 +261,8 @@ class FullCMAES(CMAES):
         return b
 
     def _scalars(self) -> dict[str, float]:
-        """The constant 0-d tensors the paths use, as Python floats (same IEEE doubles)."""
+        """The constant 0-d tensors the paths use (and the sum of the weights), as Python
+        floats (the same IEEE doubles), computed once."""
         k = self._k
         if k is None:
             cs, cc = float(self.c_sigma), float(self.c_c)
@@ -269,6 +270,9 @@ class FullCMAES(CMAES):
                 "1-cs": 1 - cs, "vds": float(self.variance_discount_sigma),
                 "cs/damp": cs / float(self.damp_sigma),
                 "1-cc": 1 - cc, "vdc": float(self.variance_discount_c),
+                "cs": cs, "c_c": cc, "c_1": float(self.c_1), "c_mu": float(self.c_mu),
+                "c_m": float(self.c_m), "expect": float(self.unbiased_expectation),
+                "sw": float(torch.sum(self.weights)),
             }  # fmt: skip
         return k
 
@@ -322,24 +326,22 @@ class FullCMAES(CMAES):
         z`` and the Cholesky factorisation are the stock path's.
         """
         after = _compiled_after_ranking()
-        c_1, c_c, c_mu = float(self.c_1), float(self.c_c), float(self.c_mu)
+        k = self._scalars()
+        c_1, c_c, c_mu, cs = k["c_1"], k["c_c"], k["c_mu"], k["cs"]
         if after is None or self.C.dtype != torch.float64 or self.C.device.type != "cpu" or (
             c_mu <= 0  # (the rank-one row is scaled by 1 / c_mu)
         ):
             return False
         d, n = ys.shape[1], ys.shape[0]
-        b = self._cbuf  # (its own: the stock path's d x d buffers are not needed here)
-        if b is None or b["yw"].shape != (n + 1, d):  # rank-mu and rank-one operands
-            b = self._cbuf = {k: torch.empty((n + 1, d), dtype=torch.float64) for k in ("yw", "yk")}
-            b["sw"] = float(torch.sum(self.weights))
-        yw, yk = b["yw"], b["yk"]
-        k = self._scalars()
-        cs = float(self.c_sigma)
+        # the rank-mu and rank-one operands (its own: the stock path's d x d buffers unused)
+        if self._cbuf is None or self._cbuf[0].shape != (n + 1, d):
+            self._cbuf = tuple(torch.empty((n + 1, d), dtype=torch.float64) for _ in range(2))
+        yw, yk = self._cbuf
         m_out, ps_out, pc_out = (torch.empty(d, dtype=torch.float64) for _ in range(3))
         sigma, h, rows = after(
             zs.numpy(), ys.numpy(), weights.numpy(), self.m.numpy(), _vector(self.p_sigma, d),
-            _vector(self.p_c, d), float(self.sigma), float(self.c_m), k["1-cs"], k["vds"],
-            float(self.unbiased_expectation), k["cs/damp"], bool(self.csa_squared),
+            _vector(self.p_c, d), float(self.sigma), k["c_m"], k["1-cs"], k["vds"],
+            k["expect"], k["cs/damp"], bool(self.csa_squared),
             1 - (1 - cs) ** (2 * self._steps_count + 1), 1 + 4.0 / (d + 1), k["1-cc"],
             k["vdc"], bool(self.active), m_out.numpy(), ps_out.numpy(), pc_out.numpy(),
             yw.numpy(), yk.numpy(),
@@ -354,7 +356,7 @@ class FullCMAES(CMAES):
         yk[rows] = wpc
         yw[rows] = (c1a / c_mu) * wpc
         self.C = torch.addmm(self.C, yw[: rows + 1].T, yk[: rows + 1],
-                             beta=1 - c1a - c_mu * b["sw"], alpha=c_mu)  # fmt: skip
+                             beta=1 - c1a - c_mu * k["sw"], alpha=c_mu)  # fmt: skip
         return True
 
     def get_population_weights(self, xs):
@@ -460,15 +462,13 @@ class FullCMAES(CMAES):
         if kernel is not None and self.C.dtype == torch.float64 and self.C.device.type == "cpu":
             # The scalars as Python floats: + - * / round as the 0-d tensors do; the square
             # root stays torch's (its 0-d sqrt is not always math.sqrt's).
-            c_1, c_c, h = float(self.c_1), float(self.c_c), float(h_sig)
+            k = self._scalars()
+            c_1, c_c, h = k["c_1"], k["c_c"], float(h_sig)
             c1a = c_1 * (1 - (1 - h * h) * c_c * (2 - c_c))  # h_sig**2: h is 0 or 1
             weighted_pc = torch.tensor(c_1 / (c1a + 1e-23), dtype=torch.float64) ** 0.5
             wpc = weighted_pc * self.p_c
-            sw = b.get("sw")
-            if sw is None:
-                sw = b["sw"] = float(torch.sum(self.weights))
             out = self._c_out()
-            kernel(self.C.numpy(), rmu.numpy(), wpc.numpy(), c1a, float(self.c_mu), sw,
+            kernel(self.C.numpy(), rmu.numpy(), wpc.numpy(), c1a, k["c_mu"], k["sw"],
                    out.numpy())  # fmt: skip
             self.C = out
             return None
