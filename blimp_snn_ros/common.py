@@ -258,7 +258,16 @@ def run(
     installed before ``rclpy.init(signal_handler_options=NO)``, the executor spins in
     slices of :data:`SPIN_POLL_S` and stops between callbacks when the flag is set, and
     only then ``node.close()`` runs (the context is still valid, so its last messages
-    are published), the node is destroyed and ROS shut down. Exit 0 after a signal.
+    are published), the executor is shut down, the node is destroyed and ROS shut down.
+    Exit 0 after a signal.
+
+    Why the executor goes before the node: the EventsExecutor holds each entity "in use"
+    and lets go of them only in its own teardown (``remove_node`` just schedules it); a
+    node destroyed first leaves its entities' destruction to that teardown, inside the
+    executor's ``shutdown``, and there the setpoint hung at exit twice in 11 suite runs
+    (its stack, 2026-12-16: ``executor.shutdown`` -> an event handler's ``__exit__``).
+    Shut down first, the executor only lets go, and ``destroy_node`` then
+    destroys entities no executor references.
 
     Exit 2 with one line on stderr for input the node cannot run with: arguments ROS
     cannot parse (``rclpy.init``), a :class:`BlimpSnnError` while building the node
@@ -312,14 +321,17 @@ def run(
                 close = getattr(node, "close", None)
                 if callable(close):
                     close()
-                if executor is not None:
-                    executor.remove_node(node)
-                node.destroy_node()
         finally:
-            if executor is not None:
-                executor.shutdown(timeout_sec=1.0)
-            rclpy.try_shutdown(context=context)
-            stop.restore()
+            try:
+                if executor is not None:  # first: let go of the node's entities ...
+                    if node is not None:
+                        executor.remove_node(node)
+                    executor.shutdown(timeout_sec=1.0)
+                if node is not None:  # ... then destroy them (see the docstring)
+                    node.destroy_node()
+            finally:
+                rclpy.try_shutdown(context=context)
+                stop.restore()
     return code
 
 

@@ -12,7 +12,7 @@ rclpy = pytest.importorskip("rclpy")
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 
-from blimp_snn_ros.common import OK, Diagnostics, declare  # noqa: E402
+from blimp_snn_ros.common import EXECUTOR_ENV, EXECUTORS, OK, Diagnostics, declare  # noqa: E402
 
 
 @pytest.fixture
@@ -85,3 +85,53 @@ def test_diagnostics_without_a_timer_publish_once_per_period_of_the_node_clock(c
         assert len(sent) == 5
     finally:
         node.destroy_node()
+
+
+@pytest.mark.parametrize("kind", EXECUTORS)
+def test_run_shuts_the_executor_down_before_it_destroys_the_node(kind, monkeypatch):
+    """The teardown order that keeps the node's entity destruction out of the executor's
+    shutdown (``run``'s docstring: the setpoint's rare hang at exit), with either
+    executor: close, remove and shut the executor down, then destroy the node; exit 0
+    after the signal (here raised by the node's own timer)."""
+    import signal
+
+    from std_msgs.msg import Float64
+
+    from blimp_snn_ros import common
+
+    events: list[str] = []
+    real_make = common.make_executor
+
+    class Recording:
+        def __init__(self, ex) -> None:
+            self.ex = ex
+
+        def add_node(self, node) -> None:
+            self.ex.add_node(node)
+
+        def spin_once(self, timeout_sec: float) -> None:
+            self.ex.spin_once(timeout_sec=timeout_sec)
+
+        def remove_node(self, node) -> None:
+            events.append("remove")
+            self.ex.remove_node(node)
+
+        def shutdown(self, timeout_sec: float) -> bool:
+            events.append("shutdown")
+            return self.ex.shutdown(timeout_sec=timeout_sec)
+
+    def make_node(context):
+        node = rclpy.create_node("teardown_order", context=context)
+        node.create_subscription(Float64, "teardown_in", lambda m: None, 10)
+        node.create_publisher(Float64, "teardown_out", 10)
+        node.create_timer(0.05, lambda: signal.raise_signal(signal.SIGINT))
+        node.close = lambda: events.append("close")
+        destroy = node.destroy_node
+        node.destroy_node = lambda: (events.append("destroy"), destroy())
+        return node
+
+    monkeypatch.setenv(EXECUTOR_ENV, kind)
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(150 + os.getpid() % 50))
+    monkeypatch.setattr(common, "make_executor", lambda c, k=None: Recording(real_make(c, k)))
+    assert common.run(make_node, args=[]) == 0
+    assert events == ["close", "remove", "shutdown", "destroy"]
