@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import tempfile
 import time
+import types
 from pathlib import Path
 
 import numpy as np
@@ -39,9 +40,27 @@ PREVIOUS = Path(__file__).resolve().parent.parent / "docs" / "training_runs" / "
 connectivity costs per step."""
 
 
-def bench(steps: int = 20000) -> list[tuple[str, np.ndarray, str]]:
+def fixed_work(calls: int = 21, size: int = 80):
+    """A step of fixed work: ``calls`` in-place numpy adds on ``size`` floats, nothing
+    input-dependent. Why: the host's own tail (interrupts, other tenants) for a job of the
+    onboard step's length, so a p99 can be read as the controller's or the machine's."""
+    a, b, add = np.zeros(size), np.ones(size), np.add
+
+    def step(error: float) -> float:
+        for _ in range(calls):
+            add(a, b, a)
+        return 0.0
+
+    ctl = types.SimpleNamespace(step=step, reset=lambda: a.fill(0.0))
+    return ctl
+
+
+def bench(steps: int = 20000, replays: int = 5) -> list[tuple[str, np.ndarray, str]]:
     """Each mode with its shipped files (random in-bounds nets where a file is missing),
-    the PID first as the same-run baseline."""
+    the PID first as the same-run baseline, and a fixed-work step (:func:`fixed_work`) as
+    the host's. Each controller runs the same ``steps`` errors ``replays`` times from a
+    reset (the same spikes each time), modes interleaved: one row of (replays, steps)
+    microseconds each."""
     errors = np.random.default_rng(1).normal(0, 0.4, steps)
     with tempfile.TemporaryDirectory() as tmp:
         slots = (("snn_pd", "pd"), ("pd_snn_i", "i"), ("snn_full", "pd"), ("snn_full", "i"))
@@ -60,30 +79,57 @@ def bench(steps: int = 20000) -> list[tuple[str, np.ndarray, str]]:
         if (PREVIOUS / "snn_pd_lif.json").exists():
             ctls["run 44"] = build_controller("snn_full", pd_file=PREVIOUS / "snn_pd_lif.json",
                                               i_file=PREVIOUS / "snn_i_rlif.json")  # fmt: skip
+        # The fixed-work step sized to the snn_full step's median (21 adds ~5 us here).
+        probe = errors[:2000]
+        ratio = np.median(latencies(ctls["snn_full"], probe)) / np.median(
+            latencies(fixed_work(), probe))
+        ctls["fixed"] = fixed_work(calls=max(1, round(21 * ratio)))
     note = {"snn_full": f"PD net {files['snn_full', 'pd'].name} + integral net "
                         f"{files['snn_full', 'i'].name}",
-            "run 44": "the previous snn_full (rate-coded integral net)"}  # fmt: skip
-    rows = []
-    for _ in range(2):  # two interleaved rounds: the second is reported (warm caches)
-        rows = []
+            "run 44": "the previous snn_full (rate-coded integral net)",
+            "fixed": "numpy adds on 80 floats, as many as take snn_full's median, nothing "
+                     "input-dependent: the host's tail for a job of that length"}  # fmt: skip
+    times: dict[str, list[np.ndarray]] = {name: [] for name in ctls}
+    for ctl in ctls.values():
+        latencies(ctl, errors[:1000])  # warm-up
+    for _ in range(replays):
         for name, ctl in ctls.items():
-            latencies(ctl, errors[:1000])  # warm-up
-            rows.append((name, latencies(ctl, errors), note.get(name, "")))
-    return rows
+            ctl.reset()
+            times[name].append(latencies(ctl, errors))
+    return [(name, np.array(t), note.get(name, "")) for name, t in times.items()]
+
+
+def figures(t: np.ndarray) -> dict[str, float]:
+    """Median and p99 of (replays, steps) latencies: ``median`` and ``p99`` are medians
+    over the replays; ``own_p99`` is the p99 of each step's fastest replay. Why: an
+    interruption of the host lands on different steps in each replay (measured: 1 shared
+    step of ~107), while a step that is slow for its inputs (many spikes) is slow in every
+    replay, so the per-step minimum keeps the controller's own tail and drops the host's."""
+    t = np.atleast_2d(t)
+    return {"median": float(np.median(np.median(t, axis=1))),
+            "p99": float(np.median(np.percentile(t, 99, axis=1))),
+            "own_p99": float(np.percentile(t.min(axis=0), 99))}  # fmt: skip
 
 
 def report(rows: list[tuple[str, np.ndarray, str]]) -> str:
-    pid_median = float(np.median(rows[0][1]))
+    f = {name: figures(t) for name, t, _ in rows}
+    pid_median = f[rows[0][0]]["median"]
+    replays, steps = np.atleast_2d(rows[0][1]).shape
     lines = [
-        f"Onboard controller step (numpy), {len(rows[0][1])} steps; microseconds",
-        f"{'mode':<10}{'median':>8}{'p99':>8}{'x pid':>8}",
+        f"Onboard controller step (numpy), {steps} steps x {replays} replays; microseconds",
+        f"{'mode':<10}{'median':>8}{'p99':>8}{'own p99':>9}{'x pid':>8}",
     ]
-    for name, t, _ in rows:
-        med = float(np.median(t))
-        lines.append(
-            f"{name:<10}{med:>8.1f}{np.percentile(t, 99):>8.1f}{med / pid_median:>8.1f}"
-        )
+    for name, _, _ in rows:
+        g = f[name]
+        lines.append(f"{name:<10}{g['median']:>8.1f}{g['p99']:>8.1f}{g['own_p99']:>9.1f}"
+                     f"{g['median'] / pid_median:>8.1f}")  # fmt: skip
+    lines.append("median, p99: medians over the replays; own p99: p99 of each step's fastest"
+                 " replay (the host's interruptions fall on other steps each replay).")
     for name, _, text in rows:
         if text:
             lines.append(f"{name} = {text}.")
     return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    print(report(bench()))
