@@ -1,0 +1,263 @@
+"""Today's code beside the code the performance issue measured, in the same run.
+
+Why: the performance issue (11) gave its "now" figures from one run of the code of
+2026-12-13 (commit ``e8b23eb``), and asks for same-run ratios where the machine is noisy.
+This machine's speed swings by 25 % and more within an hour, so an absolute figure
+measured today says little on its own about a target set against another hour's figure.
+Here the issue's code and today's run the same measurements in alternating child
+processes (then, now, now, then, ...), and each figure is given both ways: today's
+absolute value against the target, and the gain over the issue-time code in the same run
+against the gain the target asks of the issue's figure (250 generations/s over its 85:
+2.94x).
+
+Each version runs with its own defaults and its own shipped ``snn_full`` nets (what a
+user of each got): the PD-LIF pair population (P = 50, T = 1,150, float64, numba), PD-LIF
+and I-R-IWTA-LIF training generations/s, a PD-LIF generation's time outside the fitness
+(the CMA-ES step and bookkeeping, as the issue-time benchmark split it), the CMA-ES step
+alone (d = 361, popsize 50, full covariance, trivial objective) and the onboard
+``snn_full`` step. Today's code also runs its opt-ins (``--precision float32 --cma-step
+compiled``; the compiled step alone).
+
+Run (needs the git history; ~2 min): `.venv/bin/python benchmarks/baseline.py
+[--rev e8b23eb] [--rounds 3]`. Figures: docs/benchmarks.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tarfile
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+ISSUE_REV = "e8b23eb"
+"""The last commit before the performance work (2026-12-13): the code the issue measured."""
+
+TARGETS = {
+    "pd_lif_pair_Mps": ("PD-LIF pair, M individual-steps/s", 8.65, 25.0, "higher"),
+    "pd_lif_gen_s": ("PD-LIF generations/s", 85.0, 250.0, "higher"),
+    "i_riwta_gen_s": ("I-R-IWTA-LIF generations/s", 15.0, 40.0, "higher"),
+    "outside_ms": ("PD-LIF outside the fitness, ms", 5.7, 2.0, "lower"),
+    "cma_step_ms": ("CMA-ES step alone, ms", 5.7, 2.0, "lower"),
+    "onboard_median_us": ("onboard snn_full median, us", 19.1, 10.0, "lower"),
+    "onboard_p99_us": ("onboard snn_full p99, us", 39.5, 20.0, "lower"),
+}
+"""Per figure: its name, the issue's figure (the middle where it gives a range: 8.2-9.1
+M/s, p99 38-41 us; its 5.7 ms "CMA-ES update per generation" stands for both CMA-ES
+rows), the target, and which way is better."""
+VARIANTS = ("", " float32 compiled", " compiled")
+"""Today's opt-ins, measured beside the defaults (keys: figure + variant)."""
+
+
+# -- the child: one version's measurements ------------------------------------------------
+def _median_call(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def _population() -> float:
+    from blimp_snn_core.population import simulate
+    from blimp_snn_core.spec import NetSpec
+
+    spec = NetSpec.for_net("pd", "lif")
+    rng = np.random.default_rng(0)
+    values = spec.random(rng, 50)
+    errors = rng.normal(0.0, 0.3, (1, 1150))
+
+    def run() -> None:
+        simulate(spec, values, errors, backend="numba")
+
+    for _ in range(3):
+        run()
+    return 50 * 1150 / _median_call(run, 15) / 1e6
+
+
+def _generations(net: str, hidden: str, gens: int, **extra) -> tuple[float, float]:
+    """Generations/s of a trainer, and its ms a generation outside the fitness (the
+    CMA-ES step and the bookkeeping: the issue's "CMA-ES update per generation")."""
+    from blimp_snn_core import dataset as D
+    from blimp_snn_core.training.trainer import TrainConfig, Trainer
+
+    data = D.build(net, count=8, seed=0)
+    cfg = TrainConfig(net=net, hidden=hidden, generations=10**9, seed=0, test_every=10**9,
+                      checkpoint_every=10**9, **extra)  # fmt: skip
+    with tempfile.TemporaryDirectory() as tmp:
+        tr = Trainer(cfg, data, tmp)
+        problem, sim = tr.searcher.problem, [0.0]
+        inner = problem._objective_func  # (both versions: EvoTorch's Problem)
+
+        def timed(x):
+            t0 = time.perf_counter()
+            out = inner(x)
+            sim[0] += time.perf_counter() - t0
+            return out
+
+        problem._objective_func = timed
+        for _ in range(5):
+            tr.step()
+        sim[0] = 0.0
+        t0 = time.perf_counter()
+        for _ in range(gens):
+            tr.step()
+        total = time.perf_counter() - t0
+    return gens / total, 1e3 * (total - sim[0]) / gens
+
+
+def _cma_step(**extra) -> float:
+    import torch
+
+    from blimp_snn_core.training import cmaes
+
+    torch.set_num_threads(1)
+    s = cmaes.make_searcher(lambda x: x.sum(axis=1), 361, seed=0, center=np.full(361, 0.5),
+                            stdev=0.1, popsize=50, separable=False, resample=False,
+                            **extra)  # fmt: skip
+    for _ in range(10):
+        s.step()
+    rounds = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for _ in range(60):
+            s.step()
+        rounds.append((time.perf_counter() - t0) / 60)
+    return 1e3 * float(np.median(rounds))
+
+
+def _onboard(steps: int = 20000, replays: int = 3) -> tuple[float, float]:
+    """Median and p99 (medians over replays of the same errors from a reset) of the
+    shipped ``snn_full`` step, microseconds."""
+    from blimp_snn_core.controllers import build_controller
+
+    ctl = build_controller("snn_full")  # each version's shipped pair
+    errors = np.random.default_rng(1).normal(0, 0.4, steps).tolist()
+    clock = time.perf_counter_ns
+    med, p99 = [], []
+    for r in range(replays + 1):
+        ctl.reset()
+        t = np.empty(len(errors))
+        for k, e in enumerate(errors):
+            t0 = clock()
+            ctl.step(e)
+            t[k] = clock() - t0
+        if r:  # (the first pass warms up)
+            med.append(np.median(t) / 1e3)
+            p99.append(np.percentile(t, 99) / 1e3)
+    return float(np.median(med)), float(np.median(p99))
+
+
+def measure(now: bool) -> dict[str, float]:
+    """This process's version's figures (``now``: also today's opt-ins)."""
+    out: dict[str, float] = {}
+    out["onboard_median_us"], out["onboard_p99_us"] = _onboard()
+    out["pd_lif_pair_Mps"] = _population()
+    out["cma_step_ms"] = _cma_step()
+    out["pd_lif_gen_s"], out["outside_ms"] = _generations("pd", "lif", 300)
+    out["i_riwta_gen_s"], _ = _generations("i", "riwta", 40)
+    if now:
+        out["cma_step_ms compiled"] = _cma_step(compiled=True)
+        fast = _generations("pd", "lif", 300, precision="float32", cma_step="compiled")
+        out["pd_lif_gen_s float32 compiled"], out["outside_ms float32 compiled"] = fast
+    return out
+
+
+# -- the parent: alternate the versions, read the gains -------------------------------------
+def extract(rev: str, into: Path) -> Path:
+    """The package and params of ``rev`` (from git) under ``into``."""
+    archive = subprocess.run(["git", "-C", str(REPO), "archive", rev, "blimp_snn_core",
+                              "params"], check=True, capture_output=True).stdout  # fmt: skip
+    path = into / "tree.tar"
+    path.write_bytes(archive)
+    with tarfile.open(path) as tar:
+        tar.extractall(into / rev, filter="data")
+    return into / rev
+
+
+def _child(root: Path, now: bool) -> dict[str, float]:
+    env = {**os.environ, "PYTHONPATH": str(root), "BLIMP_SNN_PARAMS": str(root / "params")}
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--child", "now" if now else "then"]
+    res = subprocess.run(cmd, env=env, cwd=root, capture_output=True, text=True)
+    if res.returncode != 0:
+        raise RuntimeError(f"the {'now' if now else 'then'} child failed:\n{res.stderr}")
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def bench(rev: str = ISSUE_REV, rounds: int = 3) -> dict[str, dict[str, list[float]]]:
+    """Per version ("then", "now"), each figure's values over the rounds."""
+    res: dict[str, dict[str, list[float]]] = {"then": {}, "now": {}}
+    with tempfile.TemporaryDirectory() as tmp:
+        roots = {"then": extract(rev, Path(tmp)), "now": REPO}
+        for r in range(rounds):
+            for v in ("then", "now") if r % 2 == 0 else ("now", "then"):
+                for k, x in _child(roots[v], v == "now").items():
+                    res[v].setdefault(k, []).append(x)
+    return res
+
+
+def rows(res: dict[str, dict[str, list[float]]]) -> list[dict]:
+    """One row per figure and variant: the medians, the gain and the gain needed."""
+    med = {v: {k: float(np.median(x)) for k, x in f.items()} for v, f in res.items()}
+    out = []
+    for key, (name, issue, target, better) in TARGETS.items():
+        for variant in VARIANTS:
+            if key + variant not in med["now"]:
+                continue
+            then, now = med["then"][key], med["now"][key + variant]
+            higher = better == "higher"
+            out.append({
+                "figure": name + (f" ({variant.strip()})" if variant else ""),
+                "issue": issue, "target": target, "then": then, "now": now,
+                "gain": now / then if higher else then / now,
+                "needed": target / issue if higher else issue / target,
+                "met": now >= target if higher else now <= target,
+            })  # fmt: skip
+    return out
+
+
+def report(res: dict[str, dict[str, list[float]]], rev: str = ISSUE_REV) -> str:
+    n = len(next(iter(res["then"].values())))
+    lines = [f"Today's code against the issue's ({rev}), alternating processes, {n} rounds "
+             "each; medians",
+             f"{'figure':<46}{'issue':>7}{'target':>7}{'then':>8}{'now':>8}  met"
+             f"{'gain':>8}{'needed':>8}"]  # fmt: skip
+    for r in rows(res):
+        lines.append(f"{r['figure']:<46}{r['issue']:>7.1f}{r['target']:>7.1f}{r['then']:>8.2f}"
+                     f"{r['now']:>8.2f}  {'yes' if r['met'] else 'no ':<3}{r['gain']:>7.2f}x"
+                     f"{r['needed']:>7.2f}x")  # fmt: skip
+    lines.append("issue: the issue's figure; then, now: this run's, the issue-time code and "
+                 "today's, each with its defaults\nand shipped nets (in brackets: today's "
+                 "opt-ins); met: now against the target; gain: now over then (times:\nthen "
+                 "over now), same run; needed: the gain the target asks of the issue's figure.")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--rev", default=ISSUE_REV, help=f"the older code (default {ISSUE_REV})")
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--child", choices=("then", "now"), help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.child:
+        import blimp_snn_core
+
+        here = Path(blimp_snn_core.__file__).resolve()
+        if not here.is_relative_to(Path.cwd().resolve()):  # (an install shadowing the tree)
+            raise SystemExit(f"{args.child}: imported {here}, not the tree in {Path.cwd()}")
+        print(json.dumps(measure(args.child == "now")))
+        return 0
+    print(report(bench(args.rev, args.rounds), args.rev))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
