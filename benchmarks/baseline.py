@@ -40,20 +40,28 @@ REPO = Path(__file__).resolve().parent.parent
 ISSUE_REV = "e8b23eb"
 """The last commit before the performance work (2026-12-13): the code the issue measured."""
 
+NETS = [(h, c) for c in ("pair", "full") for h in ("lif", "iwta", "rlif", "riwta")]
+"""Every hidden type and connectivity the population simulator runs."""
 TARGETS = {
-    "pd_lif_pair_Mps": ("PD-LIF pair, M individual-steps/s", 8.65, 25.0, "higher"),
+    "pop_lif_pair": ("PD-LIF pair, M individual-steps/s", 8.65, 25.0, "higher"),
+    **{f"pop_{h}_{c}": (f"{h.upper()}/{c}, M individual-steps/s", None, 2.0, "higher")
+       for h, c in NETS[1:]},
     "pd_lif_gen_s": ("PD-LIF generations/s", 85.0, 250.0, "higher"),
     "i_riwta_gen_s": ("I-R-IWTA-LIF generations/s", 15.0, 40.0, "higher"),
     "outside_ms": ("PD-LIF outside the fitness, ms", 5.7, 2.0, "lower"),
     "cma_step_ms": ("CMA-ES step alone, ms", 5.7, 2.0, "lower"),
     "onboard_median_us": ("onboard snn_full median, us", 19.1, 10.0, "lower"),
     "onboard_p99_us": ("onboard snn_full p99, us", 39.5, 20.0, "lower"),
-}
+}  # fmt: skip
 """Per figure: its name, the issue's figure (the middle where it gives a range: 8.2-9.1
 M/s, p99 38-41 us; its 5.7 ms "CMA-ES update per generation" stands for both CMA-ES
-rows), the target, and which way is better."""
-VARIANTS = ("", " float32 compiled", " compiled")
-"""Today's opt-ins, measured beside the defaults (keys: figure + variant)."""
+rows), the target, and which way is better. Where the issue gives no figure of its own
+(None: "every other net type", 4.5-9 M/s), the target is a gain over the same run's
+issue-time code ("at least 2x today")."""
+VARIANTS = ("", " float32 compiled", " compiled", " floor")
+"""Today's opt-ins, measured beside the defaults (keys: figure + variant), and the floors:
+only the big operations of the same maths (:func:`_generation_floor`, :func:`_step_floor`):
+a gain no implementation of this maths could beat here."""
 
 
 # -- the child: one version's measurements ------------------------------------------------
@@ -66,11 +74,12 @@ def _median_call(fn, repeats: int) -> float:
     return float(np.median(times))
 
 
-def _population() -> float:
+def _population(hidden: str = "lif", conn: str = "pair") -> float:
+    """M individual-steps/s of a PD net population (P = 50, T = 1,150, float64, numba)."""
     from blimp_snn_core.population import simulate
     from blimp_snn_core.spec import NetSpec
 
-    spec = NetSpec.for_net("pd", "lif")
+    spec = NetSpec.for_net("pd", hidden, conn)
     rng = np.random.default_rng(0)
     values = spec.random(rng, 50)
     errors = rng.normal(0.0, 0.3, (1, 1150))
@@ -134,6 +143,57 @@ def _cma_step(**extra) -> float:
     return 1e3 * float(np.median(rounds))
 
 
+def _step_floor() -> float:
+    """ms of only the big operations on a step's critical path (d = 361, popsize 50,
+    float64, one torch thread, hot): ``A z``, ``m + sigma y``, two argsorts, the
+    covariance update as one ``addmm`` and the Cholesky factorisation; the normal draw
+    left out (prefetched on the second core, as the real step does). Why: no step of
+    this maths could cost less here, whatever its Python (docs/benchmarks.md)."""
+    import torch
+
+    torch.set_num_threads(1)
+    d, n = 361, 50
+    gen = torch.Generator().manual_seed(0)
+    g = torch.randn(d, d, generator=gen, dtype=torch.float64)
+    C = g @ g.T / d + torch.eye(d, dtype=torch.float64)
+    A, m, sigma = torch.linalg.cholesky(C), torch.full((d,), 0.5, dtype=torch.float64), 0.1
+    zs = torch.randn((n, d), generator=gen, dtype=torch.float64)
+    rows = torch.empty((n + 1, d), dtype=torch.float64)
+
+    def one() -> None:
+        ys = (A @ zs.T).T
+        xs = m.unsqueeze(0) + sigma * ys
+        ranks = torch.argsort(torch.argsort(xs[:, 0]))
+        rows[:n] = ys[ranks]
+        torch.linalg.cholesky(torch.addmm(C, rows.T, rows, beta=0.99, alpha=1e-4))
+
+    for _ in range(10):
+        one()
+    return 1e3 * _median_call(lambda: [one() for _ in range(60)], 5) / 60
+
+
+def _generation_floor() -> float:
+    """Generations/s of a PD-LIF generation made of the real float32 fitness and, around
+    it, only a step's big operations (``step_floor.py``'s skeleton, the draw left out as
+    in :func:`_step_floor`)."""
+    from step_floor import _skeleton  # (benchmarks/, this script's folder)
+
+    from blimp_snn_core import dataset as D
+    from blimp_snn_core.training.trainer import TrainConfig, Trainer
+
+    data = D.build("pd", count=8, seed=0)
+    cfg = TrainConfig(net="pd", hidden="lif", generations=10**9, seed=0, test_every=10**9,
+                      checkpoint_every=10**9, precision="float32", cma_step="compiled")  # fmt: skip
+    with tempfile.TemporaryDirectory() as tmp:
+        tr = Trainer(cfg, data, tmp)
+        for _ in range(30):
+            tr.step()
+        one = _skeleton(tr, small_ops=False, draw=False)
+        for _ in range(5):
+            one()
+        return 60 / _median_call(lambda: [one() for _ in range(60)], 5)
+
+
 def _onboard(steps: int = 20000, replays: int = 3) -> tuple[float, float]:
     """Median and p99 (medians over replays of the same errors from a reset) of the
     shipped ``snn_full`` step, microseconds."""
@@ -160,7 +220,8 @@ def measure(now: bool) -> dict[str, float]:
     """This process's version's figures (``now``: also today's opt-ins)."""
     out: dict[str, float] = {}
     out["onboard_median_us"], out["onboard_p99_us"] = _onboard()
-    out["pd_lif_pair_Mps"] = _population()
+    for hidden, conn in NETS:
+        out[f"pop_{hidden}_{conn}"] = _population(hidden, conn)
     out["cma_step_ms"] = _cma_step()
     out["pd_lif_gen_s"], out["outside_ms"] = _generations("pd", "lif", 300)
     out["i_riwta_gen_s"], _ = _generations("i", "riwta", 40)
@@ -168,6 +229,8 @@ def measure(now: bool) -> dict[str, float]:
         out["cma_step_ms compiled"] = _cma_step(compiled=True)
         fast = _generations("pd", "lif", 300, precision="float32", cma_step="compiled")
         out["pd_lif_gen_s float32 compiled"], out["outside_ms float32 compiled"] = fast
+        out["pd_lif_gen_s floor"] = _generation_floor()
+        out["cma_step_ms floor"] = _step_floor()
     return out
 
 
@@ -214,13 +277,15 @@ def rows(res: dict[str, dict[str, list[float]]]) -> list[dict]:
                 continue
             then, now = med["then"][key], med["now"][key + variant]
             higher = better == "higher"
-            out.append({
-                "figure": name + (f" ({variant.strip()})" if variant else ""),
-                "issue": issue, "target": target, "then": then, "now": now,
-                "gain": now / then if higher else then / now,
-                "needed": target / issue if higher else issue / target,
-                "met": now >= target if higher else now <= target,
-            })  # fmt: skip
+            gain = now / then if higher else then / now
+            if issue is None:  # (a gain target)
+                need, met = target, gain >= target
+            else:
+                need = target / issue if higher else issue / target
+                met = now >= target if higher else now <= target
+            out.append({"figure": name + (f" ({variant.strip()})" if variant else ""),
+                        "issue": issue, "target": target, "then": then, "now": now,
+                        "gain": gain, "needed": need, "met": met})  # fmt: skip
     return out
 
 
@@ -231,13 +296,17 @@ def report(res: dict[str, dict[str, list[float]]], rev: str = ISSUE_REV) -> str:
              f"{'figure':<46}{'issue':>7}{'target':>7}{'then':>8}{'now':>8}  met"
              f"{'gain':>8}{'needed':>8}"]  # fmt: skip
     for r in rows(res):
-        lines.append(f"{r['figure']:<46}{r['issue']:>7.1f}{r['target']:>7.1f}{r['then']:>8.2f}"
+        issue = "-" if r["issue"] is None else f"{r['issue']:.1f}"
+        target = f"{r['target']:.1f}" + ("x" if r["issue"] is None else "")
+        lines.append(f"{r['figure']:<46}{issue:>7}{target:>7}{r['then']:>8.2f}"
                      f"{r['now']:>8.2f}  {'yes' if r['met'] else 'no ':<3}{r['gain']:>7.2f}x"
                      f"{r['needed']:>7.2f}x")  # fmt: skip
     lines.append("issue: the issue's figure; then, now: this run's, the issue-time code and "
                  "today's, each with its defaults\nand shipped nets (in brackets: today's "
-                 "opt-ins); met: now against the target; gain: now over then (times:\nthen "
-                 "over now), same run; needed: the gain the target asks of the issue's figure.")
+                 "opt-ins; floor: only the big operations of the same maths);\nmet: now "
+                 "against the target (a target in x: the gain); gain: now over then (times: "
+                 "then over now),\nsame run; needed: the gain the target asks of the issue's "
+                 "figure.")
     return "\n".join(lines)
 
 

@@ -35,9 +35,11 @@ from blimp_snn_core.training.cmaes import _fused_c_update
 from blimp_snn_core.training.trainer import TrainConfig, Trainer
 
 
-def _skeleton(tr: Trainer, small_ops: bool):
+def _skeleton(tr: Trainer, small_ops: bool, draw: bool = True):
     """One generation's big operations (and, with ``small_ops``, the small ones a
-    bit-identical step keeps) on the trainer's tensors; returns a callable."""
+    bit-identical step keeps) on the trainer's tensors; returns a callable. ``draw``
+    False: the normal numbers drawn once beforehand (the draw off the critical path, as
+    the prefetch puts it on the second core)."""
     s = tr.searcher
     d, n = s.problem.solution_length, s.popsize
     C, A, m, sigma = s.C.clone(), s.A.clone(), s.m.clone(), s.sigma.clone()
@@ -47,9 +49,10 @@ def _skeleton(tr: Trainer, small_ops: bool):
     kernel = _fused_c_update()
     rmu, out = torch.empty_like(C), torch.empty_like(C)
     wpc = torch.zeros(d, dtype=C.dtype)
+    drawn = torch.empty((n, d), dtype=C.dtype).normal_(generator=gen)
 
     def one() -> None:
-        zs = torch.empty((n, d), dtype=C.dtype).normal_(generator=gen)
+        zs = torch.empty((n, d), dtype=C.dtype).normal_(generator=gen) if draw else drawn
         ys = (A @ zs.T).T
         xs = m.unsqueeze(0) + sigma * ys
         f = torch.as_tensor(tr._fitness(xs.numpy()))
