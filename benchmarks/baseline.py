@@ -18,8 +18,13 @@ alone (d = 361, popsize 50, full covariance, trivial objective) and the onboard
 ``snn_full`` step. Today's code also runs its opt-ins (``--precision float32 --cma-step
 compiled``; the compiled step alone).
 
-Run (needs the git history; ~2 min): `.venv/bin/python benchmarks/baseline.py
-[--rev e8b23eb] [--rounds 3]`. Figures: docs/benchmarks.md.
+Each child process measures one group of figures (onboard, population, CMA-ES step,
+training) for one version; per round and group the two versions run back to back, order
+alternating, and a gain is the median over rounds of each round's pair (the machine's
+speed drifts over minutes, less over seconds).
+
+Run (needs the git history; ~4 min): `.venv/bin/python benchmarks/baseline.py
+[--rev e8b23eb] [--rounds 5]`. Figures: docs/benchmarks.md.
 """
 
 from __future__ import annotations
@@ -216,21 +221,33 @@ def _onboard(steps: int = 20000, replays: int = 3) -> tuple[float, float]:
     return float(np.median(med)), float(np.median(p99))
 
 
-def measure(now: bool) -> dict[str, float]:
-    """This process's version's figures (``now``: also today's opt-ins)."""
+GROUPS = ("onboard", "population", "cma", "training")
+"""Each child process measures one group: the versions alternate every few seconds."""
+
+
+def measure(now: bool, group: str) -> dict[str, float]:
+    """This process's version's figures of ``group`` (``now``: also today's opt-ins and
+    the floors)."""
     out: dict[str, float] = {}
-    out["onboard_median_us"], out["onboard_p99_us"] = _onboard()
-    for hidden, conn in NETS:
-        out[f"pop_{hidden}_{conn}"] = _population(hidden, conn)
-    out["cma_step_ms"] = _cma_step()
-    out["pd_lif_gen_s"], out["outside_ms"] = _generations("pd", "lif", 300)
-    out["i_riwta_gen_s"], _ = _generations("i", "riwta", 40)
-    if now:
-        out["cma_step_ms compiled"] = _cma_step(compiled=True)
-        fast = _generations("pd", "lif", 300, precision="float32", cma_step="compiled")
-        out["pd_lif_gen_s float32 compiled"], out["outside_ms float32 compiled"] = fast
-        out["pd_lif_gen_s floor"] = _generation_floor()
-        out["cma_step_ms floor"] = _step_floor()
+    if group == "onboard":
+        out["onboard_median_us"], out["onboard_p99_us"] = _onboard()
+    elif group == "population":
+        for hidden, conn in NETS:
+            out[f"pop_{hidden}_{conn}"] = _population(hidden, conn)
+    elif group == "cma":
+        out["cma_step_ms"] = _cma_step()
+        if now:
+            out["cma_step_ms compiled"] = _cma_step(compiled=True)
+            out["cma_step_ms floor"] = _step_floor()
+    elif group == "training":
+        out["pd_lif_gen_s"], out["outside_ms"] = _generations("pd", "lif", 300)
+        if now:
+            fast = _generations("pd", "lif", 300, precision="float32", cma_step="compiled")
+            out["pd_lif_gen_s float32 compiled"], out["outside_ms float32 compiled"] = fast
+            out["pd_lif_gen_s floor"] = _generation_floor()
+        out["i_riwta_gen_s"], _ = _generations("i", "riwta", 40)
+    else:
+        raise ValueError(f"unknown group {group!r}")
     return out
 
 
@@ -246,24 +263,28 @@ def extract(rev: str, into: Path) -> Path:
     return into / rev
 
 
-def _child(root: Path, now: bool) -> dict[str, float]:
+def _child(root: Path, now: bool, group: str) -> dict[str, float]:
     env = {**os.environ, "PYTHONPATH": str(root), "BLIMP_SNN_PARAMS": str(root / "params")}
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--child", "now" if now else "then"]
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--child",
+           "now" if now else "then", "--group", group]  # fmt: skip
     res = subprocess.run(cmd, env=env, cwd=root, capture_output=True, text=True)
     if res.returncode != 0:
         raise RuntimeError(f"the {'now' if now else 'then'} child failed:\n{res.stderr}")
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
-def bench(rev: str = ISSUE_REV, rounds: int = 3) -> dict[str, dict[str, list[float]]]:
-    """Per version ("then", "now"), each figure's values over the rounds."""
+def bench(rev: str = ISSUE_REV, rounds: int = 5) -> dict[str, dict[str, list[float]]]:
+    """Per version ("then", "now"), each figure's values over the rounds; per round and
+    group the two versions run back to back (order alternating), so a round's two values
+    of a figure share the machine's state of those seconds."""
     res: dict[str, dict[str, list[float]]] = {"then": {}, "now": {}}
     with tempfile.TemporaryDirectory() as tmp:
         roots = {"then": extract(rev, Path(tmp)), "now": REPO}
         for r in range(rounds):
-            for v in ("then", "now") if r % 2 == 0 else ("now", "then"):
-                for k, x in _child(roots[v], v == "now").items():
-                    res[v].setdefault(k, []).append(x)
+            for g in GROUPS:
+                for v in ("then", "now") if r % 2 == 0 else ("now", "then"):
+                    for k, x in _child(roots[v], v == "now", g).items():
+                        res[v].setdefault(k, []).append(x)
     return res
 
 
@@ -277,7 +298,8 @@ def rows(res: dict[str, dict[str, list[float]]]) -> list[dict]:
                 continue
             then, now = med["then"][key], med["now"][key + variant]
             higher = better == "higher"
-            gain = now / then if higher else then / now
+            pairs = zip(res["then"][key], res["now"][key + variant], strict=True)
+            gain = float(np.median([b / a if higher else a / b for a, b in pairs]))
             if issue is None:  # (a gain target)
                 need, met = target, gain >= target
             else:
@@ -301,20 +323,21 @@ def report(res: dict[str, dict[str, list[float]]], rev: str = ISSUE_REV) -> str:
         lines.append(f"{r['figure']:<46}{issue:>7}{target:>7}{r['then']:>8.2f}"
                      f"{r['now']:>8.2f}  {'yes' if r['met'] else 'no ':<3}{r['gain']:>7.2f}x"
                      f"{r['needed']:>7.2f}x")  # fmt: skip
-    lines.append("issue: the issue's figure; then, now: this run's, the issue-time code and "
-                 "today's, each with its defaults\nand shipped nets (in brackets: today's "
-                 "opt-ins; floor: only the big operations of the same maths);\nmet: now "
-                 "against the target (a target in x: the gain); gain: now over then (times: "
-                 "then over now),\nsame run; needed: the gain the target asks of the issue's "
-                 "figure.")
+    lines.append("issue: the issue's figure; then, now: this run's medians, the issue-time "
+                 "code and today's, each with\nits defaults and shipped nets (in brackets: "
+                 "today's opt-ins; floor: only the big operations of the same\nmaths); met: "
+                 "now against the target (a target in x: the gain); gain: the median over "
+                 "rounds of\nnow over then (times: then over now), each round's pair run back "
+                 "to back; needed: the gain the\ntarget asks of the issue's figure.")
     return "\n".join(lines)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--rev", default=ISSUE_REV, help=f"the older code (default {ISSUE_REV})")
-    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--child", choices=("then", "now"), help=argparse.SUPPRESS)
+    ap.add_argument("--group", choices=GROUPS, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
         import blimp_snn_core
@@ -322,7 +345,7 @@ def main(argv=None) -> int:
         here = Path(blimp_snn_core.__file__).resolve()
         if not here.is_relative_to(Path.cwd().resolve()):  # (an install shadowing the tree)
             raise SystemExit(f"{args.child}: imported {here}, not the tree in {Path.cwd()}")
-        print(json.dumps(measure(args.child == "now")))
+        print(json.dumps(measure(args.child == "now", args.group)))
         return 0
     print(report(bench(args.rev, args.rounds), args.rev))
     return 0
