@@ -19,11 +19,12 @@ alone (d = 361, popsize 50, full covariance, trivial objective) and the onboard
 compiled``; the compiled step alone).
 
 Each child process measures one group of figures (onboard, population, CMA-ES step,
-training) for one version; per round and group the two versions run back to back, order
+training) for one version, today's code in one variant (default, opt-ins, floor); per
+round and job the issue-time code's defaults and today's variant run back to back, order
 alternating, and a gain is the median over rounds of each round's pair (the machine's
 speed drifts over minutes, less over seconds).
 
-Run (needs the git history; ~4 min): `.venv/bin/python benchmarks/baseline.py
+Run (needs the git history; ~7 min): `.venv/bin/python benchmarks/baseline.py
 [--rev e8b23eb] [--rounds 5]`. Figures: docs/benchmarks.md.
 """
 
@@ -65,8 +66,8 @@ rows), the target, and which way is better. Where the issue gives no figure of i
 issue-time code ("at least 2x today")."""
 VARIANTS = ("", " float32 compiled", " compiled", " floor")
 """Today's opt-ins, measured beside the defaults (keys: figure + variant), and the floors:
-only the big operations of the same maths (:func:`_generation_floor`, :func:`_step_floor`):
-a gain no implementation of this maths could beat here."""
+only the big operations of the same maths on single-thread library kernels
+(:func:`_generation_floor`, :func:`_step_floor`)."""
 
 
 # -- the child: one version's measurements ------------------------------------------------
@@ -108,6 +109,8 @@ def _generations(net: str, hidden: str, gens: int, **extra) -> tuple[float, floa
                       checkpoint_every=10**9, **extra)  # fmt: skip
     with tempfile.TemporaryDirectory() as tmp:
         tr = Trainer(cfg, data, tmp)
+        if extra.get("cma_step") == "compiled" and not tr.searcher.compiled:
+            raise SystemExit("the trainer did not take the compiled CMA-ES step")
         problem, sim = tr.searcher.problem, [0.0]
         inner = problem._objective_func  # (both versions: EvoTorch's Problem)
 
@@ -137,6 +140,8 @@ def _cma_step(**extra) -> float:
     s = cmaes.make_searcher(lambda x: x.sum(axis=1), 361, seed=0, center=np.full(361, 0.5),
                             stdev=0.1, popsize=50, separable=False, resample=False,
                             **extra)  # fmt: skip
+    if extra.get("compiled") and not (s.compiled and cmaes._compiled_after_ranking()):
+        raise SystemExit("the compiled CMA-ES step is not available here (numba?)")
     for _ in range(10):
         s.step()
     rounds = []
@@ -151,9 +156,12 @@ def _cma_step(**extra) -> float:
 def _step_floor() -> float:
     """ms of only the big operations on a step's critical path (d = 361, popsize 50,
     float64, one torch thread, hot): ``A z``, ``m + sigma y``, two argsorts, the
-    covariance update as one ``addmm`` and the Cholesky factorisation; the normal draw
-    left out (prefetched on the second core, as the real step does). Why: no step of
-    this maths could cost less here, whatever its Python (docs/benchmarks.md)."""
+    covariance update as one ``addmm`` over all 50 samples and the rank-one row (active
+    CMA weights every sample) and the Cholesky factorisation; the normal draw left out
+    (prefetched on the second core, as the real step does). Why: the least any step built
+    on these single-thread library kernels can cost here, whatever its Python (a step
+    with its big operations on both cores, or another factorisation, is not bounded by it;
+    docs/benchmarks.md)."""
     import torch
 
     torch.set_num_threads(1)
@@ -163,7 +171,7 @@ def _step_floor() -> float:
     C = g @ g.T / d + torch.eye(d, dtype=torch.float64)
     A, m, sigma = torch.linalg.cholesky(C), torch.full((d,), 0.5, dtype=torch.float64), 0.1
     zs = torch.randn((n, d), generator=gen, dtype=torch.float64)
-    rows = torch.empty((n + 1, d), dtype=torch.float64)
+    rows = torch.zeros((n + 1, d), dtype=torch.float64)  # (row n: the rank-one term's)
 
     def one() -> None:
         ys = (A @ zs.T).T
@@ -221,13 +229,17 @@ def _onboard(steps: int = 20000, replays: int = 3) -> tuple[float, float]:
     return float(np.median(med)), float(np.median(p99))
 
 
-GROUPS = ("onboard", "population", "cma", "training")
-"""Each child process measures one group: the versions alternate every few seconds."""
+JOBS = (("onboard", ""), ("population", ""), ("cma", ""), ("cma", " compiled"),
+        ("cma", " floor"), ("training", ""), ("training", " float32 compiled"),
+        ("training", " floor"))
+"""What one child process measures: a group of figures and a variant of today's code
+(the issue-time code measures the default beside each)."""
 
 
-def measure(now: bool, group: str) -> dict[str, float]:
-    """This process's version's figures of ``group`` (``now``: also today's opt-ins and
-    the floors)."""
+def measure(now: bool, group: str, variant: str) -> dict[str, float]:
+    """This process's figures of ``group``: today's code in ``variant``, or (``now``
+    False) the issue-time code's defaults, keyed for pairing with that variant."""
+    v = variant if now else ""
     out: dict[str, float] = {}
     if group == "onboard":
         out["onboard_median_us"], out["onboard_p99_us"] = _onboard()
@@ -235,27 +247,32 @@ def measure(now: bool, group: str) -> dict[str, float]:
         for hidden, conn in NETS:
             out[f"pop_{hidden}_{conn}"] = _population(hidden, conn)
     elif group == "cma":
-        out["cma_step_ms"] = _cma_step()
-        if now:
-            out["cma_step_ms compiled"] = _cma_step(compiled=True)
-            out["cma_step_ms floor"] = _step_floor()
+        run = {"": _cma_step, " compiled": lambda: _cma_step(compiled=True),
+               " floor": _step_floor}[v]  # fmt: skip
+        out["cma_step_ms"] = run()
+    elif group == "training" and v == " floor":
+        out["pd_lif_gen_s"] = _generation_floor()
     elif group == "training":
-        out["pd_lif_gen_s"], out["outside_ms"] = _generations("pd", "lif", 300)
-        if now:
-            fast = _generations("pd", "lif", 300, precision="float32", cma_step="compiled")
-            out["pd_lif_gen_s float32 compiled"], out["outside_ms float32 compiled"] = fast
-            out["pd_lif_gen_s floor"] = _generation_floor()
-        out["i_riwta_gen_s"], _ = _generations("i", "riwta", 40)
+        fast = {"precision": "float32", "cma_step": "compiled"} if v else {}
+        out["pd_lif_gen_s"], out["outside_ms"] = _generations("pd", "lif", 300, **fast)
+        if not variant:
+            out["i_riwta_gen_s"], _ = _generations("i", "riwta", 40)
     else:
         raise ValueError(f"unknown group {group!r}")
-    return out
+    return {k + variant: x for k, x in out.items()}
 
 
 # -- the parent: alternate the versions, read the gains -------------------------------------
 def extract(rev: str, into: Path) -> Path:
     """The package and params of ``rev`` (from git) under ``into``."""
-    archive = subprocess.run(["git", "-C", str(REPO), "archive", rev, "blimp_snn_core",
-                              "params"], check=True, capture_output=True).stdout  # fmt: skip
+    git = ["git", "-C", str(REPO)]
+    found = subprocess.run([*git, "cat-file", "-e", f"{rev}^{{commit}}"], capture_output=True,
+                           text=True)  # fmt: skip
+    if found.returncode != 0:
+        raise SystemExit(f"baseline: commit {rev} is not in {REPO} ({found.stderr.strip()}); "
+                         "this needs the history (a shallow clone: git fetch --unshallow)")
+    archive = subprocess.run([*git, "archive", rev, "blimp_snn_core", "params"], check=True,
+                             capture_output=True).stdout  # fmt: skip
     path = into / "tree.tar"
     path.write_bytes(archive)
     with tarfile.open(path) as tar:
@@ -263,27 +280,30 @@ def extract(rev: str, into: Path) -> Path:
     return into / rev
 
 
-def _child(root: Path, now: bool, group: str) -> dict[str, float]:
+def _child(root: Path, now: bool, group: str, variant: str) -> dict[str, float]:
     env = {**os.environ, "PYTHONPATH": str(root), "BLIMP_SNN_PARAMS": str(root / "params")}
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--child",
-           "now" if now else "then", "--group", group]  # fmt: skip
+    who = "now" if now else "then"
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--child", who, "--group", group,
+           "--variant", variant]  # fmt: skip
     res = subprocess.run(cmd, env=env, cwd=root, capture_output=True, text=True)
     if res.returncode != 0:
-        raise RuntimeError(f"the {'now' if now else 'then'} child failed:\n{res.stderr}")
+        raise RuntimeError(f"the {who} child ({group}{variant}) failed:\n{res.stderr}")
+    for line in res.stderr.splitlines():  # (warnings: shown, not swallowed)
+        print(f"[{who} {group}{variant}] {line}", file=sys.stderr)
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
 def bench(rev: str = ISSUE_REV, rounds: int = 5) -> dict[str, dict[str, list[float]]]:
-    """Per version ("then", "now"), each figure's values over the rounds; per round and
-    group the two versions run back to back (order alternating), so a round's two values
-    of a figure share the machine's state of those seconds."""
+    """Per version ("then", "now"), each figure's values over the rounds. Per round and
+    job (group, variant of today's code) the two versions run back to back, the order
+    alternating, so each pair of values shares the machine's state of those seconds."""
     res: dict[str, dict[str, list[float]]] = {"then": {}, "now": {}}
     with tempfile.TemporaryDirectory() as tmp:
         roots = {"then": extract(rev, Path(tmp)), "now": REPO}
         for r in range(rounds):
-            for g in GROUPS:
+            for group, variant in JOBS:
                 for v in ("then", "now") if r % 2 == 0 else ("now", "then"):
-                    for k, x in _child(roots[v], v == "now", g).items():
+                    for k, x in _child(roots[v], v == "now", group, variant).items():
                         res[v].setdefault(k, []).append(x)
     return res
 
@@ -298,13 +318,15 @@ def rows(res: dict[str, dict[str, list[float]]]) -> list[dict]:
                 continue
             then, now = med["then"][key], med["now"][key + variant]
             higher = better == "higher"
-            pairs = zip(res["then"][key], res["now"][key + variant], strict=True)
+            pairs = zip(res["then"][key + variant], res["now"][key + variant], strict=True)
             gain = float(np.median([b / a if higher else a / b for a, b in pairs]))
             if issue is None:  # (a gain target)
                 need, met = target, gain >= target
             else:
                 need = target / issue if higher else issue / target
                 met = now >= target if higher else now <= target
+            if variant == " floor":  # (a bound, not a result: no "met")
+                met = None
             out.append({"figure": name + (f" ({variant.strip()})" if variant else ""),
                         "issue": issue, "target": target, "then": then, "now": now,
                         "gain": gain, "needed": need, "met": met})  # fmt: skip
@@ -320,9 +342,9 @@ def report(res: dict[str, dict[str, list[float]]], rev: str = ISSUE_REV) -> str:
     for r in rows(res):
         issue = "-" if r["issue"] is None else f"{r['issue']:.1f}"
         target = f"{r['target']:.1f}" + ("x" if r["issue"] is None else "")
+        met = "-" if r["met"] is None else "yes" if r["met"] else "no"
         lines.append(f"{r['figure']:<46}{issue:>7}{target:>7}{r['then']:>8.2f}"
-                     f"{r['now']:>8.2f}  {'yes' if r['met'] else 'no ':<3}{r['gain']:>7.2f}x"
-                     f"{r['needed']:>7.2f}x")  # fmt: skip
+                     f"{r['now']:>8.2f}  {met:<3}{r['gain']:>7.2f}x{r['needed']:>7.2f}x")
     lines.append("issue: the issue's figure; then, now: this run's medians, the issue-time "
                  "code and today's, each with\nits defaults and shipped nets (in brackets: "
                  "today's opt-ins; floor: only the big operations of the same\nmaths); met: "
@@ -337,15 +359,18 @@ def main(argv=None) -> int:
     ap.add_argument("--rev", default=ISSUE_REV, help=f"the older code (default {ISSUE_REV})")
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--child", choices=("then", "now"), help=argparse.SUPPRESS)
-    ap.add_argument("--group", choices=GROUPS, help=argparse.SUPPRESS)
+    ap.add_argument("--group", choices=sorted({g for g, _ in JOBS}), help=argparse.SUPPRESS)
+    ap.add_argument("--variant", default="", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.rounds < 1:
+        ap.error("--rounds must be at least 1")
     if args.child:
         import blimp_snn_core
 
         here = Path(blimp_snn_core.__file__).resolve()
         if not here.is_relative_to(Path.cwd().resolve()):  # (an install shadowing the tree)
             raise SystemExit(f"{args.child}: imported {here}, not the tree in {Path.cwd()}")
-        print(json.dumps(measure(args.child == "now", args.group)))
+        print(json.dumps(measure(args.child == "now", args.group, args.variant)))
         return 0
     print(report(bench(args.rev, args.rounds), args.rev))
     return 0

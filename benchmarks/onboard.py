@@ -79,19 +79,22 @@ def bench(steps: int = 20000, replays: int = 5) -> list[tuple[str, np.ndarray, s
         if (PREVIOUS / "snn_pd_lif.json").exists():
             ctls["run 44"] = build_controller("snn_full", pd_file=PREVIOUS / "snn_pd_lif.json",
                                               i_file=PREVIOUS / "snn_i_rlif.json")  # fmt: skip
-        # The fixed-work step sized to the snn_full step's median (21 adds ~5 us here).
-        probe = errors[:2000]
+        for ctl in ctls.values():
+            latencies(ctl, errors[:1000])  # warm-up
+        # The fixed-work step sized to the snn_full step's median (21 adds ~5 us here),
+        # each measured warm.
+        probe, fixed = errors[:2000], fixed_work()
+        latencies(fixed, probe)
         ratio = np.median(latencies(ctls["snn_full"], probe)) / np.median(
-            latencies(fixed_work(), probe))
+            latencies(fixed, probe))
         ctls["fixed"] = fixed_work(calls=max(1, round(21 * ratio)))
+        latencies(ctls["fixed"], errors[:1000])
     note = {"snn_full": f"PD net {files['snn_full', 'pd'].name} + integral net "
                         f"{files['snn_full', 'i'].name}",
             "run 44": "the previous snn_full (rate-coded integral net)",
             "fixed": "numpy adds on 80 floats, as many as take snn_full's median, nothing "
                      "input-dependent: the host's tail for a job of that length"}  # fmt: skip
     times: dict[str, list[np.ndarray]] = {name: [] for name in ctls}
-    for ctl in ctls.values():
-        latencies(ctl, errors[:1000])  # warm-up
     for _ in range(replays):
         for name, ctl in ctls.items():
             ctl.reset()
@@ -100,15 +103,25 @@ def bench(steps: int = 20000, replays: int = 5) -> list[tuple[str, np.ndarray, s
 
 
 def figures(t: np.ndarray) -> dict[str, float]:
-    """Median and p99 of (replays, steps) latencies: ``median`` and ``p99`` are medians
-    over the replays; ``own_p99`` is the p99 of each step's fastest replay. Why: an
-    interruption of the host lands on different steps in each replay (measured: 1 shared
-    step of ~107), while a step that is slow for its inputs (many spikes) is slow in every
-    replay, so the per-step minimum keeps the controller's own tail and drops the host's."""
+    """Median and p99 of (replays, steps) latencies, and two tests of where the tail comes
+    from. ``median`` and ``p99`` are medians over the replays. ``own_p99`` is the p99 of
+    each step's fastest replay: a step that is slow for its inputs (many spikes) is slow in
+    every replay and keeps it high, while jitter that changes from replay to replay (the
+    host's interruptions, and the caches they leave cold) drops out; where no step is slow
+    for its inputs it is near the median (with 5 replays of independent jitter, about a
+    single replay's p60), so it tells whether a tail is the inputs', not how large a quiet
+    machine's p99 would be. ``repeats`` counts the steps in the slowest 1 % of at least two
+    replays, beside ``chance``, the count expected if each replay's slowest 1 % fell at
+    random (about 20 of 20,000 steps with 5 replays)."""
     t = np.atleast_2d(t)
+    n_rep, n = t.shape
+    slow = t > np.percentile(t, 99, axis=1, keepdims=True)
+    q = slow.mean()
+    chance = n * (1 - (1 - q) ** n_rep - n_rep * q * (1 - q) ** (n_rep - 1))
     return {"median": float(np.median(np.median(t, axis=1))),
             "p99": float(np.median(np.percentile(t, 99, axis=1))),
-            "own_p99": float(np.percentile(t.min(axis=0), 99))}  # fmt: skip
+            "own_p99": float(np.percentile(t.min(axis=0), 99)),
+            "repeats": int((slow.sum(axis=0) >= 2).sum()), "chance": float(chance)}  # fmt: skip
 
 
 def report(rows: list[tuple[str, np.ndarray, str]]) -> str:
@@ -117,14 +130,17 @@ def report(rows: list[tuple[str, np.ndarray, str]]) -> str:
     replays, steps = np.atleast_2d(rows[0][1]).shape
     lines = [
         f"Onboard controller step (numpy), {steps} steps x {replays} replays; microseconds",
-        f"{'mode':<10}{'median':>8}{'p99':>8}{'own p99':>9}{'x pid':>8}",
+        f"{'mode':<10}{'median':>8}{'p99':>8}{'own p99':>9}{'repeats':>9}{'x pid':>8}",
     ]
     for name, _, _ in rows:
         g = f[name]
+        rep = f"{g['repeats']}/{g['chance']:.0f}"
         lines.append(f"{name:<10}{g['median']:>8.1f}{g['p99']:>8.1f}{g['own_p99']:>9.1f}"
-                     f"{g['median'] / pid_median:>8.1f}")  # fmt: skip
+                     f"{rep:>9}{g['median'] / pid_median:>8.1f}")  # fmt: skip
     lines.append("median, p99: medians over the replays; own p99: p99 of each step's fastest"
-                 " replay (the host's interruptions fall on other steps each replay).")
+                 " replay (near the median\nwhere no step is slow for its inputs); repeats: "
+                 "steps in the slowest 1 % of 2 or more replays / the\nnumber expected by "
+                 "chance (more: the tail is the inputs', about as many: it is jitter).")
     for name, _, text in rows:
         if text:
             lines.append(f"{name} = {text}.")

@@ -49,7 +49,7 @@ def _skeleton(tr: Trainer, small_ops: bool, draw: bool = True):
     kernel = _fused_c_update()
     rmu, out = torch.empty_like(C), torch.empty_like(C)
     wpc = torch.zeros(d, dtype=C.dtype)
-    drawn = torch.empty((n, d), dtype=C.dtype).normal_(generator=gen)
+    drawn = None if draw else torch.empty((n, d), dtype=C.dtype).normal_(generator=gen)
 
     def one() -> None:
         zs = torch.empty((n, d), dtype=C.dtype).normal_(generator=gen) if draw else drawn
@@ -69,6 +69,9 @@ def _skeleton(tr: Trainer, small_ops: bool, draw: bool = True):
             aw = torch.where(wts > 0, wts, d * wts / torch.norm(zs, dim=-1).pow(2.0))
             torch.tensor(0.5, dtype=C.dtype) ** 0.5
             torch.matmul(ys.T * aw, ys, out=rmu)
+        elif s.active:  # (active CMA: every sample has a weight, as in the real step)
+            yk = ys[torch.argsort(f)]
+            torch.matmul(yk.T * w, yk, out=rmu)
         else:
             yk = ys[torch.argsort(f)[:keep]]
             torch.matmul(yk.T * wts[:keep], yk, out=rmu)
