@@ -161,28 +161,34 @@ def _step_floor() -> float:
     (prefetched on the second core, as the real step does). Why: the least any step built
     on these single-thread library kernels can cost here, whatever its Python (a step
     with its big operations on both cores, or another factorisation, is not bounded by it;
-    docs/benchmarks.md)."""
+    docs/benchmarks.md). The same operations took 1.3 or 1.75 ms depending on where the
+    allocator put the matrices (in a fresh process the slower, in a second setup the
+    faster: cache-set conflicts, presumably), so this takes the best of three setups."""
     import torch
 
     torch.set_num_threads(1)
     d, n = 361, 50
     gen = torch.Generator().manual_seed(0)
-    g = torch.randn(d, d, generator=gen, dtype=torch.float64)
-    C = g @ g.T / d + torch.eye(d, dtype=torch.float64)
-    A, m, sigma = torch.linalg.cholesky(C), torch.full((d,), 0.5, dtype=torch.float64), 0.1
-    zs = torch.randn((n, d), generator=gen, dtype=torch.float64)
-    rows = torch.zeros((n + 1, d), dtype=torch.float64)  # (row n: the rank-one term's)
+    best = float("inf")
+    for _ in range(3):
+        g = torch.randn(d, d, generator=gen, dtype=torch.float64)
+        C = g @ g.T / d + torch.eye(d, dtype=torch.float64)
+        A = torch.linalg.cholesky(C)
+        m = torch.full((d,), 0.5, dtype=torch.float64)
+        zs = torch.randn((n, d), generator=gen, dtype=torch.float64)
+        rows = torch.zeros((n + 1, d), dtype=torch.float64)  # (row n: the rank-one term's)
 
-    def one() -> None:
-        ys = (A @ zs.T).T
-        xs = m.unsqueeze(0) + sigma * ys
-        ranks = torch.argsort(torch.argsort(xs[:, 0]))
-        rows[:n] = ys[ranks]
-        torch.linalg.cholesky(torch.addmm(C, rows.T, rows, beta=0.99, alpha=1e-4))
+        def one(A=A, C=C, m=m, zs=zs, rows=rows) -> None:
+            ys = (A @ zs.T).T
+            xs = m.unsqueeze(0) + 0.1 * ys  # (sigma 0.1)
+            ranks = torch.argsort(torch.argsort(xs[:, 0]))
+            rows[:n] = ys[ranks]
+            torch.linalg.cholesky(torch.addmm(C, rows.T, rows, beta=0.99, alpha=1e-4))
 
-    for _ in range(10):
-        one()
-    return 1e3 * _median_call(lambda: [one() for _ in range(60)], 5) / 60
+        for _ in range(10):
+            one()
+        best = min(best, 1e3 * _median_call(lambda: [one() for _ in range(60)], 5) / 60)
+    return best
 
 
 def _generation_floor() -> float:
