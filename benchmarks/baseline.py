@@ -72,6 +72,8 @@ only the big operations of the same maths on single-thread library kernels
 
 # -- the child: one version's measurements ------------------------------------------------
 def _median_call(fn, repeats: int) -> float:
+    """Median seconds of ``repeats`` calls. (Not population.py's ``_median_time``: the
+    issue-time child must import nothing that needs today's package API.)"""
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
