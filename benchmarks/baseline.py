@@ -354,11 +354,13 @@ def report(res: dict[str, dict[str, list[float]]], rev: str = ISSUE_REV) -> str:
         lines.append(f"{r['figure']:<46}{issue:>7}{target:>7}{r['then']:>8.2f}"
                      f"{r['now']:>8.2f}  {met:<3}{r['gain']:>7.2f}x{r['needed']:>7.2f}x")
     lines.append("issue: the issue's figure; then, now: this run's medians, the issue-time "
-                 "code and today's, each with\nits defaults and shipped nets (in brackets: "
-                 "today's opt-ins; floor: only the big operations of the same\nmaths); met: "
-                 "now against the target (a target in x: the gain); gain: the median over "
-                 "rounds of\nnow over then (times: then over now), each round's pair run back "
-                 "to back; needed: the gain the\ntarget asks of the issue's figure.")
+                 "code's (the runs paired with\nthe defaults) and today's, each with its "
+                 "defaults and shipped nets (in brackets: today's opt-ins; floor:\nonly the "
+                 "big operations of the same maths); met: now against the target (a target "
+                 "in x: the gain);\ngain: the median over rounds of now over then (times: then"
+                 " over now), each round's pair run back to\nback, a variant's over the "
+                 "issue-time runs of its own job; needed: the gain the target asks of the\n"
+                 "issue's figure.")
     return "\n".join(lines)
 
 
