@@ -74,7 +74,7 @@ def _skeleton(tr: Trainer, small_ops: bool, draw: bool = True):
             torch.matmul(yk.T * w, yk, out=rmu)
         else:
             yk = ys[torch.argsort(f)[:keep]]
-            torch.matmul(yk.T * wts[:keep], yk, out=rmu)
+            torch.matmul(yk.T * w[:keep], yk, out=rmu)
         if kernel is not None:
             kernel(C.numpy(), rmu.numpy(), wpc.numpy(), 1e-5, 1e-4, 1.0, out.numpy())
         else:  # pragma: no cover - without numba
