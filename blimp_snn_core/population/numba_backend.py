@@ -202,6 +202,7 @@ def _job(job, values, off, n_enc, n_hid, pair, th_floor, errors, out, rec_enc, r
     i_h, v_h, s_h = np.zeros(nh, dt), np.zeros(nh, dt), np.zeros(nh, dt)
     th = h_th.copy()
     ff, rec, th_in = np.zeros(nh, dt), np.zeros(nh, dt), np.zeros(nh, dt)
+    ds = np.zeros(nh, dt)
     idx_e = np.zeros(ne, np.int64)
     idx_h = np.zeros(nh, np.int64)
     n_sh = 0
@@ -233,6 +234,15 @@ def _job(job, values, off, n_enc, n_hid, pair, th_floor, errors, out, rec_enc, r
                 i0, i1 = 2 * k, 2 * k + 1
                 ff[i0] = w0[i0] * sa + w1[i0] * sb
                 ff[i1] = w0[i1] * sa + w1[i1] * sb
+        elif has_th:  # both sums over the same spiking encoders, in one pass
+            for i in range(nh):
+                ff[i] = zero
+                th_in[i] = zero
+            for q in range(n_se):
+                row = idx_e[q]
+                for i in range(nh):
+                    ff[i] += ff_t[row, i]
+                    th_in[i] += th_t[row, i]
         else:
             for i in range(nh):
                 ff[i] = zero
@@ -240,34 +250,71 @@ def _job(job, values, off, n_enc, n_hid, pair, th_floor, errors, out, rec_enc, r
                 row = idx_e[q]
                 for i in range(nh):
                     ff[i] += ff_t[row, i]
-        if has_th:
+        if has_th and pair:
             for i in range(nh):
                 th_in[i] = zero
             for q in range(n_se):
                 row = idx_e[q]
                 for i in range(nh):
                     th_in[i] += th_t[row, i]
-        # Current, membrane (soft reset by the threshold crossed at t-1), threshold.
-        if has_rec:
+        # Current, membrane (soft reset by the threshold crossed at t-1), threshold and
+        # spike in one elementwise pass (each element's operations in the reference's
+        # order), written out per case: one loop with the loop-invariant has_rec / has_th
+        # tests inside measured 0.87-0.99x of these four (LLVM did not unswitch it as
+        # well). Then the serial decoder sum, and the spike index list where W^r needs it
+        # (skipping it for the other types: 1.17-1.33x, docs/benchmarks.md).
+        if has_rec and has_th:
             for i in range(nh):
-                i_h[i] = h_tsyn[i] * i_h[i] + rec[i] + ff[i]
+                c = h_tsyn[i] * i_h[i] + rec[i] + ff[i]
+                i_h[i] = c
+                v = h_tau[i] * v_h[i] - s_h[i] * th[i] + c
+                v_h[i] = v
+                nt = (th[i] - h_th[i]) * tau_th[i] + h_th[i] + th_in[i]
+                nt = nt if nt > floor else floor
+                th[i] = nt
+                s = one if v > nt else zero
+                s_h[i] = s
+                ds[i] = d_w[i] * s
+        elif has_rec:
+            for i in range(nh):
+                c = h_tsyn[i] * i_h[i] + rec[i] + ff[i]
+                i_h[i] = c
+                v = h_tau[i] * v_h[i] - s_h[i] * th[i] + c
+                v_h[i] = v
+                s = one if v > th[i] else zero
+                s_h[i] = s
+                ds[i] = d_w[i] * s
+        elif has_th:
+            for i in range(nh):
+                c = h_tsyn[i] * i_h[i] + ff[i]
+                i_h[i] = c
+                v = h_tau[i] * v_h[i] - s_h[i] * th[i] + c
+                v_h[i] = v
+                nt = (th[i] - h_th[i]) * tau_th[i] + h_th[i] + th_in[i]
+                nt = nt if nt > floor else floor
+                th[i] = nt
+                s = one if v > nt else zero
+                s_h[i] = s
+                ds[i] = d_w[i] * s
         else:
             for i in range(nh):
-                i_h[i] = h_tsyn[i] * i_h[i] + ff[i]
-        for i in range(nh):
-            v_h[i] = h_tau[i] * v_h[i] - s_h[i] * th[i] + i_h[i]
-        if has_th:
-            for i in range(nh):
-                nt = (th[i] - h_th[i]) * tau_th[i] + h_th[i] + th_in[i]
-                th[i] = nt if nt > floor else floor
+                c = h_tsyn[i] * i_h[i] + ff[i]
+                i_h[i] = c
+                v = h_tau[i] * v_h[i] - s_h[i] * th[i] + c
+                v_h[i] = v
+                s = one if v > th[i] else zero
+                s_h[i] = s
+                ds[i] = d_w[i] * s
         acc = zero
-        n_sh = 0
-        for i in range(nh):
-            s = one if v_h[i] > th[i] else zero
-            s_h[i] = s
-            acc += d_w[i] * s
-            idx_h[n_sh] = i
-            n_sh += s > zero
+        if has_rec:  # (the spike index list feeds W^r only)
+            n_sh = 0
+            for i in range(nh):
+                acc += ds[i]
+                idx_h[n_sh] = i
+                n_sh += s_h[i] > zero
+        else:
+            for i in range(nh):
+                acc += ds[i]
         y = d_tau * y + acc
         out[p, b, t] = y
         if record:
