@@ -119,3 +119,41 @@ def test_takeoff_starts_that_fraction_of_flights_on_the_floor_and_changes_nothin
     assert np.array_equal(a.plant[:, h0], a.reference[:, 0])  # in the air at the setpoint
     on_floor = b.plant[:, h0] == 0.0
     assert on_floor.sum() == 4 and np.array_equal(b.plant[~on_floor, h0], b.reference[~on_floor, 0])
+
+
+def test_held_flights_start_on_the_floor_pushed_down_then_let_go_and_change_nothing_else():
+    from blimp_snn_core.population.flight import PLANT_FIELDS
+    from blimp_snn_core.training.fitness import GRAM_FORCE_N, HELD_G
+
+    a = sample_flights((3, 1), 8, 180.0, takeoff=0.5)
+    b = sample_flights((3, 1), 8, 180.0, takeoff=0.5, held=0.25)
+    h0 = PLANT_FIELDS.index("h0")
+    assert np.array_equal(a.reference, b.reference)
+    assert np.array_equal(np.delete(a.plant, h0, axis=1), np.delete(b.plant, h0, axis=1))
+    assert np.array_equal(a.air_noise, b.air_noise) and np.array_equal(a.lidar_noise, b.lidar_noise)
+    pushed = (b.force_n < a.force_n - 1e-12).any(axis=1)
+    assert pushed.sum() == 2  # ceil(0.25 * 8)
+    assert np.all(b.plant[pushed, h0] == 0.0)  # on the floor
+    assert np.array_equal(b.force_n[~pushed], a.force_n[~pushed])
+    for r in np.flatnonzero(pushed):
+        held_ticks = np.flatnonzero(b.force_n[r] < a.force_n[r] - 1e-12)
+        assert held_ticks[0] == 0 and np.all(np.diff(held_ticks) == 1)  # from t = 0, one span
+        assert 400 <= held_ticks.size <= 1200  # 40-120 s
+        assert np.allclose(a.force_n[r, held_ticks] - b.force_n[r, held_ticks],
+                           HELD_G * GRAM_FORCE_N)  # fmt: skip
+        after = held_ticks[-1] + 1
+        assert np.array_equal(b.force_n[r, after:], a.force_n[r, after:])
+    with pytest.raises(ValueError, match="held_range_s"):
+        sample_flights((3, 1), 8, 100.0, held=0.25)  # holds up to 120 s do not fit
+
+
+def test_a_held_flight_sits_on_the_floor_while_held_and_climbs_once_let_go():
+    from blimp_snn_core.population.flight import fly as fly_batch
+
+    f = sample_flights((5, 2), 4, 180.0, held=1.0)
+    res = fly_batch("pid", f, record=True)
+    pushed_until = [int(np.flatnonzero(row < row[-1] - 1e-12)[-1]) for row in f.force_n]
+    for r, end in enumerate(pushed_until):
+        h = res.altitude[0, r]
+        assert h[: end - 5].max() < 0.02  # held: more than the rotors lift
+        assert h[end + 1 :].max() > 0.3  # let go: the PID takes it up

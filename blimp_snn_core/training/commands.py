@@ -221,6 +221,9 @@ def add_evolve(p: argparse.ArgumentParser) -> None:
                    help="a net that flies but does not evolve")  # fmt: skip
     p.add_argument("--takeoff", type=float, default=0.0,
                    help="fraction of the flights that start on the floor and take off")
+    p.add_argument("--held", type=float, default=0.0,
+                   help="fraction of the flights that start held on the floor for 40-120 s, "
+                   "then let go (the integrator at its clamp)")
     p.add_argument("--freeze-blocks", default="",
                    help="parameter blocks that keep their start values, comma-separated "
                    "net:pattern (e.g. i:enc_*,i:hid_w), or 'integrator' for the designed "
@@ -250,7 +253,7 @@ def run_evolve(args: argparse.Namespace) -> int:
         stdev=args.stdev, test_every=args.test_every, checkpoint_every=args.checkpoint_every,
         pd_data=args.pd_data, i_data=args.i_data, imitation_weight=args.imitation_weight,
         behaviour_weight=args.behaviour_weight, frozen=(args.freeze,) if args.freeze else (),
-        frozen_blocks=_blocks(args.freeze_blocks), takeoff=args.takeoff,
+        frozen_blocks=_blocks(args.freeze_blocks), takeoff=args.takeoff, held=args.held,
     )  # fmt: skip
     tr = ClosedLoopTrainer(cfg, args.out)
     if args.resume:

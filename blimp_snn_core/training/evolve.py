@@ -86,7 +86,13 @@ from blimp_snn_core.metrics import TAKEOFF_CLEARANCE_M
 from blimp_snn_core.netfile import ControllerFile
 from blimp_snn_core.population import simulate
 from blimp_snn_core.spec import NetSpec
-from blimp_snn_core.training.fitness import FitnessWeights, evaluate, sample_flights
+from blimp_snn_core.training.fitness import (
+    HELD_G,
+    HELD_RANGE_S,
+    FitnessWeights,
+    evaluate,
+    sample_flights,
+)
 from blimp_snn_core.training.probes import VERSION as PROBES_VERSION
 from blimp_snn_core.training.probes import identity_cost
 from blimp_snn_core.training.trainer import Session, check_config, use_separable
@@ -137,6 +143,13 @@ class EvolveConfig:
     take off (``sample_flights``). Why: validation and a real flight start on the floor,
     and with 0 no run ever flew a take-off; run 38's readout learnt one that drops a
     blimp back onto the floor for 3 s (5 of 5 seeds on 15 of 20 cases)."""
+    held: float = 0.0
+    """Fraction of each generation's and of the test flights that start held on the floor
+    for 40-120 s (``sample_flights``: ``HELD_RANGE_S``, ``HELD_G``) and are then let go.
+    Why: held that long the integral net sits at its clamp (+3.3 V), and only a PD net
+    that pushes down harder than that on a large negative error stops the climb; the
+    shipped pair until run 55 held -2.1 V below -1 m and went into the ceiling from 45 s
+    held on, while no evolution flight had ever been held (docs/training.md)."""
     seed: int = 0
     stdev: float = 0.02
     test_every: int = 25
@@ -171,6 +184,8 @@ class EvolveConfig:
             "hold_s": 0 < self.hold_s[0] <= self.hold_s[1],
             "test_flights": self.test_flights >= 1,
             "takeoff": 0.0 <= self.takeoff <= 1.0,
+            "held": 0.0 <= self.held <= 1.0 and (
+                self.held == 0 or self.flight_s > HELD_RANGE_S[1] + 20.0),
             "stdev": 0 < self.stdev <= 0.5,
             "test_every": self.test_every >= 1,
             "checkpoint_every": self.checkpoint_every >= 1,
@@ -235,7 +250,8 @@ class ClosedLoopTrainer(Session):
                   for k in self.kinds]  # fmt: skip
         center = np.clip(np.concatenate(starts), 0.0, 1.0)
         self.test_set = sample_flights((cfg.seed, TEST_SEED), cfg.test_flights, cfg.flight_s,
-                                       hold_range_s=cfg.hold_s, takeoff=cfg.takeoff)  # fmt: skip
+                                       hold_range_s=cfg.hold_s, takeoff=cfg.takeoff,
+                                       held=cfg.held)  # fmt: skip
         self._flights = self.test_set
         self.data: dict[str, Dataset] = {}
         if cfg.imitation_weight > 0:
@@ -260,6 +276,8 @@ class ClosedLoopTrainer(Session):
             d.pop("frozen_blocks")  # runs from before block freezing resume as they were
         if not d["takeoff"]:
             d.pop("takeoff")  # likewise
+        if not d["held"]:
+            d.pop("held")  # likewise
         d["weights"] = dataclasses.asdict(self.weights)
         if self.cfg.behaviour_weight > 0:
             d["identity_cost_version"] = PROBES_VERSION
@@ -270,7 +288,7 @@ class ClosedLoopTrainer(Session):
         case = int(self.pick.integers(2**31))
         self._flights = sample_flights((self.cfg.seed, case), self.cfg.blimps, self.cfg.flight_s,
                                        hold_range_s=self.cfg.hold_s,
-                                       takeoff=self.cfg.takeoff)  # fmt: skip
+                                       takeoff=self.cfg.takeoff, held=self.cfg.held)  # fmt: skip
         for k, ds in self.data.items():  # one imitation sequence per net, from the same case
             self._seqs[k] = ds.train[case % len(ds.train)]
         return case
@@ -355,7 +373,9 @@ class ClosedLoopTrainer(Session):
                             "flight_s": self.cfg.flight_s,
                             "test_flights": self.cfg.test_flights,
                             "takeoff": self.cfg.takeoff,
-                            "takeoff_clearance_m": TAKEOFF_CLEARANCE_M},
+                            "takeoff_clearance_m": TAKEOFF_CLEARANCE_M,
+                            "held": self.cfg.held, "held_range_s": list(HELD_RANGE_S),
+                            "held_g": HELD_G},
                 "optimizer": {"algorithm": "CMA-ES (evotorch)", "popsize": self.cfg.popsize,
                               "covariance": "separable" if self.separable else "full",
                               "bounds": self.cfg.bounds, "stdev_init": self.cfg.stdev},

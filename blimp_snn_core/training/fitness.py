@@ -37,7 +37,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from blimp_snn_core.pid import REFERENCE_GAINS, PIDGains
-from blimp_snn_core.plants.params import BlimpParams, default_blimp_params
+from blimp_snn_core.plants.params import GRAVITY_MPS2, BlimpParams, default_blimp_params
 from blimp_snn_core.population.flight import FEATURES, FlightResult, Flights, fly, prepare_flights
 from blimp_snn_core.schedule import Schedule, step_schedule
 from blimp_snn_core.spec import NetSpec
@@ -150,6 +150,19 @@ def sample_schedule(
     return step_schedule(levels, [t * dt for t in ticks], dt)
 
 
+GRAM_FORCE_N = 1e-3 * GRAVITY_MPS2
+HELD_G = 40.0
+"""Held-down flights: the downward force, grams-force, more than the rotors' 31 gf lift (so
+the blimp stays on the floor while the controller runs and its integrator winds to the
+clamp), as ``validate``'s held-down cases (:data:`blimp_snn_core.evaluation.HELD_DOWN`)."""
+HELD_RANGE_S = (40.0, 120.0)
+"""How long a held-down flight is held. Why from 40 s: the integral reaches its clamp
+after ~45 s on the floor (Ki x the clipped 0.3 m error), and a PD net too weak against the
+clamp (the shipped pair until run 55: -2.1 V held at any e below -1 m, against the
+clamp's +3.3 V) climbs into the ceiling only from there on; 30 s (validate's first
+case) did not show it."""
+
+
 def sample_flights(
     seed: int | Sequence[int],
     count: int,
@@ -161,6 +174,8 @@ def sample_flights(
     tail_s: float = 10.0,
     hold_range_s: tuple[float, float] = (15.0, 25.0),
     takeoff: float = 0.0,
+    held: float = 0.0,
+    held_range_s: tuple[float, float] = HELD_RANGE_S,
 ) -> Flights:
     """``count`` randomised flights (blimp, schedule, noise seed), all from ``seed``.
 
@@ -168,7 +183,10 @@ def sample_flights(
     are then fixed by the run and the generation, whatever else was drawn before.
     ``takeoff``: the fraction of flights (rounded up) that start at rest on the floor
     and take off, as a real flight and ``blimp-snn validate`` do; the others start at
-    rest at their first setpoint. 0 draws nothing more (flights as before it existed).
+    rest at their first setpoint. ``held``: the fraction of flights (rounded up, drawn
+    on their own) that start on the floor held down by :data:`HELD_G` for a time uniform
+    in ``held_range_s`` and are then let go, as ``validate``'s held-down cases. 0 draws
+    nothing more for either (flights as before each existed).
     """
     rng = np.random.default_rng(np.random.SeedSequence(seed))
     blimps = sample_blimps(rng, count, ranges, base)
@@ -180,7 +198,23 @@ def sample_flights(
         floor = rng.permutation(count) < math.ceil(takeoff * count)
         h0 = [b.dynamics.floor_m if f else float(s.reference[0])
               for b, s, f in zip(blimps, schedules, floor, strict=True)]  # fmt: skip
-    return prepare_flights(blimps, noise_seeds, schedules, h0=h0, dt=dt, tail_s=tail_s)
+    force = None
+    if held > 0:
+        if not 0 < held_range_s[0] <= held_range_s[1] < duration_s:
+            raise ValueError(f"held_range_s {held_range_s} must lie inside the flight "
+                             f"({duration_s} s)")  # fmt: skip
+        pick = rng.permutation(count) < math.ceil(held * count)
+        ends = rng.uniform(*held_range_s, count)
+        n_t = schedules[0].n
+        t = np.arange(n_t) * dt
+        force = np.array([np.full(n_t, b.dynamics.net_buoyancy_n) for b in blimps])
+        if h0 is None:
+            h0 = [float(s.reference[0]) for s in schedules]
+        for r in np.flatnonzero(pick):
+            force[r, t < ends[r] - 1e-9] -= HELD_G * GRAM_FORCE_N  # as evaluation.Hold
+            h0[r] = blimps[r].dynamics.floor_m
+    return prepare_flights(blimps, noise_seeds, schedules, h0=h0, dt=dt, tail_s=tail_s,
+                           force_n=force)  # fmt: skip
 
 
 @dataclass(frozen=True)
