@@ -25,7 +25,7 @@ alternating, and a gain is the median over rounds of each round's pair (the mach
 speed drifts over minutes, less over seconds).
 
 Run (needs the git history; ~7 min): `.venv/bin/python benchmarks/baseline.py
-[--rev e8b23eb] [--rounds 5]`. Figures: docs/benchmarks.md.
+[--rev e8b23eb] [--rounds 5] [--groups population,cma]`. Figures: docs/benchmarks.md.
 """
 
 from __future__ import annotations
@@ -301,15 +301,18 @@ def _child(root: Path, now: bool, group: str, variant: str) -> dict[str, float]:
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
-def bench(rev: str = ISSUE_REV, rounds: int = 5) -> dict[str, dict[str, list[float]]]:
+def bench(rev: str = ISSUE_REV, rounds: int = 5,
+          groups: tuple[str, ...] = ()) -> dict[str, dict[str, list[float]]]:  # fmt: skip
     """Per version ("then", "now"), each figure's values over the rounds. Per round and
     job (group, variant of today's code) the two versions run back to back, the order
-    alternating, so each pair of values shares the machine's state of those seconds."""
+    alternating, so each pair of values shares the machine's state of those seconds.
+    ``groups``: only those groups' jobs (default all)."""
     res: dict[str, dict[str, list[float]]] = {"then": {}, "now": {}}
+    jobs = [(g, v) for g, v in JOBS if not groups or g in groups]
     with tempfile.TemporaryDirectory() as tmp:
         roots = {"then": extract(rev, Path(tmp)), "now": REPO}
         for r in range(rounds):
-            for group, variant in JOBS:
+            for group, variant in jobs:
                 for v in ("then", "now") if r % 2 == 0 else ("now", "then"):
                     for k, x in _child(roots[v], v == "now", group, variant).items():
                         res[v].setdefault(k, []).append(x)
@@ -368,6 +371,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--rev", default=ISSUE_REV, help=f"the older code (default {ISSUE_REV})")
     ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--groups", default="",
+                    help=f"comma-separated, of {', '.join(sorted({g for g, _ in JOBS}))} "
+                    "(default all)")  # fmt: skip
     ap.add_argument("--child", choices=("then", "now"), help=argparse.SUPPRESS)
     ap.add_argument("--group", choices=sorted({g for g, _ in JOBS}), help=argparse.SUPPRESS)
     ap.add_argument("--variant", default="", help=argparse.SUPPRESS)
@@ -382,7 +388,12 @@ def main(argv=None) -> int:
             raise SystemExit(f"{args.child}: imported {here}, not the tree in {Path.cwd()}")
         print(json.dumps(measure(args.child == "now", args.group, args.variant)))
         return 0
-    print(report(bench(args.rev, args.rounds), args.rev))
+    groups = tuple(g for g in args.groups.split(",") if g)
+    known = {g for g, _ in JOBS}
+    if set(groups) - known:
+        ap.error(f"--groups: {', '.join(sorted(set(groups) - known))} not in "
+                 f"{', '.join(sorted(known))}")  # fmt: skip
+    print(report(bench(args.rev, args.rounds, groups), args.rev))
     return 0
 
 

@@ -146,8 +146,9 @@ def test_helium_leak_lowers_buoyancy_linearly_over_300_s_then_holds():
     assert plant.blimp.net_buoyancy_n == pytest.approx(base)
 
 
-def test_held_down_keeps_the_blimp_on_the_floor_then_lets_go():
-    case = CASES["held down 30 s"]
+@pytest.mark.parametrize("name", ["held down 30 s", "held down 120 s"])
+def test_held_down_keeps_the_blimp_on_the_floor_then_lets_go(name):
+    case = CASES[name]
     run = fly_case(build_controller("pid"), case, 0)
     dist = run.plant_state["disturbance_n"]
     k = round(case.disturbance.end_s / 0.1)
