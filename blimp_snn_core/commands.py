@@ -9,6 +9,7 @@ subcommand table. Each ``run_*`` imports what it needs, so ``blimp-snn --help`` 
 from __future__ import annotations
 
 import argparse
+import math
 
 from blimp_snn_core.errors import ConfigError
 
@@ -56,13 +57,26 @@ def run_sim(args: argparse.Namespace) -> int:
     from blimp_snn_core.metrics import format_table, result_metrics
     from blimp_snn_core.pid import PD, PID, load_pid_gains
     from blimp_snn_core.plants import Blimp, load_blimp_params
-    from blimp_snn_core.schedule import PAPER_LEVELS_M, step_schedule
+    from blimp_snn_core.schedule import MAX_HOLD_S, PAPER_LEVELS_M, step_schedule
 
-    if args.hold <= 0:
-        raise ConfigError("--hold", None, f"must be > 0 s, got {args.hold}")
+    # argparse's float() takes "nan" and "inf", and `nan <= 0` is False: test what is wanted
+    if not (math.isfinite(args.hold) and 0 < args.hold <= MAX_HOLD_S):
+        raise ConfigError("--hold", None, f"must be in (0, {MAX_HOLD_S:g}] s, got {args.hold}")
+    if args.h0 is not None and not math.isfinite(args.h0):
+        raise ConfigError("--h0", None, f"must be a finite altitude, m, got {args.h0}")
+    if args.seed < 0:  # numpy's generators take no negative seed
+        raise ConfigError("--seed", None, f"must be >= 0, got {args.seed}")
     gains = load_pid_gains()
     controller = PID(gains) if args.mode == "pid" else PD(gains)
     params = load_blimp_params(args.params, buoyancy=args.buoyancy)
+    floor, ceiling = params.dynamics.floor_m, params.dynamics.ceiling_m
+    if args.h0 is not None and not (
+        floor <= args.h0 and (ceiling is None or args.h0 <= ceiling)
+    ):  # the plant would clamp it silently and fly from somewhere else than asked
+        top = "no ceiling" if ceiling is None else f"the ceiling {ceiling:g} m"
+        raise ConfigError(
+            "--h0", None, f"{args.h0:g} m is outside the room: floor {floor:g} m to {top}"
+        )
     plant = Blimp(params, dt=gains.dt, seed=args.seed)
     levels = args.steps if args.steps is not None else list(PAPER_LEVELS_M)
     schedule = step_schedule(levels, args.hold, dt=gains.dt)

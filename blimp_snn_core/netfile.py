@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import json
 import math
+import reprlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -93,8 +94,12 @@ class ControllerFile:
         doc = self.to_dict()
         _validate(doc, str(path))
         tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
-        tmp.replace(path)
+        try:
+            tmp.write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
+            tmp.replace(path)
+        except OSError as exc:
+            tmp.unlink(missing_ok=True)  # no half-written file left beside the target
+            raise ControllerFileError(str(path), None, f"cannot write ({exc.strerror})") from None
         return path
 
     @classmethod
@@ -102,15 +107,20 @@ class ControllerFile:
         """Read and validate a controller file."""
         src = str(path)
         try:
-            text = Path(path).read_text()
+            text = Path(path).read_text(encoding="utf-8")
         except FileNotFoundError:
             raise ControllerFileError(src, None, "file not found") from None
-        except (OSError, UnicodeDecodeError) as exc:
+        except UnicodeDecodeError as exc:
+            problem = f"not UTF-8 text (bad byte at offset {exc.start})"
+            raise ControllerFileError(src, None, problem) from None
+        except OSError as exc:
             raise ControllerFileError(src, None, f"cannot read: {exc}") from None
         try:
             doc = json.loads(text, parse_constant=_reject_constant)
         except ValueError as exc:
             raise ControllerFileError(src, None, f"not valid JSON ({exc})") from None
+        except RecursionError:  # json's decoder recurses once per nested array or object
+            raise ControllerFileError(src, None, "not valid JSON (nested too deeply)") from None
         return _validate(doc, src)
 
 
@@ -141,8 +151,8 @@ def _validate(doc: Any, src: str) -> ControllerFile:
     if doc["net"] not in NET_KINDS:
         raise fail("net", f"{doc['net']!r} is not one of {NET_KINDS}")
     dt = doc.get("dt", 0.1)
-    if not _is_number(dt) or not (dt > 0 and math.isfinite(dt)):
-        raise fail("dt", f"must be a positive number of seconds, got {dt!r}")
+    if not _is_number(dt) or not dt > 0:
+        raise fail("dt", f"must be a finite number of seconds > 0, got {reprlib.repr(dt)}")
     prov = doc.get("provenance", {})
     if not isinstance(prov, dict):
         raise fail("provenance", "must be a JSON object")
@@ -162,6 +172,8 @@ def _validate(doc: Any, src: str) -> ControllerFile:
             a = np.asarray(params[b.name], dtype=np.float64)
         except (TypeError, ValueError):
             raise fail(fld, "must be an array of numbers") from None
+        except OverflowError:  # an integer beyond the float range
+            raise fail(fld, "must be an array of finite numbers (a value is too large)") from None
         if a.shape != b.shape:
             raise fail(fld, f"shape {a.shape}, expected {b.shape}")
         if not np.all(np.isfinite(a)):
@@ -189,7 +201,8 @@ def _conventions(c: Any, fail) -> float | None:
         raise fail("conventions.threshold_floor", "missing (a number, or null for none)")
     floor = c["threshold_floor"]
     if floor is not None and not (_is_number(floor) and 0 < floor < 10):
-        raise fail("conventions.threshold_floor", f"must be in (0, 10) or null, got {floor!r}")
+        raise fail("conventions.threshold_floor",
+                   f"must be in (0, 10) or null, got {reprlib.repr(floor)}")  # fmt: skip
     return None if floor is None else float(floor)
 
 
@@ -207,7 +220,8 @@ def _spec(d: Any, fail, floor: float | None) -> NetSpec:
         if name not in PARAM_TABLE:
             raise fail(f"spec.bounds.{name}", "unknown parameter name")
         if not (isinstance(lh, list) and len(lh) == 2 and all(_is_number(v) for v in lh)):
-            raise fail(f"spec.bounds.{name}", f"must be [low, high], got {lh!r}")
+            problem = f"must be [low, high] of finite numbers, got {reprlib.repr(lh)}"
+            raise fail(f"spec.bounds.{name}", problem)
         clean[name] = (float(lh[0]), float(lh[1]))
     try:
         return NetSpec(d["hidden"], d["connectivity"], d["n_enc"], d["n_hid"], clean, floor)
@@ -216,7 +230,14 @@ def _spec(d: Any, fail, floor: float | None) -> NetSpec:
 
 
 def _is_number(x: Any) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool)
+    """A finite JSON number that fits a float: JSON integers can be arbitrarily long, and
+    ``math.isfinite`` or ``float`` raise OverflowError on one beyond the float range."""
+    if isinstance(x, bool) or not isinstance(x, int | float):
+        return False
+    try:
+        return math.isfinite(x)
+    except OverflowError:
+        return False
 
 
 def upgrade(src: str | Path, dst: str | Path) -> Path:
@@ -225,6 +246,8 @@ def upgrade(src: str | Path, dst: str | Path) -> Path:
         doc = json.loads(Path(src).read_text(), parse_constant=_reject_constant)
     except (OSError, ValueError) as exc:
         raise ControllerFileError(str(src), None, f"cannot read: {exc}") from None
+    except RecursionError:
+        raise ControllerFileError(str(src), None, "not valid JSON (nested too deeply)") from None
     if not isinstance(doc, dict) or doc.get("version") != 1:
         raise ControllerFileError(str(src), "version", "only format 1 files need an upgrade")
     doc["version"] = VERSION

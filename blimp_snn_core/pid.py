@@ -25,6 +25,8 @@ Choices beyond eq. (4), all documented where they act:
 
 from __future__ import annotations
 
+import math
+import reprlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -33,6 +35,17 @@ import numpy as np
 
 from blimp_snn_core.errors import ConfigError
 from blimp_snn_core.units import U_MAX_V, units_to_volts, volts_to_units
+
+
+def _is_finite_number(v: Any) -> bool:
+    """A real number (not a bool) that fits a float: a YAML integer can be arbitrarily long,
+    and ``math.isfinite`` / ``np.isfinite`` raise on one beyond the float range."""
+    if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
 
 
 @dataclass(frozen=True)
@@ -56,10 +69,10 @@ class PIDGains:
 
     def __post_init__(self) -> None:
         for name in ("kp", "ki", "kd"):
-            if not np.isfinite(getattr(self, name)) or getattr(self, name) < 0:
+            if not _is_finite_number(getattr(self, name)) or getattr(self, name) < 0:
                 raise ConfigError("PIDGains", name, "must be a finite number >= 0")
         for name in ("dt", "i_clamp", "u_max"):
-            if not np.isfinite(getattr(self, name)) or getattr(self, name) <= 0:
+            if not _is_finite_number(getattr(self, name)) or getattr(self, name) <= 0:
                 raise ConfigError("PIDGains", name, "must be a finite number > 0")
         if self.derivative_window not in (1, 2):
             raise ConfigError("PIDGains", "derivative_window", "must be 1 or 2")
@@ -232,16 +245,25 @@ def load_pid_gains(path: str | Path | None = None) -> PIDGains:
     p = Path(path) if path is not None else param_file("pid.yaml")
     src = str(p)
     try:
-        data: Any = yaml.safe_load(p.read_text())
+        text = p.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(src, None, f"not UTF-8 text (bad byte at offset {exc.start})") from None
     except OSError as exc:
         raise ConfigError(src, None, f"cannot read file ({exc.strerror})") from exc
-    except yaml.YAMLError as exc:
-        raise ConfigError(src, None, f"not valid YAML ({exc})") from exc
+    try:
+        data: Any = yaml.safe_load(text)
+    except (yaml.YAMLError, ValueError) as exc:  # ValueError: an integer of > 4300 digits
+        raise ConfigError(src, None, f"not valid YAML ({exc})") from None
+    except RecursionError:
+        raise ConfigError(src, None, "not valid YAML (nested too deeply)") from None
     if not isinstance(data, dict):
         raise ConfigError(src, None, "expected a mapping of gain names to numbers")
-    unknown = sorted(set(data) - {"units", *_PID_FIELDS})
+    # key=str: YAML keys may mix types (``1:`` and ``foo:``), which plain sorted() refuses
+    unknown = sorted(set(data) - {"units", *_PID_FIELDS}, key=str)
     if unknown:
-        raise ConfigError(src, unknown[0], f"unknown field; expected {', '.join(_PID_FIELDS)}")
+        raise ConfigError(
+            src, str(unknown[0]), f"unknown field; expected {', '.join(_PID_FIELDS)}"
+        )
     units = data.get("units")
     if units not in ("motor", "volts"):
         raise ConfigError(src, "units", "must be 'motor' (1 unit = 0.33 V) or 'volts'")
@@ -250,8 +272,8 @@ def load_pid_gains(path: str | Path | None = None) -> PIDGains:
         if name not in data:
             raise ConfigError(src, name, "missing")
         v = data[name]
-        if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v):
-            raise ConfigError(src, name, f"must be a number, got {v!r}")
+        if not _is_finite_number(v):
+            raise ConfigError(src, name, f"must be a finite number, got {reprlib.repr(v)}")
         values[name] = float(v)
     for name in ("kp", "ki", "kd"):
         if values[name] < 0:

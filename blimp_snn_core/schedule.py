@@ -8,6 +8,7 @@ each held U(20, 35) s).
 
 from __future__ import annotations
 
+import reprlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -22,6 +23,12 @@ VALIDATION_LEVELS_M = (0.5, 1.0, 1.5, 0.5, 1.5, 1.0, 0.5)
 """The validation's schedule (issue 9): the paper's 0.5 m steps plus 1 m steps both ways,
 each level held :data:`VALIDATION_HOLD_S`."""
 VALIDATION_HOLD_S = 70.0
+MAX_HOLD_S = 1e6
+"""Longest hold of one level, s: the setpoint node's ``hold_s`` limit (about 11.6 days), so a
+schedule the node refuses is refused here too; longer is a typo, not an experiment."""
+MAX_TICKS = 100_000_000
+"""Most ticks of one schedule: its reference alone is 800 MB of float64, and a run records
+several such arrays; beyond this a run is a mistake that would exhaust memory, not a test."""
 
 
 @dataclass(frozen=True)
@@ -70,20 +77,42 @@ def step_schedule(
     hold_s: float | Sequence[float] = PAPER_HOLD_S,
     dt: float = 0.1,
 ) -> Schedule:
-    """Hold each height of ``levels`` (m) for ``hold_s`` (one value or one per level), s."""
-    if dt <= 0:
-        raise ConfigError("schedule", "dt", "must be > 0")
+    """Hold each height of ``levels`` (m) for ``hold_s`` (one value or one per level), s.
+
+    Everything is checked before any tick is counted: a NaN or infinite hold cannot be
+    rounded to ticks, and a huge one would allocate the whole reference array at once.
+    """
+    if not (_finite(dt) and dt > 0):
+        problem = f"must be a finite number > 0 s, got {reprlib.repr(dt)}"
+        raise ConfigError("schedule", "dt", problem)
     if len(levels) == 0:
         raise ConfigError("schedule", "levels", "needs at least one height")
-    holds = [float(hold_s)] * len(levels) if np.isscalar(hold_s) else [float(h) for h in hold_s]
+    if not all(_finite(x) for x in levels):
+        raise ConfigError("schedule", "levels", "heights must be finite")
+    holds = [hold_s] * len(levels) if np.isscalar(hold_s) else list(hold_s)
     if len(holds) != len(levels):
         raise ConfigError("schedule", "hold_s", "needs one duration per level")
-    ticks = [round(h / dt) for h in holds]
+    for h in holds:
+        if not (_finite(h) and 0 < h <= MAX_HOLD_S):
+            problem = f"each hold must be a number in (0, {MAX_HOLD_S:g}] s, got {reprlib.repr(h)}"
+            raise ConfigError("schedule", "hold_s", problem)
+    ticks = [round(float(h) / dt) for h in holds]
     if min(ticks) < 1:
         raise ConfigError("schedule", "hold_s", f"each hold must last at least dt = {dt} s")
-    if not all(np.isfinite(levels)):
-        raise ConfigError("schedule", "levels", "heights must be finite")
-    return _from_segments(levels, ticks, dt)
+    if sum(ticks) > MAX_TICKS:
+        problem = f"{sum(ticks)} ticks of dt = {dt} s in all; at most {MAX_TICKS} fit in memory"
+        raise ConfigError("schedule", "hold_s", problem)
+    return _from_segments([float(x) for x in levels], ticks, dt)
+
+
+def _finite(x: object) -> bool:
+    """A real number that fits a float (NaN, inf, bools and too-long integers are not)."""
+    if isinstance(x, bool) or not isinstance(x, int | float | np.integer | np.floating):
+        return False
+    try:
+        return bool(np.isfinite(float(x)))
+    except OverflowError:
+        return False
 
 
 def random_schedule(
@@ -105,7 +134,7 @@ def random_schedule(
     if not (lo < hi and 0 <= smin <= smax and smin <= (hi - lo) / 2):
         # smin <= half the range guarantees every height has a feasible next one
         raise ConfigError("schedule", "step_range_m", "minimum step exceeds half the range")
-    if not 0 < hold_range_s[0] <= hold_range_s[1] or duration_s < dt:
+    if not (0 < hold_range_s[0] <= hold_range_s[1] and _finite(duration_s) and duration_s >= dt):
         raise ConfigError("schedule", "hold_range_s", "holds and duration must be positive")
     rng = np.random.default_rng(seed)
     n_total = round(duration_s / dt)

@@ -43,7 +43,8 @@ class ServoSequencer:
 
     ``step(u, dt)`` holds command ``u`` (V) for ``dt`` s (``dt = 0`` applies a new command
     at once) and returns the voltage to put on the motors, V (>= 0; the direction is the
-    servo's).
+    servo's). Any finite ``u`` is saturated first; a NaN ``u`` fails the deadzone test, so it
+    gives no thrust and leaves the servo's target, like the motor node's "non-finite = 0 V".
     """
 
     def __init__(self, deadzone_v: float, u_max_v: float, servo_reversal_time_s: float) -> None:
@@ -104,9 +105,16 @@ class Rotor:
         self._lag_cache: tuple[float, float] = (-1.0, 0.0)
 
     def step(self, v_applied: float, servo_angle_deg: float, dt: float) -> float:
-        """Apply ``v_applied`` (V) for ``dt`` s with the servo at ``servo_angle_deg``."""
+        """Apply ``v_applied`` (V) for ``dt`` s with the servo at ``servo_angle_deg``.
+
+        ``v_applied`` is saturated to +-u_max first, as the H-bridge cannot put more on the
+        motors: any finite value is then safe (1e300 V would overflow ``ratio ** n``), and
+        every value the sequencer gives passes unchanged. A NaN is not a voltage the model
+        defines; it passes through (min/max keep it) as before, so it shows in the thrust.
+        """
         p = self.params
-        self.motor_v += (v_applied - self.motor_v) * self._lag(dt)
+        v = min(max(float(v_applied), -p.u_max_v), p.u_max_v)
+        self.motor_v += (v - self.motor_v) * self._lag(dt)
         if self.motor_v <= 0.0 or (servo_angle_deg != UP_DEG and servo_angle_deg != DOWN_DEG):
             self.thrust_n = 0.0
         else:

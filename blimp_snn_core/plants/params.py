@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import reprlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,6 +26,17 @@ def _f(lo: float, hi: float, *, integer: bool = False, nullable: bool = False) -
     return field(metadata={"range": (lo, hi), "integer": integer, "nullable": nullable})
 
 
+def _is_finite_number(v: Any) -> bool:
+    """A real number (not a bool) that fits a float: a YAML integer can be arbitrarily long,
+    and ``math.isfinite`` raises OverflowError on one beyond the float range."""
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
+
+
 def _check(obj: Any) -> None:
     """Raise ConfigError(class name, field, ...) for a value outside its declared range."""
     for f in dataclasses.fields(obj):
@@ -32,8 +44,9 @@ def _check(obj: Any) -> None:
         if v is None and f.metadata["nullable"]:
             continue
         lo, hi = f.metadata["range"]
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            raise ConfigError(type(obj).__name__, f.name, f"must be a finite number, got {v!r}")
+        if not _is_finite_number(v):
+            problem = f"must be a finite number, got {reprlib.repr(v)}"
+            raise ConfigError(type(obj).__name__, f.name, problem)
         if f.metadata["integer"] and float(v) != int(v):
             raise ConfigError(type(obj).__name__, f.name, f"must be a whole number, got {v!r}")
         if not lo <= v <= hi:
@@ -157,9 +170,11 @@ def load_blimp_params(path: str | Path | None = None, buoyancy: str | None = Non
     name = buoyancy if buoyancy is not None else bsec.get("default")
     if name is None:
         raise ConfigError(src, "buoyancy.default", "missing")
-    if name not in presets:
+    # a list or mapping (unhashable) is no preset name; YAML keys may mix str and int
+    if not isinstance(name, str | int | float) or name not in presets:
         field_name = "buoyancy" if buoyancy is not None else "buoyancy.default"
-        raise ConfigError(src, field_name, f"unknown preset {name!r}; have {sorted(presets)}")
+        have = sorted(map(str, presets))
+        raise ConfigError(src, field_name, f"unknown preset {reprlib.repr(name)}; have {have}")
     preset = _section(presets, str(name), src, "buoyancy.presets.")
     _no_unknown(preset, {"net_buoyancy_g"}, src, f"buoyancy.presets.{name}.")
     built: dict[str, Any] = {}
@@ -184,12 +199,19 @@ def default_blimp_params(buoyancy: str | None = None) -> BlimpParams:
 def _read_mapping(path: Path) -> dict[str, Any]:
     import yaml
 
+    src = str(path)
     try:
-        data = yaml.safe_load(path.read_text())
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(src, None, f"not UTF-8 text (bad byte at offset {exc.start})") from None
     except OSError as exc:
-        raise ConfigError(str(path), None, f"cannot read file ({exc.strerror})") from exc
-    except yaml.YAMLError as exc:
-        raise ConfigError(str(path), None, f"not valid YAML ({exc})") from exc
+        raise ConfigError(src, None, f"cannot read file ({exc.strerror})") from exc
+    try:
+        data = yaml.safe_load(text)
+    except (yaml.YAMLError, ValueError) as exc:  # ValueError: an integer of > 4300 digits
+        raise ConfigError(src, None, f"not valid YAML ({exc})") from None
+    except RecursionError:
+        raise ConfigError(src, None, "not valid YAML (nested too deeply)") from None
     if not isinstance(data, dict):
         raise ConfigError(str(path), None, "expected a mapping of sections")
     return data

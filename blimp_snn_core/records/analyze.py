@@ -30,6 +30,8 @@ from typing import Any
 
 import numpy as np
 
+from blimp_snn_core.errors import ConfigError
+
 FIG_LABELS = (  # (summary key, label, scale to the printed unit)
     ("rise_time_s", "rise time, s", 1.0),
     ("overshoot_m", "overshoot, cm", 100.0),
@@ -434,10 +436,37 @@ def plot_evaluation(path: Path, ev: Evaluation) -> Path:
 # ---------------------------------------------------------------------------------------------
 
 
+def _cannot_write(flag: str, path: Path, exc: OSError) -> ConfigError:
+    """An output that cannot be written, named by its option and path (not a traceback)."""
+    where = f" ({exc.filename})" if exc.filename and str(exc.filename) != str(path) else ""
+    return ConfigError(f"{flag} {path}", None, f"cannot write{where}: {exc.strerror or exc}")
+
+
+def _write_json(path: Path, doc: Any) -> None:
+    """Write the ``--json`` report, making its folder; an OSError names the path."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(doc, indent=1) + "\n")
+    except OSError as exc:
+        raise _cannot_write("--json", path, exc) from None
+    print(f"json: {path}")
+
+
+def _write_plot(flag: str, path: Path, draw: Any, *data: Any) -> None:
+    """Draw a figure with ``draw(path, *data)``; an OSError names the option and path."""
+    try:
+        print(f"plot: {draw(path, *data)}")
+    except OSError as exc:
+        raise _cannot_write(flag, path, exc) from None
+
+
 def run(args: argparse.Namespace) -> int:
     from blimp_snn_core.metrics import format_table
     from blimp_snn_core.records.flights import load_flight
 
+    # before reading any run: `nan > 0` is False, and a NaN band made every step "settled"
+    if not (math.isfinite(args.band) and args.band > 0):
+        raise ConfigError("--band", None, f"must be a finite number > 0 m, got {args.band}")
     flights = [load_flight(p, namespace=args.namespace) for p in args.runs]
     if args.evaluate is not None:
         return _run_evaluate(args, flights)
@@ -453,11 +482,9 @@ def run(args: argparse.Namespace) -> int:
             print(format_group(mode, members, group_stats(members)))
             print()
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(report(runs, groups), indent=1) + "\n")
-        print(f"json: {args.json}")
+        _write_json(args.json, report(runs, groups))
     if args.plot is not None:
-        print(f"plot: {plot_runs(args.plot, groups)}")
+        _write_plot("--plot", args.plot, plot_runs, groups)
     return 0
 
 
@@ -475,12 +502,11 @@ def _run_evaluate(args: argparse.Namespace, flights: list) -> int:
                 f"{args.plot.stem}_{k}{args.plot.suffix}")
         else:
             png = f.path.with_name(f"{f.path.stem}_eval_{mode}.png")
-        print(f"plot: {plot_evaluation(png, ev)}")
+        _write_plot("--plot" if args.plot is not None else "plot", png, plot_evaluation, ev)
     if args.json is not None:
-        args.json.write_text(json.dumps(_jsonable([
+        _write_json(args.json, _jsonable([
             {"path": ev.flight.path, "mode": ev.mode, "error_source": ev.error_source,
              "ticks": int(ev.t.size), "resets": ev.resets, "figures": ev.figures}
             for ev in evals
-        ]), indent=1) + "\n")  # fmt: skip
-        print(f"json: {args.json}")
+        ]))  # fmt: skip
     return 0

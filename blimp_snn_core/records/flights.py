@@ -450,8 +450,10 @@ def dataset_from_flights(
         raise ConfigError("dataset from-mcap", None, "pass at least one recorded flight (.mcap)")
     if not 0.0 < test_fraction < 1.0:
         raise ConfigError("--test-fraction", None, f"{test_fraction}: must be in (0, 1)")
-    if segment_s < MIN_SEGMENT_S:
-        raise ConfigError("--segment", None, f"{segment_s} s: must be >= {MIN_SEGMENT_S:g} s")
+    if not (math.isfinite(segment_s) and segment_s >= MIN_SEGMENT_S):  # NaN fails both tests
+        raise ConfigError(
+            "--segment", None, f"{segment_s} s: must be a finite number >= {MIN_SEGMENT_S:g} s"
+        )
     flights = [load_flight(p, namespace=namespace) for p in paths]
     dts = {f.dt for f in flights}
     if len(dts) > 1:

@@ -23,6 +23,7 @@ the run is readable a second after its end.
 from __future__ import annotations
 
 import math
+import reprlib
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -77,8 +78,12 @@ class Scenario:
 
 def _number(src: str, field: str, value: Any, *, low: float = 0.0) -> float:
     ok = isinstance(value, int | float) and not isinstance(value, bool)
-    if not ok or not math.isfinite(value) or value <= low:
-        raise ScenarioError(src, field, f"must be a number > {low:g}, got {value!r}")
+    try:
+        ok = ok and math.isfinite(value) and value > low
+    except OverflowError:  # a YAML integer beyond the float range
+        ok = False
+    if not ok:
+        raise ScenarioError(src, field, f"must be a number > {low:g}, got {reprlib.repr(value)}")
     return float(value)
 
 
@@ -92,12 +97,19 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
     path = Path(path) if path is not None else param_file("scenario.yaml")
     src = str(path)
     try:
-        data = yaml.safe_load(path.read_text())
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        problem = f"not UTF-8 text (bad byte at offset {exc.start})"
+        raise ScenarioError(src, None, problem) from None
     except OSError as exc:
         problem = f"cannot read the scenario ({exc.strerror or exc})"
         raise ScenarioError(src, None, problem) from None
-    except yaml.YAMLError as exc:
+    try:
+        data = yaml.safe_load(text)
+    except (yaml.YAMLError, ValueError) as exc:  # ValueError: an integer of > 4300 digits
         raise ScenarioError(src, None, f"not valid YAML ({exc})") from None
+    except RecursionError:
+        raise ScenarioError(src, None, "not valid YAML (nested too deeply)") from None
     if not isinstance(data, dict):
         raise ScenarioError(src, None, "expected sections 'node: {ros__parameters: {...}}'")
     sections: dict[str, dict[str, Any]] = {}
@@ -127,7 +139,7 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
     limits = check.get("thresholds")
     if not isinstance(limits, dict) or not limits:
         raise ScenarioError(src, "check.thresholds", "expected a mapping of limits")
-    unknown = sorted(set(limits) - set(THRESHOLDS))
+    unknown = sorted(set(limits) - set(THRESHOLDS), key=str)  # keys may mix types
     if unknown:
         raise ScenarioError(src, f"check.thresholds.{unknown[0]}",
                             f"unknown threshold; known: {', '.join(THRESHOLDS)}")  # fmt: skip

@@ -1,0 +1,304 @@
+"""Bad input to the core never crashes: each gives the project's error naming file and field.
+
+One test per confirmed defect: non-UTF-8 and oddly keyed YAML, integers beyond the float range,
+deeply nested JSON, non-finite or huge schedule holds, the ``sim --core``, ``dataset
+from-mcap`` and ``analyze`` options that let NaN through, unwritable output paths, and motor
+efforts that overflowed the thrust law.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import shutil
+from pathlib import Path
+
+import pytest
+
+from blimp_snn_core.errors import ConfigError, ControllerFileError
+from blimp_snn_core.netfile import ControllerFile
+from blimp_snn_core.pid import load_pid_gains
+from blimp_snn_core.plants.actuator import Actuator, Rotor
+from blimp_snn_core.plants.params import load_blimp_params
+from blimp_snn_core.records.scenario import load_scenario
+from blimp_snn_core.resources import param_file
+from blimp_snn_core.schedule import MAX_HOLD_S, random_schedule, step_schedule
+from blimp_snn_ros.cli import main
+
+HUGE = "9" * 401
+"""A YAML/JSON integer beyond the float range (float(HUGE) raises OverflowError)."""
+LOADERS = {"pid.yaml": load_pid_gains, "blimp.yaml": load_blimp_params,
+           "scenario.yaml": load_scenario}  # fmt: skip
+
+
+def shipped(tmp_path: Path, name: str) -> Path:
+    """A copy of a shipped parameter file, to corrupt."""
+    return Path(shutil.copy(param_file(name), tmp_path / name))
+
+
+def cli(capsys, *argv: object) -> tuple[int, str]:
+    """Run ``blimp-snn`` in process: (exit code, stderr)."""
+    rc = main([str(a) for a in argv])
+    return rc, capsys.readouterr().err
+
+
+# --- 1. YAML that is not UTF-8 text; keys of mixed types --------------------------------------
+
+
+@pytest.mark.parametrize("name", sorted(LOADERS))
+@pytest.mark.parametrize("corrupt", ["png", "latin1_comment"])
+def test_yaml_that_is_not_utf8_names_the_file(tmp_path, name, corrupt):
+    path = shipped(tmp_path, name)
+    if corrupt == "png":
+        path.write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(24))
+    else:
+        path.write_bytes(path.read_bytes() + "# tolerance ±0.1\n".encode("latin-1"))
+    with pytest.raises(ConfigError, match=re.escape(f"{path}: not UTF-8 text")):
+        LOADERS[name](path)
+
+
+def test_pid_yaml_with_mixed_key_types_names_the_unknown_key(tmp_path):
+    path = shipped(tmp_path, "pid.yaml")
+    path.write_text(path.read_text() + "1: 2\nfoo: 3\n")
+    with pytest.raises(ConfigError, match=re.escape(f"{path}: 1: unknown field")):
+        load_pid_gains(path)
+
+
+@pytest.mark.parametrize("text", ["kp: " + "9" * 5000 + "\n", "kp: " + "[" * 100000 + "\n"])
+def test_yaml_too_long_an_integer_or_too_deep_is_not_valid_yaml(tmp_path, text):
+    path = tmp_path / "pid.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=re.escape(f"{path}: not valid YAML")):
+        load_pid_gains(path)
+
+
+def test_blimp_yaml_preset_name_that_is_a_list_is_refused(tmp_path):
+    path = shipped(tmp_path, "blimp.yaml")
+    path.write_text(re.sub(r"default: \w+", "default: [1]", path.read_text(), count=1))
+    with pytest.raises(ConfigError, match=re.escape(f"{path}: buoyancy.default: unknown preset")):
+        load_blimp_params(path)
+
+
+# --- 2. Integers beyond the float range; deeply nested JSON -----------------------------------
+
+
+@pytest.mark.parametrize(
+    ("name", "pattern", "field", "problem"),
+    [
+        ("pid.yaml", r"kp: [0-9.]+", "kp", "must be a finite number"),
+        ("blimp.yaml", r"thrust_max_n: [0-9.]+", "actuator.thrust_max_n",
+         "must be a finite number"),
+        ("scenario.yaml", r"hold_s: [0-9.]+", "setpoint.hold_s", "must be a number > 0.1"),
+    ],
+)  # fmt: skip
+def test_huge_integer_in_yaml_is_not_a_finite_number(tmp_path, name, pattern, field, problem):
+    path = shipped(tmp_path, name)
+    text, n = re.subn(pattern, f"{field.rsplit('.', 1)[-1]}: {HUGE}", path.read_text(), count=1)
+    assert n == 1
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=re.escape(f"{path}: {field}: {problem}")) as info:
+        LOADERS[name](path)
+    assert len(str(info.value)) < 200  # the 401 digits are shortened, not printed
+
+
+def _first_leaf(a: list) -> list:
+    return _first_leaf(a[0]) if isinstance(a[0], list) else a
+
+
+@pytest.mark.parametrize(
+    ("where", "field", "problem"),
+    [
+        ("dt", "dt", "must be a finite number of seconds > 0"),
+        ("param", "parameters.enc_w", "must be an array of finite numbers"),
+        ("bound", "spec.bounds.enc_w", "must be [low, high] of finite numbers"),
+    ],
+)
+def test_huge_integer_in_a_net_file_is_not_a_finite_number(tmp_path, where, field, problem):
+    doc = json.loads(param_file("snn_pd_lif.json").read_text())
+    if where == "dt":
+        doc["dt"] = int(HUGE)
+    elif where == "param":
+        _first_leaf(doc["parameters"]["enc_w"])[0] = int(HUGE)
+    else:
+        doc["spec"]["bounds"]["enc_w"] = [-2.0, int(HUGE)]
+    path = tmp_path / "net.json"
+    path.write_text(json.dumps(doc))
+    with pytest.raises(ControllerFileError, match=re.escape(f"{path}: {field}: {problem}")):
+        ControllerFile.load(path)
+
+
+def test_deeply_nested_json_net_file_names_the_file(tmp_path):
+    path = tmp_path / "deep.json"
+    path.write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(ControllerFileError, match=re.escape(f"{path}: not valid JSON")):
+        ControllerFile.load(path)
+
+
+def test_net_file_that_is_not_utf8_names_the_file(tmp_path):
+    path = tmp_path / "net.json"
+    path.write_bytes(b"\x89PNG\r\n\x1a\n")
+    with pytest.raises(ControllerFileError, match=re.escape(f"{path}: not UTF-8 text")):
+        ControllerFile.load(path)
+
+
+# --- 3. Schedule holds and levels; sim --core options ---------------------------------------
+
+
+@pytest.mark.parametrize("hold", [math.nan, math.inf, -math.inf, 1e13, MAX_HOLD_S * 1.01])
+def test_schedule_refuses_non_finite_or_huge_holds(hold):
+    with pytest.raises(ConfigError, match=r"schedule: hold_s: each hold must be a number in"):
+        step_schedule([0.5, 1.0], hold)
+    with pytest.raises(ConfigError, match=r"schedule: hold_s"):
+        step_schedule([0.5, 1.0], [10.0, hold])
+
+
+@pytest.mark.parametrize("level", [math.nan, math.inf])
+def test_schedule_refuses_non_finite_levels(level):
+    with pytest.raises(ConfigError, match=r"schedule: levels: heights must be finite"):
+        step_schedule([0.5, level], 10.0)
+
+
+@pytest.mark.parametrize("dt", [math.nan, math.inf, 0.0])
+def test_schedule_refuses_a_bad_period(dt):
+    with pytest.raises(ConfigError, match=r"schedule: dt: must be a finite number > 0"):
+        step_schedule([0.5], 10.0, dt=dt)
+
+
+@pytest.mark.parametrize("duration", [math.nan, math.inf])
+def test_random_schedule_refuses_a_non_finite_duration(duration):
+    with pytest.raises(ConfigError, match=r"schedule: hold_range_s"):
+        random_schedule(duration, seed=1)
+
+
+def test_schedule_refuses_more_ticks_than_fit_in_memory():
+    with pytest.raises(ConfigError, match=r"schedule: hold_s: .* ticks"):
+        step_schedule([0.5] * 200, MAX_HOLD_S, dt=0.1)
+
+
+def test_schedule_at_the_longest_hold_is_still_built():
+    assert step_schedule([0.5], MAX_HOLD_S, dt=10.0).n == 100_000
+
+
+@pytest.mark.parametrize(
+    ("argv", "flag"),
+    [
+        (["--hold", "nan"], "--hold"),
+        (["--hold", "inf"], "--hold"),
+        (["--hold", "1e13"], "--hold"),
+        (["--h0", "nan"], "--h0"),
+        (["--h0", "-1"], "--h0"),
+        (["--h0", "inf"], "--h0"),
+        (["--seed", "-1"], "--seed"),
+    ],
+)
+def test_sim_core_refuses_bad_options_with_exit_2(capsys, argv, flag):
+    rc, err = cli(capsys, "sim", "--core", *argv)
+    assert rc == 2
+    assert err.strip().count("\n") == 0 and f"error: {flag}:" in err and "Traceback" not in err
+
+
+# --- 4, 5. dataset from-mcap --segment; analyze --band and output paths ---------------------
+
+
+@pytest.fixture
+def flight(tmp_path) -> Path:
+    """A short recorded PID flight (MCAP), written with rclpy's serializer."""
+    pytest.importorskip("rclpy")
+    from flight_files import pid_flight, write_flight
+
+    return write_flight(tmp_path / "run.mcap", pid_flight(1, 150.0))
+
+
+@pytest.mark.parametrize("segment", ["nan", "inf", "-inf"])
+def test_dataset_from_mcap_refuses_a_non_finite_segment(capsys, tmp_path, flight, segment):
+    out = tmp_path / "data"
+    rc, err = cli(capsys, "dataset", "from-mcap", flight, f"--segment={segment}", "--out", out)
+    assert rc == 2 and "error: --segment:" in err and "must be a finite number" in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("band", ["nan", "inf", "-1", "0"])
+def test_analyze_refuses_a_band_that_is_not_a_finite_positive_number(capsys, flight, band):
+    rc, err = cli(capsys, "analyze", flight, "--band", band)
+    assert rc == 2 and "error: --band: must be a finite number > 0 m" in err
+
+
+@pytest.mark.parametrize("evaluate", [[], ["--evaluate", "pid"]])
+def test_analyze_json_to_a_directory_names_the_path(capsys, tmp_path, flight, evaluate):
+    rc, err = cli(capsys, "analyze", flight, *evaluate, "--json", tmp_path,
+                  "--plot", tmp_path / "p.png")  # fmt: skip
+    assert rc == 2 and f"error: --json {tmp_path}: cannot write" in err
+    assert "Traceback" not in err
+
+
+@pytest.mark.parametrize("evaluate", [[], ["--evaluate", "pid"]])
+def test_analyze_plot_below_a_file_names_the_path(capsys, tmp_path, flight, evaluate):
+    blocker = tmp_path / "existing.png"
+    blocker.write_bytes(b"not a folder")
+    png = blocker / "x.png"
+    rc, err = cli(capsys, "analyze", flight, *evaluate, "--plot", png)
+    assert rc == 2 and f"error: --plot {png}: cannot write" in err
+    assert blocker.read_bytes() == b"not a folder"
+
+
+# --- 6. Saving a net where it cannot go -------------------------------------------------------
+
+
+def test_net_save_to_a_missing_folder_names_the_path(tmp_path):
+    cf = ControllerFile.load(param_file("snn_pd_lif.json"))
+    target = tmp_path / "no" / "such" / "net.json"
+    with pytest.raises(ControllerFileError, match=re.escape(f"{target}: cannot write")):
+        cf.save(target)
+
+
+def test_net_save_over_a_directory_leaves_no_temporary_file(tmp_path):
+    cf = ControllerFile.load(param_file("snn_pd_lif.json"))
+    target = tmp_path / "net.json"
+    target.mkdir()
+    with pytest.raises(ControllerFileError, match=re.escape(f"{target}: cannot write")):
+        cf.save(target)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["net.json"]
+
+
+# --- 7. Motor efforts beyond the actuator's range -------------------------------------------
+
+
+@pytest.mark.parametrize("volts", [1e300, math.inf, 1e6])
+def test_rotor_saturates_a_huge_motor_effort(volts):
+    rotor = Rotor(load_blimp_params(None).actuator)
+    p = rotor.params
+    for _ in range(50):
+        thrust = rotor.step(volts, 0.0, 0.1)
+    assert thrust == pytest.approx(p.thrust_max_n)
+    assert rotor.motor_v == pytest.approx(p.u_max_v)
+    assert rotor.step(volts, 180.0, 0.1) == pytest.approx(-p.thrust_max_n)
+
+
+def test_rotor_effort_inside_the_range_is_unchanged():
+    p = load_blimp_params(None).actuator
+    rotor = Rotor(p)
+    for _ in range(200):
+        thrust = rotor.step(p.u_max_v / 2, 0.0, 0.1)
+    assert thrust == pytest.approx(p.thrust_max_n * 0.5**p.thrust_exponent)
+
+
+@pytest.mark.parametrize("u", [1e300, -1e300, math.inf, -math.inf])
+def test_actuator_saturates_a_huge_command(u):
+    act = Actuator()
+    for _ in range(200):
+        thrust = act.step(u, 0.1)
+    assert abs(thrust) == pytest.approx(act.params.thrust_max_n)
+    assert math.copysign(1.0, thrust) == math.copysign(1.0, u)
+
+
+def test_actuator_nan_command_is_no_thrust_and_keeps_the_servo_target():
+    """As documented: a NaN command fails the deadzone test (no thrust, target unchanged)."""
+    act = Actuator()
+    for _ in range(100):
+        act.step(-2.0, 0.1)
+    assert act.target_direction == -1
+    for _ in range(100):
+        thrust = act.step(math.nan, 0.1)
+    assert thrust == pytest.approx(0.0, abs=1e-9) and act.motor_v == pytest.approx(0.0, abs=1e-6)
+    assert act.target_direction == -1 and not act.turning
