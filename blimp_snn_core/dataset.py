@@ -27,6 +27,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -62,6 +65,78 @@ class DatasetError(ConfigError):
     """A dataset folder is missing, malformed or inconsistent."""
 
 
+ZIP_MAGIC = (b"PK\x03\x04", b"PK\x05\x06")
+"""How a ``.npz`` (a zip archive) starts: with its first member, or empty."""
+
+
+def read_npz(path: Path, error: type[ConfigError] = DatasetError) -> dict[str, np.ndarray]:
+    """Every array of a ``.npz`` archive, or ``error`` naming the file (and the member).
+
+    Why not ``np.load`` alone: a truncated or corrupt archive surfaces as EOFError,
+    zipfile.BadZipFile, zlib.error or a misleading "contains pickled data" ValueError
+    (numpy falls back to pickle for a file without the zip magic), and a member without
+    the .npy header comes back as raw bytes, not an array.
+    """
+    src = str(path)
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4)
+    except FileNotFoundError:
+        raise error(src, None, "not found") from None
+    except OSError as exc:
+        raise error(src, None, f"cannot read: {exc.strerror or exc}") from None
+    if head not in ZIP_MAGIC:
+        what = "empty file" if not head else "not a .npz archive (truncated or corrupt)"
+        raise error(src, None, f"cannot read: {what}; rewrite it or restore it from a copy")
+    data: dict[str, np.ndarray] = {}
+    name = None
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            for name in z.files:
+                data[name] = z[name]
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+        raise error(src, name, f"cannot read: truncated or corrupt .npz archive "
+                    f"({exc})") from None  # fmt: skip
+    for name, a in data.items():
+        if not isinstance(a, np.ndarray):
+            raise error(src, name, "not a numpy array (corrupt archive member)")
+    return data
+
+
+def _check_dt(dt: Any, src: str) -> float:
+    """The dataset's control period: exactly the loop's, as controllers.load_net requires.
+
+    Why refuse any other: the targets are the reference PID at its dt (``targets``), and a
+    net trained on another period is refused by every loop (``controllers.load_net``), so
+    a run on such data would only fail at its end, when the controller file is written.
+    """
+    loop = REFERENCE_GAINS.dt
+    if isinstance(dt, bool) or not isinstance(dt, (int, float)):
+        raise DatasetError(src, "dt", f"must be a number of seconds, got {dt!r}")
+    if not (math.isfinite(dt) and dt > 0):
+        raise DatasetError(src, "dt", f"must be a positive number of seconds, got {dt!r}")
+    if abs(dt - loop) > 1e-9:
+        raise DatasetError(src, "dt", f"is {dt!r} s, but the nets run at the loop's dt = "
+                           f"{loop} s (the targets are the reference PID at {loop} s)")  # fmt: skip
+    return float(dt)
+
+
+def check_out_folder(folder: Path, what: str = "output folder") -> None:
+    """Refuse, before any work, a folder path that cannot be created or written into.
+
+    Why up front: building a dataset or training takes minutes to days, and a path that
+    is an existing file (or lies under one) would otherwise fail only when writing.
+    """
+    if folder.exists() and not folder.is_dir():
+        raise ConfigError(str(folder), None, f"is a file, not a folder: choose another {what}")
+    parent = folder.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if parent.exists() and not parent.is_dir():
+        raise ConfigError(str(folder), None, f"{parent} is a file, so the {what} cannot be "
+                          "made there")  # fmt: skip
+
+
 @dataclass
 class Sequence:
     """One error signal (m) and the target controller's output for it (V)."""
@@ -82,7 +157,17 @@ class Dataset:
     meta: dict[str, Any] = field(default_factory=dict)
 
     def save(self, folder: str | Path) -> Path:
+        """Write the folder; a path that cannot be a folder is a DatasetError naming it."""
         folder = Path(folder)
+        check_out_folder(folder, "dataset folder")
+        try:
+            self._save(folder)
+        except OSError as exc:
+            raise DatasetError(str(folder), None, f"cannot write the dataset: "
+                               f"{exc.strerror or exc}") from None  # fmt: skip
+        return folder
+
+    def _save(self, folder: Path) -> None:
         folder.mkdir(parents=True, exist_ok=True)
         for split in ("train", "test"):
             seqs = getattr(self, split)
@@ -103,7 +188,6 @@ class Dataset:
             "test": [s.info for s in self.test],
         }
         (folder / "meta.json").write_text(json.dumps(meta, indent=1) + "\n")
-        return folder
 
     @classmethod
     def load(cls, folder: str | Path) -> Dataset:
@@ -115,41 +199,59 @@ class Dataset:
             raise DatasetError(str(mpath), None, "not found (is this a dataset folder?)") from None
         except (OSError, ValueError) as exc:
             raise DatasetError(str(mpath), None, f"cannot read: {exc}") from None
+        src = str(mpath)
         if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-            raise DatasetError(str(mpath), "format", f"expected {FORMAT!r}")
-        if meta.get("version", 0) > VERSION:
-            raise DatasetError(str(mpath), "version", f"newer than this software ({VERSION})")
+            raise DatasetError(src, "format", f"expected {FORMAT!r}")
+        version = meta.get("version", VERSION)
+        if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+            raise DatasetError(src, "version", f"must be a format number (1..{VERSION}), "
+                               f"got {version!r}")  # fmt: skip
+        if version > VERSION:
+            raise DatasetError(src, "version", f"newer than this software ({VERSION})")
         if meta.get("kind") not in KINDS:
-            raise DatasetError(str(mpath), "kind", f"must be one of {KINDS}")
+            raise DatasetError(src, "kind", f"must be one of {KINDS}")
+        if "dt" not in meta:
+            raise DatasetError(src, "dt", "missing (the control period, s)")
+        dt = _check_dt(meta["dt"], src)
         splits = {}
         for split in ("train", "test"):
             infos = meta.get(split)
             if not isinstance(infos, list):
-                raise DatasetError(str(mpath), split, "missing list of sequence records")
-            splits[split] = _load_split(folder / f"{split}.npz", infos)
+                raise DatasetError(src, split, "missing list of sequence records")
+            for k, info in enumerate(infos):
+                if not isinstance(info, dict):
+                    raise DatasetError(src, f"{split}[{k}]", f"must be a record (a JSON "
+                                       f"object), got {info!r:.40}")  # fmt: skip
+            splits[split] = _load_split(folder / f"{split}.npz", infos, src)
         if not splits["train"] or not splits["test"]:
             raise DatasetError(str(folder), None, "needs at least one train and one test sequence")
         rest = {k: v for k, v in meta.items() if k not in ("train", "test")}
-        return cls(meta["kind"], float(meta["dt"]), splits["train"], splits["test"], rest)
+        return cls(meta["kind"], dt, splits["train"], splits["test"], rest)
 
 
-def _load_split(path: Path, infos: list) -> list[Sequence]:
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-    except FileNotFoundError:
-        raise DatasetError(str(path), None, "not found") from None
-    except (OSError, ValueError) as exc:
-        raise DatasetError(str(path), None, f"cannot read: {exc}") from None
+def _load_split(path: Path, infos: list[dict], meta_src: str) -> list[Sequence]:
+    """The sequences of one split: exactly the arrays ``infos`` lists, real and finite."""
+    data = read_npz(path)
+    expected = {f"{a}_{k:03d}" for k in range(len(infos)) for a in ("error", "target")}
+    extra = sorted(set(data) - expected)
+    if extra:
+        raise DatasetError(str(path), extra[0], f"{meta_src} lists {len(infos)} "
+                           f"{path.stem} sequences, but the archive holds more arrays "
+                           f"({len(data)} for {len(expected)}): the files disagree")  # fmt: skip
     out = []
     for k, info in enumerate(infos):
-        e, t = data.get(f"error_{k:03d}"), data.get(f"target_{k:03d}")
+        name = f"error_{k:03d}"
+        e, t = data.get(name), data.get(f"target_{k:03d}")
         if e is None or t is None:
-            raise DatasetError(str(path), f"error_{k:03d}", "missing array")
+            raise DatasetError(str(path), name, "missing array")
+        for field_name, a in ((name, e), (f"target_{k:03d}", t)):
+            if a.dtype.kind not in "fiu":
+                raise DatasetError(str(path), field_name, f"must be real numbers (float64), "
+                                   f"got dtype {a.dtype}")  # fmt: skip
         if e.shape != t.shape or e.ndim != 1 or e.size < 2:
-            raise DatasetError(str(path), f"error_{k:03d}", f"bad shapes {e.shape}, {t.shape}")
+            raise DatasetError(str(path), name, f"bad shapes {e.shape}, {t.shape}")
         if not (np.all(np.isfinite(e)) and np.all(np.isfinite(t))):
-            raise DatasetError(str(path), f"error_{k:03d}", "contains non-finite values")
+            raise DatasetError(str(path), name, "contains non-finite values")
         out.append(Sequence(e.astype(np.float64), t.astype(np.float64), dict(info)))
     return out
 

@@ -9,9 +9,13 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from blimp_snn_core.errors import ConfigError
 from blimp_snn_core.spec import CONNECTIVITIES, HIDDEN_TYPES, NET_KINDS
+
+if TYPE_CHECKING:
+    from blimp_snn_core.training.trainer import Session
 
 
 def _csv(choices: tuple[str, ...]):
@@ -57,8 +61,9 @@ def add_dataset(p: argparse.ArgumentParser) -> None:
 
 
 def run_dataset(args: argparse.Namespace) -> int:
-    from blimp_snn_core.dataset import build
+    from blimp_snn_core.dataset import build, check_out_folder
 
+    check_out_folder(args.out, "--out dataset folder")  # before minutes of simulation
     if args.source == "from-mcap":
         from blimp_snn_core.records.flights import dataset_from_flights
 
@@ -151,9 +156,7 @@ def run_train(args: argparse.Namespace) -> int:
 
     cfg = _config(args, args.net, args.hidden, args.seed)
     trainer = Trainer(cfg, _dataset(args.net, args.data, args.data_seed), args.out)
-    if args.resume:
-        trainer.resume()
-        print(f"resumed at generation {trainer.generation}", file=sys.stderr)
+    _resume_or_check(trainer, args.resume)
     finished = trainer.run(progress=not args.quiet)
     t = trainer.controller().provenance["test_loss"]
     best = "untested (fewer generations than --test-every)" if t is None else \
@@ -163,6 +166,17 @@ def run_train(args: argparse.Namespace) -> int:
     for name, path in trainer.outputs.items():
         print(f"  {name}: {path}")
     return 0 if finished else 130
+
+
+def _resume_or_check(session: Session, resume: bool) -> None:
+    """``--resume``: continue and print the log's warnings; without: refuse an OUT that
+    holds a run (Session.check_fresh), before any generation is spent."""
+    if not resume:
+        session.check_fresh()
+        return
+    for note in session.resume():
+        print(f"warning: {note}", file=sys.stderr)
+    print(f"resumed at generation {session.generation}", file=sys.stderr)
 
 
 def add_sweep(p: argparse.ArgumentParser) -> None:
@@ -176,7 +190,10 @@ def add_sweep(p: argparse.ArgumentParser) -> None:
 
 
 def run_sweep(args: argparse.Namespace) -> int:
+    from blimp_snn_core.dataset import check_out_folder
     from blimp_snn_core.training.sweep import run_sweep as sweep
+
+    check_out_folder(args.out, "--out sweep folder")  # before any dataset is built
 
     configs = [  # first: a config refused (say, --cma-step compiled for a separable net)
         _config(args, net, hidden, seed)  # stops the sweep before any dataset is built
@@ -256,9 +273,7 @@ def run_evolve(args: argparse.Namespace) -> int:
         frozen_blocks=_blocks(args.freeze_blocks), takeoff=args.takeoff, held=args.held,
     )  # fmt: skip
     tr = ClosedLoopTrainer(cfg, args.out)
-    if args.resume:
-        tr.resume()
-        print(f"resumed at generation {tr.generation}", file=sys.stderr)
+    _resume_or_check(tr, args.resume)
     finished = tr.run(progress=not args.quiet)
     print(f"{'finished' if finished else 'interrupted'} at generation {tr.generation}: "
           f"best test cost {tr.best_test:.4f} m (generation {tr.best_generation})")  # fmt: skip
@@ -302,9 +317,19 @@ def _levels(text: str) -> tuple[float, ...]:
         raise argparse.ArgumentTypeError(f"not a comma-separated list of metres: {text!r}") from exc
 
 
+def _check_out_file(path: Path) -> None:
+    """Refuse an output file path whose folder is missing, or that is a folder."""
+    if path.is_dir():
+        raise ConfigError(str(path), None, "is a folder: --out names the controller file")
+    if not path.parent.is_dir():
+        raise ConfigError(str(path), None, f"its folder {path.parent} does not exist: create "
+                          "it or choose another --out")  # fmt: skip
+
+
 def run_design(args: argparse.Namespace) -> int:
     from blimp_snn_core.training.design import designed_i, designed_pd
 
+    _check_out_file(args.out)
     try:
         if args.net == "pd":
             cf = designed_pd(d_scale=args.d_scale, d_levels=args.d_levels, p_levels=args.p_levels)
@@ -319,6 +344,10 @@ def run_design(args: argparse.Namespace) -> int:
 
     kind = "PD" if args.net == "pd" else "integral"
     name = f"{kind} {HIDDEN_NAMES[cf.spec.hidden]}/{cf.spec.connectivity}"
-    print(f"designed {name} start: {cf.save(args.out)} "
+    try:
+        saved = cf.save(args.out)
+    except OSError as exc:
+        raise ConfigError(str(args.out), None, f"cannot write: {exc.strerror or exc}") from None
+    print(f"designed {name} start: {saved} "
           f"(evolve it: blimp-snn evolve {flag} {args.out} ...)")  # fmt: skip
     return 0

@@ -72,6 +72,7 @@ import dataclasses
 import fnmatch
 import hashlib
 import json
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -116,11 +117,25 @@ and decoder weights still evolve: how the count is read out, not whether it is k
 
 
 def free_mask(spec: NetSpec, kind: str, frozen_blocks: Sequence[str]) -> np.ndarray:
-    """Boolean mask over a ``kind`` net's flat parameters: True where the value evolves."""
+    """Boolean mask over a ``kind`` net's flat parameters: True where the value evolves.
+
+    A pattern that matches no block of the net is refused (a typo would otherwise freeze
+    nothing, silently), except the members of :data:`INTEGRATOR_BLOCKS` when all of them
+    are given (the ``integrator`` alias): each hidden type has only some of them.
+    """
     free = np.ones(spec.size, dtype=bool)
-    patterns = [p.partition(":")[2] for p in frozen_blocks if p.partition(":")[0] == kind]
-    for b in spec.blocks:
-        if any(fnmatch.fnmatchcase(b.name, p) for p in patterns):
+    alias = set(INTEGRATOR_BLOCKS) <= set(frozen_blocks)
+    for item in frozen_blocks:
+        net, _, pattern = item.partition(":")
+        if net != kind:
+            continue
+        hit = [b for b in spec.blocks if fnmatch.fnmatchcase(b.name, pattern)]
+        if not hit and not (alias and item in INTEGRATOR_BLOCKS):
+            names = ", ".join(b.name for b in spec.blocks)
+            raise ConfigError("evolution config", "frozen_blocks", f"{item!r} matches no block "
+                              f"of the {kind!r} net ({spec.hidden}/{spec.connectivity}); its "
+                              f"blocks: {names}")  # fmt: skip
+        for b in hit:
             free[b.start : b.stop] = False
     return free
 
@@ -180,8 +195,9 @@ class EvolveConfig:
             "generations": self.generations >= 1,
             "popsize": self.popsize >= 4,
             "blimps": self.blimps >= 1,
-            "flight_s": self.flight_s >= 10.0,
-            "hold_s": 0 < self.hold_s[0] <= self.hold_s[1],
+            "flight_s": math.isfinite(self.flight_s) and self.flight_s >= 10.0,
+            "hold_s": len(self.hold_s) == 2 and all(map(math.isfinite, self.hold_s))
+            and 0 < self.hold_s[0] <= self.hold_s[1],
             "test_flights": self.test_flights >= 1,
             "takeoff": 0.0 <= self.takeoff <= 1.0,
             "held": 0.0 <= self.held <= 1.0 and (
@@ -189,9 +205,11 @@ class EvolveConfig:
             "stdev": 0 < self.stdev <= 0.5,
             "test_every": self.test_every >= 1,
             "checkpoint_every": self.checkpoint_every >= 1,
-            "penalty": self.penalty >= 0,
-            "imitation_weight": self.imitation_weight >= 0,
-            "behaviour_weight": self.behaviour_weight >= 0,
+            "penalty": math.isfinite(self.penalty) and self.penalty >= 0,
+            "imitation_weight": math.isfinite(self.imitation_weight)
+            and self.imitation_weight >= 0,
+            "behaviour_weight": math.isfinite(self.behaviour_weight)
+            and self.behaviour_weight >= 0,
         }
         check_config(self, src, checks)
         bad = [k for k in self.frozen if k not in EVOLVED_NETS[self.mode]]

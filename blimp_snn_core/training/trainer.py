@@ -23,6 +23,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import math
 import signal
 import sys
 import time
@@ -33,13 +34,19 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
-from blimp_snn_core.dataset import Dataset
+from blimp_snn_core.dataset import Dataset, check_out_folder, read_npz
 from blimp_snn_core.errors import ConfigError
 from blimp_snn_core.loss import loss_rows
 from blimp_snn_core.netfile import ControllerFile
 from blimp_snn_core.population import simulate
 from blimp_snn_core.spec import NetSpec
-from blimp_snn_core.training.cmaes import clip_penalty, get_state, make_searcher, set_state
+from blimp_snn_core.training.cmaes import (
+    STATE_KEYS,
+    clip_penalty,
+    get_state,
+    make_searcher,
+    set_state,
+)
 
 FULL_COVARIANCE_MAX_DIM = 1000
 """``covariance="auto"``: full covariance up to this many genes, separable above (cost)."""
@@ -60,6 +67,10 @@ def use_separable(covariance: str, dim: int) -> bool:
         return dim > FULL_COVARIANCE_MAX_DIM
     return covariance == "separable"
 
+
+EVOLUTION_PATHS = ("cma_p_sigma", "cma_p_c")
+"""Checkpoint arrays that are 0-d before the searcher's first step (EvoTorch starts them
+at 0.0) and vectors after it."""
 
 LOG_FIELDS = (
     "generation", "dataset", "train_best", "train_median", "sigma",
@@ -122,7 +133,7 @@ class TrainConfig:
             "popsize": self.popsize >= 4,
             "test_every": self.test_every >= 1,
             "checkpoint_every": self.checkpoint_every >= 1,
-            "penalty": self.penalty >= 0,
+            "penalty": math.isfinite(self.penalty) and self.penalty >= 0,
         }
         check_config(self, src, checks)
         if self.cma_step == "compiled" and self.separable(self.spec().size):
@@ -160,7 +171,12 @@ class Session:
         """``center`` None: uniform in [0, 1] from the seed's first stream (the paper's)."""
         torch.set_num_threads(1)
         self.cfg, self.out = cfg, Path(out)
-        self.out.mkdir(parents=True, exist_ok=True)
+        check_out_folder(self.out)
+        try:
+            self.out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ConfigError(str(self.out), None, f"cannot create the output folder: "
+                              f"{exc.strerror or exc}") from None  # fmt: skip
         s_init, s_pick, s_cma = np.random.SeedSequence(cfg.seed).spawn(3)
         if center is None:
             center = np.random.default_rng(s_init).uniform(0.0, 1.0, dim)
@@ -182,6 +198,9 @@ class Session:
         self._stop = False
         self._t0 = time.perf_counter()
         self._elapsed0 = 0.0
+        self._owns_checkpoint = False  # True once resumed from it or written by this session
+        self.resume_notes: list[str] = []
+        """Warnings of the last :meth:`resume` (a damaged log), for the caller to print."""
 
     loss_label = "loss: MAE (V) + 1 - rho"
     """The y label of the training curve."""
@@ -251,6 +270,7 @@ class Session:
         Ctrl-C (SIGINT) or SIGTERM stops at the end of the current generation, writes a
         checkpoint and the best-so-far controller, and returns False.
         """
+        self.check_fresh()
         old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
         bar = Progress(self.cfg.generations, enabled=progress)
         try:
@@ -272,6 +292,17 @@ class Session:
     def _request_stop(self, signum, frame) -> None:
         self._stop = True
 
+    def check_fresh(self) -> None:
+        """Refuse to start a fresh run over another run's checkpoint.
+
+        Why: a fresh run rewrites ``checkpoint.npz``, ``log.csv`` and the controller files
+        at its first checkpoint, so a forgotten ``--resume`` would wipe a run of days.
+        """
+        if not self._owns_checkpoint and self.checkpoint_path.exists():
+            raise ConfigError(str(self.checkpoint_path), None, "this folder already holds a "
+                              "run: continue it with --resume, or remove the folder or choose "
+                              "another --out (a fresh run would overwrite it)")  # fmt: skip
+
     # -- files ------------------------------------------------------------------------
     @property
     def checkpoint_path(self) -> Path:
@@ -291,32 +322,79 @@ class Session:
         tmp = self.out / "checkpoint.tmp.npz"
         np.savez(tmp, meta=np.array(json.dumps(meta)), best_genes=self.best_genes, **st)
         tmp.replace(self.checkpoint_path)
+        self._owns_checkpoint = True
         self._write_log()
         return self.checkpoint_path
 
-    def resume(self) -> None:
-        """Continue from ``checkpoint.npz`` in ``out`` (same config except generations)."""
+    def resume(self) -> list[str]:
+        """Continue from ``checkpoint.npz`` in ``out`` (same config except generations).
+
+        Everything is checked before anything changes: a damaged checkpoint is a
+        ConfigError naming it and the field, and the session stays as built. Returns
+        warnings about ``log.csv`` (also in :attr:`resume_notes`), see :meth:`_resume_log`.
+        """
         path = self.checkpoint_path
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                st = {k: z[k] for k in z.files}
-        except FileNotFoundError:
-            raise ConfigError(str(path), None, "no checkpoint to resume from") from None
-        except (OSError, ValueError) as exc:
-            raise ConfigError(str(path), None, f"unreadable checkpoint: {exc}") from None
-        meta = json.loads(str(st.pop("meta")))
+        src = str(path)
+        if not path.exists():
+            raise ConfigError(src, None, "no checkpoint to resume from")
+        st = read_npz(path, ConfigError)
+        meta = _checkpoint_meta(st, src)
         diff = config_diff(meta["config"], self.identity(), getattr(self.cfg, "ADDED_FIELDS", {}))
         if diff:
-            raise ConfigError(str(path), diff[0], "differs from this run's config")
-        self.best_genes = st.pop("best_genes")
-        set_state(self.searcher, st)
-        self.generation = int(meta["generation"])
+            raise ConfigError(src, diff[0], "differs from this run's config")
+        _check_arrays(st, self._state_template(), src)
+        pick = type(self.pick.bit_generator)()
+        try:
+            pick.state = meta["pick_rng"]
+        except (ValueError, TypeError, KeyError, OverflowError) as exc:
+            raise ConfigError(src, "meta.pick_rng", f"not a {type(pick).__name__} generator "
+                              f"state ({exc})") from None  # fmt: skip
+        rows, notes = self._resume_log(meta["generation"])
+        try:
+            set_state(self.searcher, {k: v for k, v in st.items() if k.startswith("cma_")})
+        except (RuntimeError, ValueError, TypeError) as exc:  # (what the checks above missed)
+            raise ConfigError(src, None, f"the searcher refuses this state ({exc})") from None
+        self.best_genes = st["best_genes"]
+        self.generation = meta["generation"]
         self.best_test = float(meta["best_test"])
-        self.best_generation = int(meta["best_generation"])
+        self.best_generation = meta["best_generation"]
         self.pick.bit_generator.state = meta["pick_rng"]
         self._elapsed0, self._t0 = float(meta["elapsed_s"]), time.perf_counter()
-        rows = _read_log(self.out / "log.csv")
-        self.rows = [r for r in rows if r["generation"] <= self.generation]
+        self.rows = rows
+        self._owns_checkpoint = True
+        self.resume_notes = notes
+        return notes
+
+    def _state_template(self) -> dict[str, np.ndarray]:
+        """Arrays of the shapes and dtypes a checkpoint of this session holds."""
+        tpl = {f"cma_{k}": np.asarray(getattr(self.searcher, k)) for k in STATE_KEYS}
+        for k in EVOLUTION_PATHS:  # scalar 0 until the first step, then vectors
+            tpl[k] = np.zeros_like(tpl["cma_m"])
+        tpl["cma_steps"] = np.array(0)
+        tpl["cma_rng"] = self.searcher.problem.generator.get_state().numpy()
+        tpl["best_genes"] = self.best_genes
+        return tpl
+
+    def _resume_log(self, generation: int) -> tuple[list[dict[str, Any]], list[str]]:
+        """The log rows up to ``generation`` and warnings about the ones it lacks.
+
+        A cut last row (what a crash mid-write leaves) is dropped. Rows the checkpoint has
+        but the log lacks (a missing, emptied or cut log) are warned about, not refused:
+        the checkpoint alone determines the run (its continuation is bit-identical either
+        way) and the log is its record, so refusing would strand a long run over lost
+        history. The warning names the generations, so a user with a copy of the log can
+        stop, put it back and resume again before the next checkpoint rewrites it.
+        """
+        log = self.out / "log.csv"
+        rows, notes = _read_log(log)
+        rows = [r for r in rows if r["generation"] <= generation]
+        have = {r["generation"] for r in rows}
+        missing = [g for g in range(1, generation + 1) if g not in have]
+        if missing:
+            notes.append(f"{log}: lacks generations {_ranges(missing)} of the {generation} in "
+                         f"checkpoint.npz; training continues from the checkpoint, but the "
+                         f"rewritten log.csv and curve.png will not have them")  # fmt: skip
+        return rows, notes
 
     def _write_log(self) -> None:
         tmp = self.out / "log.csv.tmp"
@@ -396,17 +474,148 @@ class Trainer(Session):
         return ControllerFile(d.kind, self.spec, self.spec.from_genes(genes), d.dt, prov)
 
 
-def _read_log(path: Path) -> list[dict[str, Any]]:
-    if not path.exists():
-        return []
-    rows = []
-    with path.open(newline="") as f:
-        for r in csv.DictReader(f):
-            out: dict[str, Any] = {}
-            for k, v in r.items():
-                out[k] = v if v == "" else (int(v) if k in ("generation", "dataset") else float(v))
-            rows.append(out)
-    return rows
+def _ranges(gens: list[int]) -> str:
+    """``[1, 2, 3, 7]`` -> ``"1-3, 7"`` (sorted input)."""
+    out: list[str] = []
+    start = prev = gens[0]
+    for g in [*gens[1:], None]:
+        if g is not None and g == prev + 1:
+            prev = g
+            continue
+        out.append(f"{start}" if start == prev else f"{start}-{prev}")
+        if g is not None:
+            start = prev = g
+    return ", ".join(out)
+
+
+def _read_log(path: Path) -> tuple[list[dict[str, Any]], list[str]]:
+    """The rows of ``log.csv`` and warnings; a ConfigError naming the line if corrupt.
+
+    Missing, empty or cut within the header: no rows (the caller reports the gap). A last
+    row cut short (no newline, too few fields or a cut number) is dropped with a warning.
+    Any other bad row is refused: it is not a crash's trace but an edit, and guessing
+    would rewrite the record wrong.
+    """
+    src = str(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        return [], []
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(src, None, f"cannot read ({exc}); move it aside to resume without "
+                          "the record") from None  # fmt: skip
+    header = ",".join(LOG_FIELDS)
+    lines = text.splitlines()
+    if not lines or (len(lines) == 1 and header.startswith(lines[0]) and lines[0] != header):
+        return [], []  # empty, or cut within the header
+    if lines[0] != header:
+        raise ConfigError(src, None, f"line 1: not the header of a training log ({header})")
+    rows: list[dict[str, Any]] = []
+    notes: list[str] = []
+    body = list(csv.reader(lines[1:]))
+    for n, values in enumerate(body, start=2):
+        last = n == len(body) + 1
+        try:
+            rows.append(_log_row(values))
+        except ValueError as exc:
+            if last:
+                notes.append(f"{src}: line {n} is cut short ({exc}); dropped it")
+                break
+            raise ConfigError(src, f"line {n}", f"{exc}; fix the line, or move {path.name} "
+                              "aside to resume without the record") from None  # fmt: skip
+        if len(rows) > 1 and rows[-1]["generation"] != rows[-2]["generation"] + 1:
+            raise ConfigError(src, f"line {n}", f"generation {rows[-1]['generation']} after "
+                              f"{rows[-2]['generation']}: not consecutive; move {path.name} "
+                              "aside to resume without the record")  # fmt: skip
+        if last and not text.endswith(("\n", "\r")):
+            rows.pop()  # complete fields but no newline: the row may be cut within a number
+            notes.append(f"{src}: line {n} has no line end (cut short?); dropped it")
+    return rows, notes
+
+
+def _log_row(values: list[str]) -> dict[str, Any]:
+    """One parsed log row; ValueError says what is wrong with it."""
+    if len(values) != len(LOG_FIELDS):
+        raise ValueError(f"{len(values)} fields, expected {len(LOG_FIELDS)}")
+    out: dict[str, Any] = {}
+    for k, v in zip(LOG_FIELDS, values, strict=True):
+        if v == "" and k.startswith("test_"):
+            out[k] = v
+            continue
+        try:
+            out[k] = int(v) if k in ("generation", "dataset") else float(v)
+        except ValueError:
+            raise ValueError(f"{k}: {v!r} is not a number") from None
+    if out["generation"] < 1:
+        raise ValueError(f"generation: {out['generation']} is not >= 1")
+    return out
+
+
+def _number(meta: dict[str, Any], key: str, src: str, *, integer: bool = False,
+            low: float = 0.0, allow_inf: bool = False) -> Any:  # fmt: skip
+    """``meta[key]``, checked: a (JSON) number >= ``low``; ConfigError naming it if not."""
+    v = meta.get(key)
+    kinds = (int,) if integer else (int, float)
+    if v is None or isinstance(v, bool) or not isinstance(v, kinds):
+        what = "an integer" if integer else "a number"
+        raise ConfigError(src, f"meta.{key}", f"must be {what}, got {v!r}")
+    bad = isinstance(v, float) and (math.isnan(v) or (math.isinf(v) and not allow_inf))
+    if bad or v < low:
+        raise ConfigError(src, f"meta.{key}", f"out of range: {v!r}")
+    return v
+
+
+def _checkpoint_meta(st: dict[str, np.ndarray], src: str) -> dict[str, Any]:
+    """The checkpoint's ``meta`` record, parsed and checked field by field."""
+    raw = st.get("meta")
+    if raw is None:
+        raise ConfigError(src, "meta", "missing (not a training checkpoint?)")
+    if raw.dtype.kind != "U" or raw.ndim != 0:
+        raise ConfigError(src, "meta", f"must be one JSON string, got {raw.dtype} {raw.shape}")
+    try:
+        meta = json.loads(str(raw))
+    except ValueError as exc:
+        raise ConfigError(src, "meta", f"not valid JSON ({exc})") from None
+    if not isinstance(meta, dict):
+        raise ConfigError(src, "meta", "must be a JSON object")
+    if not isinstance(meta.get("config"), dict):
+        raise ConfigError(src, "meta.config", f"must be a JSON object, got {meta.get('config')!r}")
+    if not isinstance(meta.get("pick_rng"), dict):
+        raise ConfigError(src, "meta.pick_rng", "missing or not a generator state")
+    g = _number(meta, "generation", src, integer=True)
+    _number(meta, "best_generation", src, integer=True)
+    if meta["best_generation"] > g:
+        raise ConfigError(src, "meta.best_generation", f"{meta['best_generation']} is after "
+                          f"the checkpoint's generation {g}")  # fmt: skip
+    _number(meta, "best_test", src, low=-math.inf, allow_inf=True)
+    _number(meta, "elapsed_s", src)
+    return meta
+
+
+def _check_arrays(st: dict[str, np.ndarray], expected: dict[str, Any], src: str) -> None:
+    """Each array the searcher and the session need: present, of the expected shape and
+    kind, finite; ``cma_sigma`` > 0, ``cma_steps`` >= 0, ``best_genes`` in [0, 1]."""
+    for name, want in expected.items():
+        want = np.asarray(want)
+        a = st.get(name)
+        if a is None:
+            raise ConfigError(src, name, "missing array")
+        if a.shape != want.shape and not (name in EVOLUTION_PATHS and a.shape == ()):
+            raise ConfigError(src, name, f"shape {a.shape}, this run needs {want.shape}")
+        if want.dtype == np.uint8 and a.dtype != np.uint8:
+            raise ConfigError(src, name, f"dtype {a.dtype}, expected uint8")
+        kinds = "iu" if want.dtype.kind in "iu" else "f"
+        if a.dtype.kind not in kinds:
+            raise ConfigError(src, name, f"dtype {a.dtype}, expected {want.dtype}")
+        if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
+            raise ConfigError(src, name, "contains non-finite values")
+    if not float(st["cma_sigma"]) > 0:
+        raise ConfigError(src, "cma_sigma", f"must be > 0, got {float(st['cma_sigma'])}")
+    if int(st["cma_steps"]) < 0:
+        raise ConfigError(src, "cma_steps", f"must be >= 0, got {int(st['cma_steps'])}")
+    b = st["best_genes"]
+    if b.min() < 0 or b.max() > 1:
+        raise ConfigError(src, "best_genes", "outside [0, 1] (the genes are clipped)")
 
 
 def plot_curve(rows: list[dict[str, Any]], path: Path, title: str = "",
