@@ -248,12 +248,15 @@ that winds up meanwhile overshoots the first setpoint on release (an unclamped s
 integrator: 163-200 cm with ceiling contact; the PID's clamped one 112 cm, from 0.5 m
 with a 1 m setpoint, docs/training.md)."""
 
-HELD_DOWN_LONG = Hold(delta_g=-40.0, end_s=120.0)
-"""As :data:`HELD_DOWN` for 120 s: long enough for the integral to reach its clamp (~45 s
+HELD_DOWN_LONG = Hold(delta_g=-40.0, end_s=100.0)
+"""As :data:`HELD_DOWN` for 100 s: long enough for the integral to reach its clamp (~45 s
 on the floor), so on release only the PD part can stop the climb. Why a second case: at
 30 s the integral is still short of its clamp, and a PD net that pushes down less than the
-clamp pushes up (the shipped PD net until run 55: -2.1 V held at any e below -1 m against
-+3.3 V) passes it and goes into the ceiling after 45 s or more (docs/training.md)."""
+clamp pushes up (the shipped PD net until run 57: -2.1 V held at any e below -1 m against
++3.3 V) passes it and goes into the ceiling after 45 s or more (docs/training.md). Why
+100 s: the release then falls 30 s before the steady-state window of its hold (the 1.0 m
+one, 70-140 s), as the 30 s case's does in its own (0.5 m, 0-70 s), so the two cases
+differ only in the integral's state on release."""
 
 CASES: dict[str, Case] = {
     "default": Case("default", "negatively buoyant blimp (params/blimp.yaml, -5 gf)"),
@@ -272,8 +275,8 @@ CASES: dict[str, Case] = {
                        disturbance=STEP_FORCE, unseen=True),
     "held down 30 s": Case("held down 30 s", "held on the floor by 40 gf for the first 30 s, "
                            "then let go", disturbance=HELD_DOWN, unseen=True),
-    "held down 120 s": Case("held down 120 s", "held on the floor by 40 gf for the first "
-                            "120 s (the integral at its clamp), then let go",
+    "held down 100 s": Case("held down 100 s", "held on the floor by 40 gf for the first "
+                            "100 s (the integral at its clamp), then let go",
                             disturbance=HELD_DOWN_LONG),
     "sensor delay +2": Case("sensor delay +2", "two extra samples of lidar delay",
                             change=lambda p: _lid(p, delay_samples=p.lidar.delay_samples + 2),

@@ -326,3 +326,40 @@ def test_uncentred_is_bit_for_bit_the_shipped_snn_full_integral_net(tmp_path):
     assert main(["design", "--net", "i", "--e-sat", "0.3", "--uncentred", "--out", str(out)]) == 0
     shipped = ControllerFile.load(params_dir() / SHIPPED["snn_full"]["i"])
     assert np.array_equal(ControllerFile.load(out).values, shipped.values)
+
+
+P_TOP_LEVELS = (0.025, 0.075, 0.125, 0.2, 0.3, 0.45, 0.75, 1.1)
+WIDE6 = (0.05, 0.15, 0.3, 0.5, 0.7, 0.95)
+
+
+def _held(cf: ControllerFile, e: float, ticks: int = 100) -> float:
+    net = cf.build()
+    out = [net.step(e) for _ in range(ticks)]
+    return float(np.mean(out[-10:]))
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_p_top_holds_kp_times_it_beyond_the_last_level_both_ways(sign):
+    from blimp_snn_core.training.design import designed_pd
+
+    top = designed_pd(p_levels=P_TOP_LEVELS, d_levels=WIDE6, p_top_m=1.5)
+    default = designed_pd(p_levels=P_TOP_LEVELS, d_levels=WIDE6)
+    kp = REFERENCE_GAINS.kp
+    for e in (1.2, 1.5, 2.5):  # beyond the last level: Kp x 1.5 m, more than the clamp
+        assert sign * _held(top, sign * e) == pytest.approx(kp * 1.5, rel=0.02)
+    assert kp * 1.5 > 3.3 + 1.0  # the integral's clamp, with a volt to spare
+    # below the last level the two designs are the same net, bit for bit
+    for e in (0.05, 0.3, 0.6, 1.0):
+        assert _held(top, sign * e) == _held(default, sign * e)
+    # the old rule on run 47's start (its last level at 0.9 m) tops out under the clamp
+    d6 = designed_pd(p_levels=(0.025, 0.075, 0.125, 0.2, 0.3, 0.45, 0.65, 0.9), d_levels=WIDE6)
+    assert sign * _held(d6, sign * 1.5) < 3.3
+    assert top.provenance["p_top_m"] == 1.5 and "p_top_m" not in default.provenance
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), 1.0, 3.5, True, "1.5"])
+def test_a_bad_p_top_is_refused(bad):
+    from blimp_snn_core.training.design import designed_pd
+
+    with pytest.raises(ConfigError, match="p_top_m"):
+        designed_pd(p_levels=P_TOP_LEVELS, d_levels=WIDE6, p_top_m=bad)

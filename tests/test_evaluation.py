@@ -146,7 +146,7 @@ def test_helium_leak_lowers_buoyancy_linearly_over_300_s_then_holds():
     assert plant.blimp.net_buoyancy_n == pytest.approx(base)
 
 
-@pytest.mark.parametrize("name", ["held down 30 s", "held down 120 s"])
+@pytest.mark.parametrize("name", ["held down 30 s", "held down 100 s"])
 def test_held_down_keeps_the_blimp_on_the_floor_then_lets_go(name):
     case = CASES[name]
     run = fly_case(build_controller("pid"), case, 0)

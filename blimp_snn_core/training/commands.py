@@ -297,6 +297,10 @@ def add_design(p: argparse.ArgumentParser) -> None:
     p.add_argument("--d-levels", type=_levels, default=D_LEVELS_M,
                    help="pd: the derivative levels, m, comma-separated (default "
                    + ",".join(f"{c:g}" for c in D_LEVELS_M) + ")")  # fmt: skip
+    p.add_argument("--p-top", type=float, default=None,
+                   help="pd: the error the last P level stands for up to, m (default: as "
+                   "far above it as the midpoint below; 1.5 holds Kp x 1.5 m beyond it, "
+                   "more than the integral's clamp: training/design.py)")  # fmt: skip
     p.add_argument("--ridge", type=float, default=None,
                    help=f"i: ridge on the decoder fit (default {I_RIDGE:g}; training/design.py)")
     p.add_argument("--no-limit", action="store_true",
@@ -332,7 +336,8 @@ def run_design(args: argparse.Namespace) -> int:
     _check_out_file(args.out)
     try:
         if args.net == "pd":
-            cf = designed_pd(d_scale=args.d_scale, d_levels=args.d_levels, p_levels=args.p_levels)
+            cf = designed_pd(d_scale=args.d_scale, d_levels=args.d_levels, p_levels=args.p_levels,
+                             p_top_m=args.p_top)  # fmt: skip
         else:
             cf = designed_i(ridge=args.ridge, limit=not args.no_limit, e_sat=args.e_sat,
                         centred=not args.uncentred)

@@ -186,8 +186,19 @@ def _widths(levels: list[float]) -> list[float]:
 def designed_pd(
     gains: PIDGains = REFERENCE_GAINS, *, p_levels: Sequence[float] = P_LEVELS_M,
     d_levels: Sequence[float] = D_LEVELS_M, d_scale: float = D_SCALE, n: int = 40,
+    p_top_m: float | None = None,
 ) -> ControllerFile:  # fmt: skip
-    """The designed PD-LIF/pair net (``n`` + ``n`` neurons) as a controller file."""
+    """The designed PD-LIF/pair net (``n`` + ``n`` neurons) as a controller file.
+
+    ``p_top_m``: the error the last P level stands for up to, m (None: as far above the
+    level as the midpoint below it, the rule of every start before run 57). Why: the P
+    staircase is Kp x that error beyond the last level, and the encoders reach levels up
+    to 1.1 m only, so by the default rule the held output tops out near Kp x 1 m = 3 V,
+    short of the integral's clamp (3.3 V): a blimp let go after its integral wound to
+    the clamp on the floor climbs on until the integral unwinds. The PID's P term matches
+    the clamp at e = 1.13 m; with ``p_top_m`` 1.5 the net holds Kp x 1.5 = 4.5 V beyond
+    its last level (docs/training.md, runs 57-58).
+    """
     pairs = n // 2
     p, d = [float(x) for x in p_levels], [float(x) for x in d_levels]
     if len(p) + 2 * len(d) != pairs:
@@ -195,6 +206,10 @@ def designed_pd(
                           f"{len(p)} P levels + 2 x {len(d)} D levels")  # fmt: skip
     if sorted(p) != p or sorted(d) != d or min(p + d) <= 0.0 or max(p + d) > 1.1:
         raise ConfigError("designed PD", "levels", "must rise, within (0, 1.1] m")
+    if p_top_m is not None and not (isinstance(p_top_m, numbers.Real) and not isinstance(
+            p_top_m, bool) and p[-1] < float(p_top_m) <= 3.0):  # NaN and inf fail the range
+        raise ConfigError("designed PD", "p_top_m", f"must be a number of metres above the "
+                          f"last P level ({p[-1]:g}) and at most 3, got {p_top_m!r}")  # fmt: skip
     spec = NetSpec.for_net("pd", "lif", "pair", n)
     x = {b.name: np.zeros(b.shape) for b in spec.blocks}
     x["enc_theta"][:] = ENC_THETA
@@ -204,7 +219,8 @@ def designed_pd(
     for k, c in enumerate(p):
         x["enc_w"][k], x["enc_b"][k] = _encoder(c)
         lo = 0.0 if k == 0 else (p[k - 1] + c) / 2
-        hi = (c + p[k + 1]) / 2 if k + 1 < len(p) else 2 * c - lo
+        hi = (c + p[k + 1]) / 2 if k + 1 < len(p) else (
+            2 * c - lo if p_top_m is None else float(p_top_m))
         w = gains.kp * (hi - lo) * g
         x["hid_w"][2 * k], x["hid_w"][2 * k + 1] = (2.0, 0.0), (0.0, 2.0)
         x["dec_w"][2 * k], x["dec_w"][2 * k + 1] = w, -w
@@ -226,6 +242,8 @@ def designed_pd(
                           "(lower d_scale or the gains)")  # fmt: skip
     prov = {"source": "designed (blimp_snn_core.training.design)", "d_scale": d_scale,
             "p_levels_m": p, "d_levels_m": d, "gains_v": {"kp": gains.kp, "kd": gains.kd}}
+    if p_top_m is not None:  # (absent: the files made before it, as they were)
+        prov["p_top_m"] = float(p_top_m)
     return ControllerFile("pd", spec, values, gains.dt, prov)
 
 
