@@ -23,6 +23,7 @@ ev() {  # out seed generations pd_file i_file mode identity_weight [extra...]
     --quiet "$@" $(R "$out")
 }
 E=runs/evolve
+mkdir -p runs/design  # (design writes into an existing folder only)
 # Run 1: joint PD + I, closed-loop cost only, 120 s flights with 15-25 s holds.
 ev $E/cl_only_s0 0 1424 $S/snn_pd_lif.json $S/snn_i_iwta.json snn_full 0 --flight-s 120 --hold-s 15 25
 # Run 6: from run 1's pair, 180 s flights with 15-50 s holds (the defaults): snn_full.
@@ -144,3 +145,18 @@ ev $E/d6l_fz_s52 52 1500 $D6 $DL2 snn_full 1 --freeze i --takeoff 0.5
 # less noisy fitness make the recipe seed-robust?), seeds 53 and 54.
 ev $E/d6l16_fz_s53 53 1500 $D6 $DL2 snn_full 1 --freeze i --takeoff 0.5 --blimps 16
 ev $E/d6l16_fz_s54 54 1500 $D6 $DL2 snn_full 1 --freeze i --takeoff 0.5 --blimps 16
+# Runs 55 and 56: run 47's pair (the shipped snn_full then) evolved on, a quarter of the
+# flights held on the floor 40-120 s and let go (--held): validate's held-down 100 s case
+# found it climbing into the ceiling on release (its PD net held -2.1 V below -1 m, the
+# integral's clamp +3.3 V). Evolving the PD net there bent it lopsided (run 56: 16 of 21).
+P47=docs/training_runs/evolve_d6c_fz_s47/snn_pd_lif.json
+ev $E/held47_s55 55 1000 $P47 $DC snn_full 1 --freeze i --takeoff 0.5 --held 0.25
+ev $E/held47_s56 56 1000 $P47 $DC snn_full 1 --freeze i --takeoff 0.5 --held 0.25
+# Runs 57 and 58: run 47's recipe from a start whose last P level (1.1 m) stands for
+# errors up to 1.5 m (--p-top: Kp x 1.5 = 4.5 V held beyond it, above the clamp), with
+# held flights, seeds 57 and 58.
+D6T=runs/design/pd_lif_d6t.json
+[ -f $D6T ] || $B design --p-levels 0.025,0.075,0.125,0.2,0.3,0.45,0.75,1.1 \
+  --d-levels 0.05,0.15,0.3,0.5,0.7,0.95 --p-top 1.5 --out $D6T
+ev $E/d6t_held_s57 57 1500 $D6T $DC snn_full 1 --freeze i --takeoff 0.5 --held 0.25
+ev $E/d6t_held_s58 58 1500 $D6T $DC snn_full 1 --freeze i --takeoff 0.5 --held 0.25
