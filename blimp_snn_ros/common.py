@@ -7,13 +7,15 @@ The topic contract itself (names, types, QoS, units, endpoints) is one table in
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import importlib
 import os
 import re
 import signal
 import sys
-from collections.abc import Callable
+import traceback
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import rclpy
@@ -28,8 +30,9 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from blimp_snn_core.errors import BlimpSnnError
+from blimp_snn_core.errors import BlimpSnnError, ConfigError
 from blimp_snn_core.records import bag, contract
+from blimp_snn_ros.nodes import early_exit_original
 
 RANGE_TOPIC = contract.RANGE
 SETPOINT_TOPIC = contract.SETPOINT
@@ -118,7 +121,101 @@ def declare(
                     from_value=float(low), to_value=float(high), step=float(step or 0.0)
                 )
             ]
-    return node.declare_parameter(name, default, d).value
+    value = node.declare_parameter(name, default, d).value
+    if isinstance(default, list) and not value:
+        # rcl cannot type an empty list (``-p 'levels:=[]'``, ``levels: []`` in a file):
+        # rclpy hands back None, and every list parameter of ours needs an element.
+        raise ConfigError(
+            f"{node.get_name()} parameters", name,
+            "an empty list is not allowed (rcl cannot type it); give at least one element, "
+            "or leave the parameter out for its default",
+        )  # fmt: skip
+    return value
+
+
+def one_line(exc: BaseException, limit: int = 300) -> str:
+    """``Type: message`` of an exception on one line (exit-2 messages are one line)."""
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}"[:limit]
+
+
+def file_errors() -> tuple[type[BaseException], ...]:
+    """What a loader can raise on file content it did not foresee, besides our own errors.
+
+    Undecodable bytes (UnicodeDecodeError is a ValueError), a value of another type or
+    size than expected (TypeError, AttributeError, KeyError, IndexError, OverflowError,
+    MemoryError for an absurd length), nesting deeper than the stack, a YAML error or an
+    OSError the loader did not wrap. Not NameError, ImportError, AssertionError ...:
+    those are bugs whatever the file says, and keep their traceback.
+    """
+    import yaml
+
+    return (OSError, ValueError, TypeError, AttributeError, LookupError, ArithmeticError,
+            MemoryError, RecursionError, yaml.YAMLError)  # fmt: skip
+
+
+@contextlib.contextmanager
+def named_file(param: str, path: str) -> Iterator[None]:
+    """Turn an unforeseen error from loading the file that ``param`` names into a ConfigError.
+
+    Why here and not in ``run``: ``run`` turns :class:`BlimpSnnError` into exit 2 with one
+    line and lets anything else keep its traceback, so that a bug is never reported as bad
+    input. Loading a file the user named is the one place where any of :func:`file_errors`
+    says "this file is bad" (the loaders in the core cannot foresee every content), so
+    only this scope converts them, naming the parameter and the file. An empty ``path``
+    (the shipped file) is not the user's input: its errors pass unchanged.
+    """
+    try:
+        yield
+    except BlimpSnnError:
+        raise
+    except Exception as exc:
+        if not path or not isinstance(exc, file_errors()):
+            raise
+        raise ConfigError(str(path), param, f"cannot be loaded ({one_line(exc)})") from exc
+
+
+def refuse_unexpected(node: Node, params: list[Any], exc: Exception) -> Any:
+    """The refusal of a parameter change whose check raised an unforeseen exception.
+
+    Logged with its traceback (a bug stays visible), refused with a reason naming the
+    parameters and values, so the caller gets an answer and the node keeps running.
+    """
+    names = ", ".join(f"{p.name}={p.value!r}" for p in params)
+    node.get_logger().error(
+        f"parameter change {names} refused: {one_line(exc)}\n{traceback.format_exc()}"
+    )
+    return refuse(f"{names}: refused ({one_line(exc)}); the previous values stay")
+
+
+def add_parameter_callbacks(
+    node: Node, validate: Callable[[list[Any]], Any], apply: Callable[[list[Any]], None]
+) -> None:
+    """Register a node's on-set and post-set callbacks behind a last-resort guard.
+
+    Why: rclpy runs them inside the parameter service; an exception there escapes the
+    executor, the caller (``ros2 param set``) gets no answer and the node dies. Guarded, an
+    exception in ``validate`` refuses the change (:func:`refuse_unexpected`); one in
+    ``apply`` (the change is already made) is logged, and the node flies on.
+    """
+
+    def on_set(params: list[Any]) -> Any:
+        try:
+            return validate(params)
+        except Exception as exc:
+            return refuse_unexpected(node, params, exc)
+
+    def post_set(params: list[Any]) -> None:
+        try:
+            apply(params)
+        except Exception as exc:
+            names = ", ".join(p.name for p in params)
+            node.get_logger().error(
+                f"applying {names} failed: {one_line(exc)}\n{traceback.format_exc()}"
+            )
+
+    node.add_on_set_parameters_callback(on_set)
+    node.add_post_set_parameters_callback(post_set)
 
 
 class Diagnostics:
@@ -182,7 +279,9 @@ class _StopFlag:
 
     def install(self) -> None:
         for s in (signal.SIGINT, signal.SIGTERM):
-            self.old[s] = signal.signal(s, self._on_signal)
+            # From the start-up handler (blimp_snn_ros.nodes) to this one in one call, so
+            # no signal finds Python's default in between; restore() goes back past both.
+            self.old[s] = early_exit_original(s, signal.signal(s, self._on_signal))
 
     def restore(self) -> None:
         for s, h in self.old.items():
@@ -216,8 +315,6 @@ measured in docs/benchmarks.md (ROS section): less CPU per tick and a shorter re
 
 def executor_name(env: dict[str, str] | None = None) -> str:
     """The executor the nodes use, from :data:`EXECUTOR_ENV`; ConfigError when unknown."""
-    from blimp_snn_core.errors import ConfigError
-
     raw = (os.environ if env is None else env).get(EXECUTOR_ENV, "")
     name = raw.strip().lower() or DEFAULT_EXECUTOR
     if name not in EXECUTORS:
@@ -457,8 +554,6 @@ def check_param_args(node: Node, argv: list[str]) -> None:
     aimed at this node (its name or a wildcard) is compared with the declared type.
     Raises :class:`ConfigError` naming the file, the node and the parameter.
     """
-    from blimp_snn_core.errors import ConfigError
-
     fqn = node.get_fully_qualified_name()
     for source, sections in param_sources(argv):
         for key, params in sections.items():

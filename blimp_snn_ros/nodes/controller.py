@@ -17,10 +17,18 @@ the mode does not use them. Run-time change of ``mode``, ``pd_file``, ``i_file``
 builds the new controller (an unknown mode or a bad file refuses the change with the
 error as the reason, the old controller keeps flying); the post-set callback swaps it in.
 The new controller starts from reset state. A gains file with another ``dt_s`` is refused.
+Any other failure while building (a file the loaders did not foresee, a bug) refuses the
+change too, naming the parameters: a parameter change never takes a flying node down.
+
+Stop: :meth:`ControllerNode.close` (``common.run`` calls it on SIGINT/SIGTERM, before the
+context goes down) publishes 0 V on ``motor_command`` and waits (bounded) until the
+subscribers have it, so the motor does not hold the last thrust until its watchdog trips.
 """
 
 from __future__ import annotations
 
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -45,15 +53,20 @@ from blimp_snn_ros.common import (
     WARN,
     Diagnostics,
     accept,
+    add_parameter_callbacks,
     declare,
+    named_file,
     now_s,
     refuse,
+    refuse_unexpected,
     run,
 )
 
 BUILD_PARAMS = ("mode", "pd_file", "i_file", "gains_file")
 GATE_PARAMS = ("stale_timeout_s", "reset_after_s", "min_range_m", "max_range_m")
 CACHED = (*BUILD_PARAMS, *GATE_PARAMS)
+CLOSE_ACK_TIMEOUT_S = 1.0
+"""How long close() waits for the subscribers to acknowledge the last 0 V command."""
 
 
 def make_controller(mode: str, pd_file: str, i_file: str, gains_file: str) -> Controller:
@@ -62,15 +75,18 @@ def make_controller(mode: str, pd_file: str, i_file: str, gains_file: str) -> Co
     A ``pd_file`` / ``i_file`` that is set is checked even when ``mode`` does not use it
     (right kind of net, trained for the loop's dt): a bad file must fail when it is given,
     not minutes later when someone switches the mode in flight.
+
+    An unforeseen error from loading a named file becomes a ConfigError naming the
+    parameter and the file (:func:`~blimp_snn_ros.common.named_file`): the nets are checked
+    before the build, so an error from the build itself is a bug and keeps its type.
     """
-    gains = load_pid_gains(gains_file or None)
-    controller = build_controller(
-        mode, gains=gains, pd_file=pd_file or None, i_file=i_file or None
-    )
-    for path, kind in ((pd_file, "pd"), (i_file, "i")):
+    with named_file("gains_file", gains_file):
+        gains = load_pid_gains(gains_file or None)
+    for path, kind, param in ((pd_file, "pd", "pd_file"), (i_file, "i", "i_file")):
         if path:
-            load_net(path, kind, gains.dt)
-    return controller
+            with named_file(param, path):
+                load_net(path, kind, gains.dt)
+    return build_controller(mode, gains=gains, pd_file=pd_file or None, i_file=i_file or None)
 
 
 class ControllerNode(Node):
@@ -99,8 +115,7 @@ class ControllerNode(Node):
         self.create_subscription(Range, RANGE_TOPIC, self.on_range, SENSOR_QOS)
         self.create_subscription(Float64, SETPOINT_TOPIC, self.on_setpoint, SETPOINT_QOS)
         self.timer = self.create_timer(self.controller.dt, self.tick)
-        self.add_on_set_parameters_callback(self.validate)
-        self.add_post_set_parameters_callback(self.apply)
+        add_parameter_callbacks(self, self.validate, self.apply)
         self.diagnostics = Diagnostics(self, self.status, timer=False)  # published by tick
         self.get_logger().info(f"mode {self.mode}, {1 / self.controller.dt:g} Hz")
 
@@ -195,6 +210,7 @@ class ControllerNode(Node):
 
     def validate(self, params: list[Parameter]):
         """On-set: check values, and build the controller a build parameter change asks for."""
+        self._pending = None  # a candidate of a change refused later must never be swapped in
         new = {p.name: p.value for p in params}
         lo = new.get("min_range_m", self.min_range_m)
         hi = new.get("max_range_m", self.max_range_m)
@@ -207,6 +223,8 @@ class ControllerNode(Node):
             candidate = make_controller(*values)
         except BlimpSnnError as exc:
             return refuse(str(exc))
+        except Exception as exc:  # last resort: the old controller keeps flying
+            return refuse_unexpected(self, params, exc)
         if abs(candidate.dt - self.controller.dt) > 1e-12:
             return refuse(
                 f"gains file dt_s {candidate.dt} s differs from the running {self.controller.dt} s;"
@@ -228,6 +246,20 @@ class ControllerNode(Node):
             for name in self.controller.terms:
                 self._term_pub(name)
             self.get_logger().info(f"controller replaced: mode {self.mode}, state reset")
+
+    def close(self) -> None:
+        """Shutdown: 0 V on motor_command, then wait (bounded) until the subscribers have it.
+
+        A reliable publish is only queued; a process that exits at once can take its last
+        message with it, and the motor would hold the previous command until its watchdog.
+        """
+        self.command_v = 0.0
+        try:
+            self.timer.cancel()  # no tick after the 0 V (a test may spin on after close)
+            self._publish(self.cmd_pub, 0.0)
+            self.cmd_pub.wait_for_all_acked(Duration(seconds=CLOSE_ACK_TIMEOUT_S))
+        except RCLError as exc:  # the context went down under us (not by our signals)
+            self.get_logger().error(f"0 V motor_command not sent: {exc}")
 
     def status(self):
         level = WARN if self._window_faults else OK

@@ -43,6 +43,7 @@ from blimp_snn_ros.common import (
     SENSOR_QOS,
     WARN,
     Diagnostics,
+    add_parameter_callbacks,
     declare,
     run,
 )
@@ -111,8 +112,7 @@ class LidarNode(Node):
             raise ConfigError("lidar parameters", None, str(exc)) from exc
         if not self.frame_id.strip():
             raise ConfigError("lidar parameters", "frame_id", "must not be empty")
-        self.add_on_set_parameters_callback(self._validate)
-        self.add_post_set_parameters_callback(self._apply)
+        add_parameter_callbacks(self, self._validate, self._apply)
 
         self.parser = tfmini.TFminiParser()
         self.pub = self.create_publisher(Range, RANGE_TOPIC, SENSOR_QOS)

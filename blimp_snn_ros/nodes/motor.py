@@ -13,7 +13,8 @@ node advances it on the node clock, on every command (no added latency) and on a
 * ``pwm``: Linux kernel PWM and a GPIO line through sysfs (:mod:`blimp_snn_core.drivers.pwm`).
 
 Safety: no command for ``watchdog_timeout_s`` (node clock) acts as a 0 V command until the
-next one arrives; a non-finite command is taken as 0 V and counted; a failed output write
+next one arrives; a non-finite command is taken as 0 V, counted, and turns the next
+diagnostic WARN naming the commands since the last report; a failed output write
 zeroes the motors (and reports ERROR); close() (shutdown, SIGINT/SIGTERM, or an exception
 escaping the executor: common.run calls it in its ``finally``, before the context goes
 down, so the sim backend's last 0 V state is published and acknowledged) zeroes and
@@ -50,6 +51,8 @@ from blimp_snn_ros.common import (
 )
 
 BACKENDS = ("sim", "pwm")
+WINDOW_BAD_SHOWN = 3
+"""How many of the non-finite commands since the last diagnostic its message names."""
 CLOSE_ACK_TIMEOUT_S = 1.0
 """How long close() waits for the subscribers to acknowledge the last 0 V state."""
 
@@ -107,6 +110,9 @@ class MotorNode(Node):
         self.watchdog_tripped = False
         self.output_error = ""
         self.counts = dict(commands=0, bad_commands=0, watchdog_trips=0, output_errors=0)
+        self._window_bad: list[float] = []
+        """The first non-finite commands since the last diagnostic (the report names them)."""
+        self._window_bad_count = 0
         self.create_subscription(Float64, COMMAND_TOPIC, self.on_command, COMMAND_QOS)
         self.timer = self.create_timer(1.0 / self.output_rate_hz, self.on_timer)
         self.diagnostics = Diagnostics(self, self.status, hardware_id=f"motor {self.backend_name}",
@@ -182,7 +188,11 @@ class MotorNode(Node):
         self.counts["commands"] += 1
         if not math.isfinite(u):
             self.counts["bad_commands"] += 1
-            self.get_logger().warning(f"command {u} V is not a number; 0 V applied")
+            if len(self._window_bad) < WINDOW_BAD_SHOWN:
+                self._window_bad.append(u)
+            self._window_bad_count += 1
+            self.get_logger().warning(f"command {u} V is not a number; 0 V applied",
+                                      throttle_duration_sec=2.0)  # fmt: skip
             u = 0.0
         self.command_v, self.last_command_s = u, now
         if self.watchdog_tripped:
@@ -253,12 +263,21 @@ class MotorNode(Node):
             motor_v=round(s.motor_v, 3),
             **self.counts,
         )
+        bad, n_bad = self._window_bad, self._window_bad_count
+        self._window_bad, self._window_bad_count = [], 0
         if self.output_error:
             return ERROR, self.output_error, state
+        warnings = []
+        if n_bad:
+            shown = ", ".join(str(u) for u in bad) + (", ..." if n_bad > len(bad) else "")
+            warnings.append(f"{n_bad} non-finite command{'s' if n_bad > 1 else ''} since the "
+                            f"last report ({shown}), taken as 0 V")  # fmt: skip
         if self.watchdog_tripped:
-            return WARN, f"watchdog: no command for > {self.watchdog_timeout_s} s", state
-        if self.last_command_s is None:
-            return WARN, "no command yet", state
+            warnings.append(f"watchdog: no command for > {self.watchdog_timeout_s} s")
+        elif self.last_command_s is None:
+            warnings.append("no command yet")
+        if warnings:
+            return WARN, "; ".join(warnings), state
         return OK, f"{state['direction']} {s.motor_v:.2f} V", state
 
 

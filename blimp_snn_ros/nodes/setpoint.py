@@ -16,7 +16,15 @@ every ``dt`` (0.1 s); a value is published when it changes (SETPOINT_QOS is tran
 local, so late joiners get the current one). The first height is also published at start.
 After the end the last height holds, or the schedule restarts when ``repeat`` is true.
 Changing any schedule parameter at run time rebuilds the schedule (a bad value or file is
-refused with the reason) and restarts it from the next tick.
+refused with the reason, as is any unforeseen failure: the old schedule keeps running) and
+restarts it from the next tick.
+
+Limits, so that the node never publishes a height the controller refuses, nor builds a
+schedule that cannot fit in memory: heights finite and inside the controller's valid
+range (:data:`blimp_snn_core.gate.MIN_RANGE_M` - :data:`~blimp_snn_core.gate.MAX_RANGE_M`,
+the controller's ``min_range_m`` / ``max_range_m`` defaults), each hold finite and at most
+:data:`MAX_HOLD_S` (the ``hold_s`` parameter's upper bound), the whole schedule at most
+:data:`MAX_HOLD_S` too (the ``duration_s`` bound; the schedule is sampled every ``dt``).
 """
 
 from __future__ import annotations
@@ -30,6 +38,7 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Float64
 
 from blimp_snn_core.errors import BlimpSnnError, ConfigError
+from blimp_snn_core.gate import MAX_RANGE_M, MIN_RANGE_M
 from blimp_snn_core.schedule import (
     PAPER_HOLD_S,
     Schedule,
@@ -42,15 +51,46 @@ from blimp_snn_ros.common import (
     SETPOINT_TOPIC,
     Diagnostics,
     accept,
+    add_parameter_callbacks,
     declare,
+    named_file,
     now_s,
     refuse,
+    refuse_unexpected,
     run,
 )
 
 KINDS = ("steps", "random", "file")
 SCHEDULE_PARAMS = ("schedule", "levels", "hold_s", "duration_s", "seed", "file")
 DT_S = 0.1
+PARAMS_SOURCE = "setpoint parameters"
+MAX_HOLD_S = 1e6
+"""Upper bound of ``hold_s`` and ``duration_s`` and of each hold and the length of a schedule:
+the schedule is sampled every DT_S (8 bytes a sample), so 1e6 s is 80 MB."""
+
+
+def check_length(holds: list[float], src: str, field: str | None) -> None:
+    """Refuse a schedule longer than :data:`MAX_HOLD_S` in all (before it is sampled)."""
+    total = sum(holds)
+    if not total <= MAX_HOLD_S:
+        raise ConfigError(src, field, f"the schedule would last {total:g} s; at most "
+                          f"{MAX_HOLD_S:g} s in all")  # fmt: skip
+
+
+def check_heights(levels: list[Any], src: str, field: str, start: int = 0) -> list[float]:
+    """Heights as floats, each a finite number the controller accepts as a setpoint.
+
+    ``field`` formats the entry's name from its index (``"levels[{}]"``).
+    """
+    out = []
+    for i, v in enumerate(levels, start):
+        if isinstance(v, bool) or not isinstance(v, int | float) or not (
+            MIN_RANGE_M <= v <= MAX_RANGE_M
+        ):
+            raise ConfigError(src, field.format(i), f"must be a number in [{MIN_RANGE_M}, "
+                              f"{MAX_RANGE_M}] m (the controller's valid setpoints), got {v!r}")
+        out.append(float(v))
+    return out
 
 
 def load_schedule_file(path: str | Path, dt: float = DT_S) -> Schedule:
@@ -59,23 +99,26 @@ def load_schedule_file(path: str | Path, dt: float = DT_S) -> Schedule:
 
     src = str(path)
     try:
-        data: Any = yaml.safe_load(Path(path).read_text())
+        data: Any = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
     except OSError as exc:
         raise ConfigError(src, None, f"cannot read file ({exc.strerror})") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(src, None, f"not UTF-8 text ({exc.reason} at byte {exc.start})") from exc
     except yaml.YAMLError as exc:
-        raise ConfigError(src, None, f"not valid YAML ({exc})") from exc
+        raise ConfigError(src, None, f"not valid YAML ({' '.join(str(exc).split())})") from exc
     if not isinstance(data, dict) or not isinstance(data.get("steps"), list) or not data["steps"]:
         raise ConfigError(src, "steps", "expected a non-empty list of {altitude_m, hold_s}")
     levels, holds = [], []
     for i, step in enumerate(data["steps"]):
         if not isinstance(step, dict) or set(step) != {"altitude_m", "hold_s"}:
             raise ConfigError(src, f"steps[{i}]", "expected exactly altitude_m and hold_s")
-        for key, low in (("altitude_m", 0.0), ("hold_s", dt)):
-            v = step[key]
-            if isinstance(v, bool) or not isinstance(v, int | float) or not v >= low:
-                raise ConfigError(src, f"steps[{i}].{key}", f"must be a number >= {low}, got {v!r}")
-        levels.append(float(step["altitude_m"]))
-        holds.append(float(step["hold_s"]))
+        levels += check_heights([step["altitude_m"]], src, "steps[{}].altitude_m", i)
+        v = step["hold_s"]
+        if isinstance(v, bool) or not isinstance(v, int | float) or not dt <= v <= MAX_HOLD_S:
+            raise ConfigError(src, f"steps[{i}].hold_s",
+                              f"must be a number in [{dt}, {MAX_HOLD_S:g}] s, got {v!r}")
+        holds.append(float(v))
+    check_length(holds, src, "steps")
     return step_schedule(levels, holds, dt=dt)
 
 
@@ -83,13 +126,16 @@ def build_schedule(values: dict[str, Any]) -> Schedule:
     """The schedule the parameter values describe."""
     kind = values["schedule"]
     if kind == "steps":
-        return step_schedule(list(values["levels"]), values["hold_s"], dt=DT_S)
+        levels = check_heights(list(values["levels"]), PARAMS_SOURCE, "levels[{}]")
+        check_length([values["hold_s"]] * len(levels), PARAMS_SOURCE, "levels x hold_s")
+        return step_schedule(levels, values["hold_s"], dt=DT_S)
     if kind == "random":
         return random_schedule(values["duration_s"], seed=values["seed"], dt=DT_S)
     if kind == "file":
         if not values["file"]:
             raise ConfigError("file", None, "schedule 'file' needs the file parameter")
-        return load_schedule_file(values["file"])
+        with named_file("file", values["file"]):  # last resort: a loader surprise names it
+            return load_schedule_file(values["file"])
     raise ConfigError("schedule", None, f"{kind!r} is not one of {', '.join(KINDS)}")
 
 
@@ -103,15 +149,15 @@ class SetpointNode(Node):
                 "schedule": declare(self, "schedule", "steps", "Source.", choices=KINDS),
                 "levels": declare(self, "levels", [0.5, 1.0, 1.5], "Heights for steps, m."),
                 "hold_s": declare(self, "hold_s", PAPER_HOLD_S, "Hold per height, s.",
-                                  low=DT_S, high=1e6),
+                                  low=DT_S, high=MAX_HOLD_S),
                 "duration_s": declare(self, "duration_s", 300.0, "Random schedule length, s.",
-                                      low=DT_S, high=1e6),
+                                      low=DT_S, high=MAX_HOLD_S),
                 "seed": declare(self, "seed", 0, "Random schedule seed.", low=0, high=2**31 - 1),
                 "file": declare(self, "file", "", "Schedule YAML for schedule:=file."),
             }
             self.repeat: bool = declare(self, "repeat", False, "Restart at the end.")
         except ParameterException as exc:
-            raise ConfigError("setpoint parameters", None, str(exc)) from exc
+            raise ConfigError(PARAMS_SOURCE, None, str(exc)) from exc
         self.schedule = build_schedule(self.values)
         self._pending: Schedule | None = None
         self.t0: float | None = None
@@ -119,8 +165,7 @@ class SetpointNode(Node):
         self.finished = False
         self.pub = self.create_publisher(Float64, SETPOINT_TOPIC, SETPOINT_QOS)
         self.timer = self.create_timer(DT_S, self.tick)
-        self.add_on_set_parameters_callback(self.validate)
-        self.add_post_set_parameters_callback(self.apply)
+        add_parameter_callbacks(self, self.validate, self.apply)
         self.diagnostics = Diagnostics(self, self.status, timer=False)  # published by tick
         self._publish(float(self.schedule.reference[0]))
         self.get_logger().info(
@@ -151,6 +196,8 @@ class SetpointNode(Node):
         self.diagnostics.maybe_publish()
 
     def validate(self, params: list[Parameter]):
+        """On-set: build the schedule a change asks for; any failure refuses the change."""
+        self._pending = None  # a candidate of a change refused later must never be swapped in
         new = {p.name: p.value for p in params if p.name in SCHEDULE_PARAMS}
         if not new:
             return accept()
@@ -158,6 +205,8 @@ class SetpointNode(Node):
             self._pending = build_schedule({**self.values, **new})
         except BlimpSnnError as exc:
             return refuse(str(exc))
+        except Exception as exc:  # last resort: the running schedule stays
+            return refuse_unexpected(self, params, exc)
         return accept()
 
     def apply(self, params: list[Parameter]) -> None:

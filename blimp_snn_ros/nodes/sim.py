@@ -53,6 +53,14 @@ controller must not freeze the clock.
 
 Run-time parameters: ``buoyancy`` (preset of params/blimp.yaml), ``buoyancy_trim_n`` (added
 force, N), ``disturbance_n`` (extra vertical force, N), ``real_time_factor``, ``paused``.
+
+Bad ``actuator_state`` messages (no servo / motor joint, a non-finite value, a motor effort
+outside ``[0, u_max_v]`` of the blimp's actuator parameters, which the motor node never
+sends: it saturates there; a servo position outside ``[0, pi]``) are counted, turn the next
+diagnostic WARN with the reason, and are ignored: the last good state stays, and the
+actuator timeout zeroes it if only bad ones follow. Ignored, not saturated: a message
+outside the contract says nothing trustworthy about the thrust (1e300 V is no "full
+thrust" command), and full thrust is the least safe guess.
 """
 
 from __future__ import annotations
@@ -71,7 +79,7 @@ from sensor_msgs.msg import JointState, Range
 from std_msgs.msg import Float64
 
 from blimp_snn_core.drivers import tfmini
-from blimp_snn_core.errors import BlimpSnnError, ConfigError
+from blimp_snn_core.errors import ConfigError
 from blimp_snn_core.pid import load_pid_gains
 from blimp_snn_core.plants import Blimp, load_blimp_params
 from blimp_snn_ros.common import (
@@ -89,7 +97,9 @@ from blimp_snn_ros.common import (
     WARN,
     Diagnostics,
     accept,
+    add_parameter_callbacks,
     declare,
+    named_file,
     refuse,
     run,
 )
@@ -103,6 +113,10 @@ clock jumps a whole control period, so it fires once) and one answering the comm
 HOLD_REPUBLISH_S = 0.01
 """Wall s after which a held tick's /clock is sent again (a best-effort reader lost it)."""
 """Wall period of the timer in unpaced lockstep: it only starts the run and watches timeouts."""
+EFFORT_TOLERANCE_V = 1e-9
+"""Round-off allowed on the motor effort's bounds [0, u_max_v] (then clipped to them)."""
+SERVO_TOLERANCE_RAD = 1e-6
+"""Round-off allowed on the servo position's bounds [0, pi] (0 up, pi down)."""
 
 
 class SimNode(Node):
@@ -116,7 +130,10 @@ class SimNode(Node):
             self._declare()
         except ParameterException as exc:
             raise ConfigError("sim parameters", None, str(exc)) from exc
-        self.params = load_blimp_params(self.params_file or None, buoyancy=self.buoyancy)
+        with named_file("params_file", self.params_file):
+            self.params = load_blimp_params(self.params_file or None, buoyancy=self.buoyancy)
+        self._preset_n = self.params.dynamics.net_buoyancy_n
+        self._pending_preset_n: float | None = None
         self.blimp = Blimp(self.params, dt=self.step_s, seed=self.seed)
         self.blimp.reset(self.initial_altitude_m)
         self._apply_forces(self.params.dynamics.net_buoyancy_n)
@@ -124,6 +141,8 @@ class SimNode(Node):
         self.steps = 0
         self.servo_deg, self.motor_v = 0.0, 0.0
         self.bad_actuator_msgs = 0
+        self._bad_actuator_window: tuple[int, str] = (0, "")
+        """Bad actuator_state messages since the last diagnostic, and the latest reason."""
         self.stale_actuator_events = 0
         self._actuator_step: int | None = None
         self._stale_steps = max(1, round(self.actuator_timeout_s / self.step_s))
@@ -146,8 +165,7 @@ class SimNode(Node):
         if self.lockstep:
             self.create_subscription(Float64, COMMAND_TOPIC, self.on_command, COMMAND_QOS)
         self.timer = self.create_timer(self._period(), self.on_timer, clock=self._wall)
-        self.add_on_set_parameters_callback(self.validate)
-        self.add_post_set_parameters_callback(self.apply)
+        add_parameter_callbacks(self, self.validate, self.apply)
         self.diagnostics = Diagnostics(self, self.status, rate_hz=1.0)
         self._publish_clock()
         self._publish_range()
@@ -225,26 +243,36 @@ class SimNode(Node):
         self.blimp.net_buoyancy_n = preset_n + self.buoyancy_trim_n
         self.blimp.disturbance_n = self.disturbance_n
 
+    def _bad_actuator(self, reason: str) -> None:
+        """Count and report a bad actuator_state; the caller ignores it (module docstring)."""
+        self.bad_actuator_msgs += 1
+        self._bad_actuator_window = (self._bad_actuator_window[0] + 1, reason)
+        self.get_logger().warning(f"actuator_state {reason}; ignored", throttle_duration_sec=2.0)
+
     def on_actuator(self, msg: JointState) -> None:
         try:
             servo = msg.position[msg.name.index(SERVO_JOINT)]
             motor = msg.effort[msg.name.index(MOTOR_JOINT)]
         except (ValueError, IndexError):
-            self.bad_actuator_msgs += 1
-            self.get_logger().warning(
-                f"actuator_state without {SERVO_JOINT} position / {MOTOR_JOINT} effort: "
-                f"names {list(msg.name)}; ignored", throttle_duration_sec=2.0,
-            )  # fmt: skip
+            self._bad_actuator(f"without {SERVO_JOINT} position / {MOTOR_JOINT} effort: "
+                               f"names {list(msg.name)}")  # fmt: skip
             return
+        u_max = self.params.actuator.u_max_v
         if not (math.isfinite(servo) and math.isfinite(motor)):
-            self.bad_actuator_msgs += 1
+            self._bad_actuator(f"not finite: {SERVO_JOINT} {servo} rad, {MOTOR_JOINT} {motor} V")
+            return
+        if not -EFFORT_TOLERANCE_V <= motor <= u_max + EFFORT_TOLERANCE_V:
+            self._bad_actuator(f"{MOTOR_JOINT} effort {motor:g} V outside [0, {u_max:g}] V")
+            return
+        if not -SERVO_TOLERANCE_RAD <= servo <= math.pi + SERVO_TOLERANCE_RAD:
+            self._bad_actuator(f"{SERVO_JOINT} position {servo:g} rad outside [0, pi]")
             return
         deg = math.degrees(servo)
         # The sequencer reports its ends exactly; snap float round-off of rad <-> deg.
         for end in (0.0, 180.0):
             if abs(deg - end) < 1e-6:
                 deg = end
-        self.servo_deg, self.motor_v = deg, max(0.0, motor)
+        self.servo_deg, self.motor_v = deg, min(max(0.0, motor), u_max)
         self._actuator_step = self.steps
         if self._held_since is not None:
             self._states_in_hold += 1
@@ -384,14 +412,22 @@ class SimNode(Node):
         self.range_pub.publish(msg)
 
     def validate(self, params: list[Parameter]):
+        """On-set: check; a buoyancy preset is read here, so that apply reads no file.
+
+        Any exception (the file changed since the start, say) refuses the change through
+        the guard of :func:`~blimp_snn_ros.common.add_parameter_callbacks`.
+        """
+        self._pending_preset_n = None
         for p in params:
             if p.name == "real_time_factor" and p.value == 0.0 and not self.lockstep:
                 return refuse("real_time_factor 0 (unpaced) needs lockstep:=true")
             if p.name == "buoyancy":
                 try:
-                    load_blimp_params(self.params_file or None, buoyancy=p.value)
-                except BlimpSnnError as exc:
+                    with named_file("params_file", self.params_file):
+                        preset = load_blimp_params(self.params_file or None, buoyancy=p.value)
+                except ConfigError as exc:
                     return refuse(str(exc))
+                self._pending_preset_n = preset.dynamics.net_buoyancy_n
         return accept()
 
     def apply(self, params: list[Parameter]) -> None:
@@ -400,9 +436,10 @@ class SimNode(Node):
             if p.name in ("buoyancy", "buoyancy_trim_n", "disturbance_n", "real_time_factor",
                           "paused"):  # fmt: skip
                 setattr(self, p.name, p.value)
+        if "buoyancy" in names and self._pending_preset_n is not None:
+            self._preset_n, self._pending_preset_n = self._pending_preset_n, None
         if names & {"buoyancy", "buoyancy_trim_n", "disturbance_n"}:
-            preset = load_blimp_params(self.params_file or None, buoyancy=self.buoyancy)
-            self._apply_forces(preset.dynamics.net_buoyancy_n)
+            self._apply_forces(self._preset_n)
             self.get_logger().info(
                 f"forces: buoyancy {self.blimp.net_buoyancy_n:+.4f} N, "
                 f"disturbance {self.blimp.disturbance_n:+.4f} N"
@@ -434,6 +471,11 @@ class SimNode(Node):
         if self.lockstep:
             values.update(lockstep_ticks=self.lockstep_ticks,
                           lockstep_timeouts=self.lockstep_timeouts)  # fmt: skip
+        bad, reason = self._bad_actuator_window
+        self._bad_actuator_window = (0, "")
+        if bad:
+            return WARN, (f"{bad} bad actuator_state message{'s' if bad > 1 else ''} ignored "
+                          f"since the last report (last: {reason})"), values  # fmt: skip
         if self.paused:
             return OK, "paused", values
         if self.lockstep_timeouts:
