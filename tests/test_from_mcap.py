@@ -53,3 +53,26 @@ def test_bad_from_mcap_requests_name_the_problem(tmp_path, capsys):
     short = write_flight(tmp_path / "short.mcap", pid_flight(0, 15.0))
     assert main(["dataset", "from-mcap", str(short), "--out", str(tmp_path / "d")]) == 2
     assert "0 training" in capsys.readouterr().err
+
+
+def _flight_with(cmd_t, cmd_v, err_t):
+    from pathlib import Path
+
+    from blimp_snn_core.records.flights import COMMAND, ERROR, Flight, Signal
+
+    t = np.asarray(err_t, float)
+    sig = {COMMAND: Signal(np.asarray(cmd_t, float), np.asarray(cmd_v, float)),
+           ERROR: Signal(t, np.zeros(t.size))}  # fmt: skip
+    z = np.zeros(t.size)
+    return Flight(Path("x.mcap"), t, 0.1, z, z, z, {}, np.array([0]), 0.0, "", "pid", "",
+                  "", 0, sig)  # fmt: skip
+
+
+def test_the_controllers_stop_command_still_pairs_commands_and_errors_in_order():
+    err_t = [0.0, 0.1, 0.2]
+    f = _flight_with([0.01, 0.11, 0.21, 0.25], [1.0, 2.0, 3.0, 0.0], err_t)  # + the stop's 0 V
+    v, how = f.command_at_ticks(np.asarray(err_t), "controller/error")
+    assert v.tolist() == [1.0, 2.0, 3.0] and how.startswith("paired in order")
+    f = _flight_with([0.01, 0.11, 0.21, 0.25], [1.0, 2.0, 3.0, 0.5], err_t)  # not a stop: 0.5 V
+    v, how = f.command_at_ticks(np.asarray(err_t), "controller/error")
+    assert how.startswith("nearest")

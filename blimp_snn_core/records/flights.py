@@ -158,13 +158,18 @@ class Flight:
         it flies, so with equal counts the k-th of each belong together (DDS keeps each
         topic's order; receive times across topics jitter by more than half a tick under
         load). Otherwise (refused ticks publish a command only) the nearest command within
-        half a tick is taken.
+        half a tick is taken. The controller's last command when it stops is 0 V with no
+        error of its own (it zeroes the motor on SIGINT/SIGTERM): one 0 V command more than
+        errors, at the end, still pairs in order.
         """
         cmd = self.signals.get(COMMAND)
         if cmd is None:
             return np.full(t.size, math.nan), "motor_command not recorded"
         if source == "controller/error" and cmd.v.size == t.size:
             return cmd.v.copy(), "paired in order (one command per error)"
+        if source == "controller/error" and cmd.v.size == t.size + 1 and t.size and (
+                cmd.v[-1] == 0.0 and cmd.t[-1] >= t[-1]):  # (the stop's 0 V, last)
+            return cmd.v[:-1].copy(), "paired in order (one command per error; the stop's 0 V)"
         return cmd.nearest(t, self.dt / 2), "nearest in time (within half a tick)"
 
 
