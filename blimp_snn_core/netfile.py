@@ -31,7 +31,6 @@ Why JSON: readable by any language and diffable in git; Python writes floats wit
 from __future__ import annotations
 
 import json
-import math
 import reprlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,6 +40,7 @@ import numpy as np
 
 from blimp_snn_core import __version__
 from blimp_snn_core.errors import ConfigError, ControllerFileError
+from blimp_snn_core.inputs import is_finite_number
 from blimp_snn_core.snn import SNN
 from blimp_snn_core.spec import NET_KINDS, PARAM_TABLE, NetSpec
 
@@ -151,7 +151,7 @@ def _validate(doc: Any, src: str) -> ControllerFile:
     if doc["net"] not in NET_KINDS:
         raise fail("net", f"{doc['net']!r} is not one of {NET_KINDS}")
     dt = doc.get("dt", 0.1)
-    if not _is_number(dt) or not dt > 0:
+    if not is_finite_number(dt) or not dt > 0:
         raise fail("dt", f"must be a finite number of seconds > 0, got {reprlib.repr(dt)}")
     prov = doc.get("provenance", {})
     if not isinstance(prov, dict):
@@ -200,7 +200,7 @@ def _conventions(c: Any, fail) -> float | None:
     if "threshold_floor" not in c:
         raise fail("conventions.threshold_floor", "missing (a number, or null for none)")
     floor = c["threshold_floor"]
-    if floor is not None and not (_is_number(floor) and 0 < floor < 10):
+    if floor is not None and not (is_finite_number(floor) and 0 < floor < 10):
         raise fail("conventions.threshold_floor",
                    f"must be in (0, 10) or null, got {reprlib.repr(floor)}")  # fmt: skip
     return None if floor is None else float(floor)
@@ -219,7 +219,7 @@ def _spec(d: Any, fail, floor: float | None) -> NetSpec:
     for name, lh in bounds.items():
         if name not in PARAM_TABLE:
             raise fail(f"spec.bounds.{name}", "unknown parameter name")
-        if not (isinstance(lh, list) and len(lh) == 2 and all(_is_number(v) for v in lh)):
+        if not (isinstance(lh, list) and len(lh) == 2 and all(is_finite_number(v) for v in lh)):
             problem = f"must be [low, high] of finite numbers, got {reprlib.repr(lh)}"
             raise fail(f"spec.bounds.{name}", problem)
         clean[name] = (float(lh[0]), float(lh[1]))
@@ -227,17 +227,6 @@ def _spec(d: Any, fail, floor: float | None) -> NetSpec:
         return NetSpec(d["hidden"], d["connectivity"], d["n_enc"], d["n_hid"], clean, floor)
     except ConfigError as exc:
         raise fail(f"spec.{exc.field}" if exc.field else "spec", exc.problem) from None
-
-
-def _is_number(x: Any) -> bool:
-    """A finite JSON number that fits a float: JSON integers can be arbitrarily long, and
-    ``math.isfinite`` or ``float`` raise OverflowError on one beyond the float range."""
-    if isinstance(x, bool) or not isinstance(x, int | float):
-        return False
-    try:
-        return math.isfinite(x)
-    except OverflowError:
-        return False
 
 
 def upgrade(src: str | Path, dst: str | Path) -> Path:

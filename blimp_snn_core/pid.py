@@ -25,7 +25,6 @@ Choices beyond eq. (4), all documented where they act:
 
 from __future__ import annotations
 
-import math
 import reprlib
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,18 +33,8 @@ from typing import Any
 import numpy as np
 
 from blimp_snn_core.errors import ConfigError
+from blimp_snn_core.inputs import is_finite_number, read_yaml
 from blimp_snn_core.units import U_MAX_V, units_to_volts, volts_to_units
-
-
-def _is_finite_number(v: Any) -> bool:
-    """A real number (not a bool) that fits a float: a YAML integer can be arbitrarily long,
-    and ``math.isfinite`` / ``np.isfinite`` raise on one beyond the float range."""
-    if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
-        return False
-    try:
-        return math.isfinite(v)
-    except OverflowError:
-        return False
 
 
 @dataclass(frozen=True)
@@ -69,10 +58,10 @@ class PIDGains:
 
     def __post_init__(self) -> None:
         for name in ("kp", "ki", "kd"):
-            if not _is_finite_number(getattr(self, name)) or getattr(self, name) < 0:
+            if not is_finite_number(getattr(self, name)) or getattr(self, name) < 0:
                 raise ConfigError("PIDGains", name, "must be a finite number >= 0")
         for name in ("dt", "i_clamp", "u_max"):
-            if not _is_finite_number(getattr(self, name)) or getattr(self, name) <= 0:
+            if not is_finite_number(getattr(self, name)) or getattr(self, name) <= 0:
                 raise ConfigError("PIDGains", name, "must be a finite number > 0")
         if self.derivative_window not in (1, 2):
             raise ConfigError("PIDGains", "derivative_window", "must be 1 or 2")
@@ -238,24 +227,12 @@ def load_pid_gains(path: str | Path | None = None) -> PIDGains:
     via :mod:`blimp_snn_core.units`) or ``units: volts``. Every problem raises
     :class:`ConfigError` naming the file and the field.
     """
-    import yaml
 
     from blimp_snn_core.resources import param_file
 
     p = Path(path) if path is not None else param_file("pid.yaml")
     src = str(p)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except UnicodeDecodeError as exc:
-        raise ConfigError(src, None, f"not UTF-8 text (bad byte at offset {exc.start})") from None
-    except OSError as exc:
-        raise ConfigError(src, None, f"cannot read file ({exc.strerror})") from exc
-    try:
-        data: Any = yaml.safe_load(text)
-    except (yaml.YAMLError, ValueError) as exc:  # ValueError: an integer of > 4300 digits
-        raise ConfigError(src, None, f"not valid YAML ({exc})") from None
-    except RecursionError:
-        raise ConfigError(src, None, "not valid YAML (nested too deeply)") from None
+    data: Any = read_yaml(p)
     if not isinstance(data, dict):
         raise ConfigError(src, None, "expected a mapping of gain names to numbers")
     # key=str: YAML keys may mix types (``1:`` and ``foo:``), which plain sorted() refuses
@@ -272,7 +249,7 @@ def load_pid_gains(path: str | Path | None = None) -> PIDGains:
         if name not in data:
             raise ConfigError(src, name, "missing")
         v = data[name]
-        if not _is_finite_number(v):
+        if not is_finite_number(v):
             raise ConfigError(src, name, f"must be a finite number, got {reprlib.repr(v)}")
         values[name] = float(v)
     for name in ("kp", "ki", "kd"):

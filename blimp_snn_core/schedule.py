@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from blimp_snn_core.errors import ConfigError
+from blimp_snn_core.inputs import is_finite_number
 
 PAPER_LEVELS_M = (0.5, 1.0, 1.5, 1.0, 0.5)
 """Up and down through the paper's 0.5 / 1.0 / 1.5 m setpoints."""
@@ -82,18 +83,18 @@ def step_schedule(
     Everything is checked before any tick is counted: a NaN or infinite hold cannot be
     rounded to ticks, and a huge one would allocate the whole reference array at once.
     """
-    if not (_finite(dt) and dt > 0):
+    if not (is_finite_number(dt) and dt > 0):
         problem = f"must be a finite number > 0 s, got {reprlib.repr(dt)}"
         raise ConfigError("schedule", "dt", problem)
     if len(levels) == 0:
         raise ConfigError("schedule", "levels", "needs at least one height")
-    if not all(_finite(x) for x in levels):
+    if not all(is_finite_number(x) for x in levels):
         raise ConfigError("schedule", "levels", "heights must be finite")
     holds = [hold_s] * len(levels) if np.isscalar(hold_s) else list(hold_s)
     if len(holds) != len(levels):
         raise ConfigError("schedule", "hold_s", "needs one duration per level")
     for h in holds:
-        if not (_finite(h) and 0 < h <= MAX_HOLD_S):
+        if not (is_finite_number(h) and 0 < h <= MAX_HOLD_S):
             problem = f"each hold must be a number in (0, {MAX_HOLD_S:g}] s, got {reprlib.repr(h)}"
             raise ConfigError("schedule", "hold_s", problem)
     ticks = [round(float(h) / dt) for h in holds]
@@ -103,16 +104,6 @@ def step_schedule(
         problem = f"{sum(ticks)} ticks of dt = {dt} s in all; at most {MAX_TICKS} fit in memory"
         raise ConfigError("schedule", "hold_s", problem)
     return _from_segments([float(x) for x in levels], ticks, dt)
-
-
-def _finite(x: object) -> bool:
-    """A real number that fits a float (NaN, inf, bools and too-long integers are not)."""
-    if isinstance(x, bool) or not isinstance(x, int | float | np.integer | np.floating):
-        return False
-    try:
-        return bool(np.isfinite(float(x)))
-    except OverflowError:
-        return False
 
 
 def random_schedule(
@@ -134,7 +125,8 @@ def random_schedule(
     if not (lo < hi and 0 <= smin <= smax and smin <= (hi - lo) / 2):
         # smin <= half the range guarantees every height has a feasible next one
         raise ConfigError("schedule", "step_range_m", "minimum step exceeds half the range")
-    if not (0 < hold_range_s[0] <= hold_range_s[1] and _finite(duration_s) and duration_s >= dt):
+    finite = is_finite_number(duration_s)
+    if not (0 < hold_range_s[0] <= hold_range_s[1] and finite and duration_s >= dt):
         raise ConfigError("schedule", "hold_range_s", "holds and duration must be positive")
     rng = np.random.default_rng(seed)
     n_total = round(duration_s / dt)

@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 import reprlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from blimp_snn_core.errors import ConfigError
+from blimp_snn_core.inputs import is_finite_number, read_yaml
 
 GRAVITY_MPS2 = 9.81
 
@@ -26,17 +26,6 @@ def _f(lo: float, hi: float, *, integer: bool = False, nullable: bool = False) -
     return field(metadata={"range": (lo, hi), "integer": integer, "nullable": nullable})
 
 
-def _is_finite_number(v: Any) -> bool:
-    """A real number (not a bool) that fits a float: a YAML integer can be arbitrarily long,
-    and ``math.isfinite`` raises OverflowError on one beyond the float range."""
-    if isinstance(v, bool) or not isinstance(v, int | float):
-        return False
-    try:
-        return math.isfinite(v)
-    except OverflowError:
-        return False
-
-
 def _check(obj: Any) -> None:
     """Raise ConfigError(class name, field, ...) for a value outside its declared range."""
     for f in dataclasses.fields(obj):
@@ -44,7 +33,7 @@ def _check(obj: Any) -> None:
         if v is None and f.metadata["nullable"]:
             continue
         lo, hi = f.metadata["range"]
-        if not _is_finite_number(v):
+        if not is_finite_number(v):
             problem = f"must be a finite number, got {reprlib.repr(v)}"
             raise ConfigError(type(obj).__name__, f.name, problem)
         if f.metadata["integer"] and float(v) != int(v):
@@ -197,21 +186,8 @@ def default_blimp_params(buoyancy: str | None = None) -> BlimpParams:
 
 
 def _read_mapping(path: Path) -> dict[str, Any]:
-    import yaml
 
-    src = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as exc:
-        raise ConfigError(src, None, f"not UTF-8 text (bad byte at offset {exc.start})") from None
-    except OSError as exc:
-        raise ConfigError(src, None, f"cannot read file ({exc.strerror})") from exc
-    try:
-        data = yaml.safe_load(text)
-    except (yaml.YAMLError, ValueError) as exc:  # ValueError: an integer of > 4300 digits
-        raise ConfigError(src, None, f"not valid YAML ({exc})") from None
-    except RecursionError:
-        raise ConfigError(src, None, "not valid YAML (nested too deeply)") from None
+    data = read_yaml(path)
     if not isinstance(data, dict):
         raise ConfigError(str(path), None, "expected a mapping of sections")
     return data

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from blimp_snn_core.errors import ConfigError, RecordError
+from blimp_snn_core.inputs import read_yaml
 
 CHECK = "check"
 THRESHOLDS: dict[str, tuple[str, str]] = {
@@ -89,27 +90,13 @@ def _number(src: str, field: str, value: Any, *, low: float = 0.0) -> float:
 
 def load_scenario(path: str | Path | None = None) -> Scenario:
     """Read and validate a scenario file (default: the shipped ``params/scenario.yaml``)."""
-    import yaml
 
     from blimp_snn_core.records.contract import MODES
     from blimp_snn_core.resources import param_file
 
     path = Path(path) if path is not None else param_file("scenario.yaml")
     src = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as exc:
-        problem = f"not UTF-8 text (bad byte at offset {exc.start})"
-        raise ScenarioError(src, None, problem) from None
-    except OSError as exc:
-        problem = f"cannot read the scenario ({exc.strerror or exc})"
-        raise ScenarioError(src, None, problem) from None
-    try:
-        data = yaml.safe_load(text)
-    except (yaml.YAMLError, ValueError) as exc:  # ValueError: an integer of > 4300 digits
-        raise ScenarioError(src, None, f"not valid YAML ({exc})") from None
-    except RecursionError:
-        raise ScenarioError(src, None, "not valid YAML (nested too deeply)") from None
+    data = read_yaml(path, ScenarioError, "the scenario")
     if not isinstance(data, dict):
         raise ScenarioError(src, None, "expected sections 'node: {ros__parameters: {...}}'")
     sections: dict[str, dict[str, Any]] = {}

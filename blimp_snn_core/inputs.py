@@ -1,0 +1,48 @@
+"""Checks every loader of a user's file shares: a number that fits a float, and a YAML file
+read so that no content of it can raise anything but the project's error naming it.
+
+Why one place: a JSON or YAML integer can be arbitrarily long (``math.isfinite`` and
+``float`` raise OverflowError beyond the float range), a file may not be UTF-8, and PyYAML
+raises ValueError on an integer of more than 4300 digits and RecursionError on deep
+nesting; each loader used to meet these on its own (tests/test_bad_input_core.py).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from blimp_snn_core.errors import ConfigError
+
+
+def is_finite_number(x: Any) -> bool:
+    """A real number (not a bool) that fits a float: int, float or a numpy scalar of them."""
+    if isinstance(x, bool) or not isinstance(x, int | float | np.integer | np.floating):
+        return False
+    try:
+        return math.isfinite(x)
+    except OverflowError:
+        return False
+
+
+def read_yaml(path: Path, error: type[ConfigError] = ConfigError, what: str = "file") -> Any:
+    """The YAML document in ``path``; every way it cannot be read is ``error`` naming it
+    (``what``: the message's word for the file, "cannot read {what}")."""
+    import yaml
+
+    src = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise error(src, None, f"not UTF-8 text (bad byte at offset {exc.start})") from None
+    except OSError as exc:
+        raise error(src, None, f"cannot read {what} ({exc.strerror or exc})") from None
+    try:
+        return yaml.safe_load(text)
+    except (yaml.YAMLError, ValueError) as exc:  # ValueError: an integer of > 4300 digits
+        raise error(src, None, f"not valid YAML ({exc})") from None
+    except RecursionError:
+        raise error(src, None, "not valid YAML (nested too deeply)") from None
