@@ -160,3 +160,8 @@ D6T=runs/design/pd_lif_d6t.json
   --d-levels 0.05,0.15,0.3,0.5,0.7,0.95 --p-top 1.5 --out $D6T
 ev $E/d6t_held_s57 57 1500 $D6T $DC snn_full 1 --freeze i --takeoff 0.5 --held 0.25
 ev $E/d6t_held_s58 58 1500 $D6T $DC snn_full 1 --freeze i --takeoff 0.5 --held 0.25
+# Run 59: run 57's recipe with seed 59; run 60: run 58's PD net evolved on, 600
+# generations with 16 flights a generation (the take-off hop of run 58's 1 in 5 seeds).
+ev $E/d6t_held_s59 59 1500 $D6T $DC snn_full 1 --freeze i --takeoff 0.5 --held 0.25
+ev $E/d58_b16_s60 60 600 $E/d6t_held_s58/snn_pd_lif.json $DC snn_full 1 --freeze i \
+  --takeoff 0.5 --held 0.25 --blimps 16
