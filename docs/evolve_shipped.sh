@@ -149,19 +149,22 @@ ev $E/d6l16_fz_s54 54 1500 $D6 $DL2 snn_full 1 --freeze i --takeoff 0.5 --blimps
 # flights held on the floor 40-120 s and let go (--held): validate's held-down 100 s case
 # found it climbing into the ceiling on release (its PD net held -2.1 V below -1 m, the
 # integral's clamp +3.3 V). Evolving the PD net there bent it lopsided (run 56: 16 of 21).
-P47=docs/training_runs/evolve_d6c_fz_s47/snn_pd_lif.json
-ev $E/held47_s55 55 1000 $P47 $DC snn_full 1 --freeze i --takeoff 0.5 --held 0.25
-ev $E/held47_s56 56 1000 $P47 $DC snn_full 1 --freeze i --takeoff 0.5 --held 0.25
+# (Runs 55-60 were started from the shipped files in params/, run 47's pair, by those
+# paths: a resume checks them.)
+P47=params/snn_full_pd_lif.json
+I47=params/snn_full_i_rlif.json
+ev $E/held47_s55 55 1000 $P47 $I47 snn_full 1 --freeze i --takeoff 0.5 --held 0.25
+ev $E/held47_s56 56 1000 $P47 $I47 snn_full 1 --freeze i --takeoff 0.5 --held 0.25
 # Runs 57 and 58: run 47's recipe from a start whose last P level (1.1 m) stands for
 # errors up to 1.5 m (--p-top: Kp x 1.5 = 4.5 V held beyond it, above the clamp), with
 # held flights, seeds 57 and 58.
 D6T=runs/design/pd_lif_d6t.json
 [ -f $D6T ] || $B design --p-levels 0.025,0.075,0.125,0.2,0.3,0.45,0.75,1.1 \
   --d-levels 0.05,0.15,0.3,0.5,0.7,0.95 --p-top 1.5 --out $D6T
-ev $E/d6t_held_s57 57 1500 $D6T $DC snn_full 1 --freeze i --takeoff 0.5 --held 0.25
-ev $E/d6t_held_s58 58 1500 $D6T $DC snn_full 1 --freeze i --takeoff 0.5 --held 0.25
+ev $E/d6t_held_s57 57 1500 $D6T $I47 snn_full 1 --freeze i --takeoff 0.5 --held 0.25
+ev $E/d6t_held_s58 58 1500 $D6T $I47 snn_full 1 --freeze i --takeoff 0.5 --held 0.25
 # Run 59: run 57's recipe with seed 59; run 60: run 58's PD net evolved on, 600
 # generations with 16 flights a generation (the take-off hop of run 58's 1 in 5 seeds).
-ev $E/d6t_held_s59 59 1500 $D6T $DC snn_full 1 --freeze i --takeoff 0.5 --held 0.25
-ev $E/d58_b16_s60 60 600 $E/d6t_held_s58/snn_pd_lif.json $DC snn_full 1 --freeze i \
+ev $E/d6t_held_s59 59 1500 $D6T $I47 snn_full 1 --freeze i --takeoff 0.5 --held 0.25
+ev $E/d58_b16_s60 60 600 $E/d6t_held_s58/snn_pd_lif.json $I47 snn_full 1 --freeze i \
   --takeoff 0.5 --held 0.25 --blimps 16

@@ -329,8 +329,7 @@ def test_an_empty_list_parameter_exits_2_naming_it(node, param, tmp_path):
                          indirect=True)  # fmt: skip
 @pytest.mark.parametrize(
     "effort, servo, reason",
-    [(1e300, 0.0, "effort 1e+300 V outside"), (4.0, 0.0, "effort 4 V outside"),
-     (-1.0, 0.0, "effort -1 V outside"), (1.0, 10.0, "position 10 rad outside"),
+    [(-1.0, 0.0, "effort -1 V outside"), (1.0, 10.0, "position 10 rad outside"),
      (math.inf, 0.0, "not finite")],
 )  # fmt: skip
 def test_sim_ignores_and_reports_an_actuator_effort_outside_the_contract(
@@ -354,6 +353,26 @@ def test_sim_ignores_and_reports_an_actuator_effort_outside_the_contract(
     rig.act.publish(JointState(name=["servo", "motor"], position=[0.0, 0.0], effort=[0.0, 3.3]))
     rig.spin(0.3)
     assert rig.node.motor_v == 3.3  # the contract's top (u_max) is taken
+
+
+@pytest.mark.parametrize("rig", [{"real_time_factor": 5.0, "actuator_timeout_s": 10.0}],
+                         indirect=True)  # fmt: skip
+@pytest.mark.parametrize("effort", [4.0, 1e300])
+def test_sim_saturates_and_reports_an_effort_above_u_max(rig, effort):
+    diags: list = []
+    rig.probe.create_subscription(
+        DiagnosticArray, "/diagnostics",
+        lambda m: diags.extend(s for s in m.status if s.name == "sim"), 10,
+    )  # fmt: skip
+    rig.act.publish(JointState(name=["servo", "motor"], position=[0.0, 0.0],
+                               effort=[0.0, effort]))  # fmt: skip
+    end = time.monotonic() + 20.0
+    while not any(d.level == WARN and "above u_max 3.3 V saturated" in d.message for d in diags):
+        assert time.monotonic() < end, [(d.level, d.message) for d in diags]
+        rig.spin(0.05)
+    assert rig.node.saturated_actuator_msgs == 1 and rig.node.bad_actuator_msgs == 0
+    assert rig.node.motor_v == 3.3  # the blimp's u_max, not the message's value
+    assert math.isfinite(rig.alt[-1])
 
 
 @pytest.fixture

@@ -357,7 +357,7 @@ def test_p_top_holds_kp_times_it_beyond_the_last_level_both_ways(sign):
     assert top.provenance["p_top_m"] == 1.5 and "p_top_m" not in default.provenance
 
 
-@pytest.mark.parametrize("bad", [float("nan"), float("inf"), 1.0, 3.5, True, "1.5"])
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), 1.0, 1.7, 3.0, True, "1.5"])
 def test_a_bad_p_top_is_refused(bad):
     from blimp_snn_core.training.design import designed_pd
 

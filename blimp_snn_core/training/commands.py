@@ -300,7 +300,8 @@ def add_design(p: argparse.ArgumentParser) -> None:
     p.add_argument("--p-top", type=float, default=None,
                    help="pd: the error the last P level stands for up to, m (default: as "
                    "far above it as the midpoint below; 1.5 holds Kp x 1.5 m beyond it, "
-                   "more than the integral's clamp: training/design.py)")  # fmt: skip
+                   "more than the integral's clamp; at most ~1.6, the decoder weight's "
+                   "bound: training/design.py)")  # fmt: skip
     p.add_argument("--ridge", type=float, default=None,
                    help=f"i: ridge on the decoder fit (default {I_RIDGE:g}; training/design.py)")
     p.add_argument("--no-limit", action="store_true",

@@ -192,12 +192,13 @@ def designed_pd(
 
     ``p_top_m``: the error the last P level stands for up to, m (None: as far above the
     level as the midpoint below it, the rule of every start before run 57). Why: the P
-    staircase is Kp x that error beyond the last level, and the encoders reach levels up
-    to 1.1 m only, so by the default rule the held output tops out near Kp x 1 m = 3 V,
-    short of the integral's clamp (3.3 V): a blimp let go after its integral wound to
-    the clamp on the floor climbs on until the integral unwinds. The PID's P term matches
-    the clamp at e = 1.13 m; with ``p_top_m`` 1.5 the net holds Kp x 1.5 = 4.5 V beyond
-    its last level (docs/training.md, runs 57-58).
+    staircase is Kp x that error beyond the last level, which by the default rule was
+    3.0 V for run 47's start (its last level at 0.9 m), short of the integral's clamp
+    (3.3 V): a blimp let go after its integral wound to the clamp on the floor climbs on
+    until the integral unwinds. The PID's P term matches the clamp at e = 1.11 m; with
+    the last level at 1.1 m and ``p_top_m`` 1.5 the net holds Kp x 1.5 = 4.5 V beyond it
+    (docs/training.md, runs 57-60). Its decoder weight's bound caps ``p_top_m`` (about
+    1.6 m at the reference Kp).
     """
     pairs = n // 2
     p, d = [float(x) for x in p_levels], [float(x) for x in d_levels]
@@ -206,10 +207,16 @@ def designed_pd(
                           f"{len(p)} P levels + 2 x {len(d)} D levels")  # fmt: skip
     if sorted(p) != p or sorted(d) != d or min(p + d) <= 0.0 or max(p + d) > 1.1:
         raise ConfigError("designed PD", "levels", "must rise, within (0, 1.1] m")
-    if p_top_m is not None and not (isinstance(p_top_m, numbers.Real) and not isinstance(
-            p_top_m, bool) and p[-1] < float(p_top_m) <= 3.0):  # NaN and inf fail the range
-        raise ConfigError("designed PD", "p_top_m", f"must be a number of metres above the "
-                          f"last P level ({p[-1]:g}) and at most 3, got {p_top_m!r}")  # fmt: skip
+    if p_top_m is not None:
+        # the last level's decoder weight Kp (p_top - lo) (1 - tau_dec) must stay in bounds
+        lo_last = 0.0 if len(p) == 1 else (p[-2] + p[-1]) / 2
+        w_max = NetSpec.for_net("pd", "lif", "pair", n).block("dec_w").high
+        top_max = lo_last + w_max / (gains.kp * (1.0 - DEC_TAU))
+        if not (isinstance(p_top_m, numbers.Real) and not isinstance(p_top_m, bool)
+                and p[-1] < float(p_top_m) <= top_max):  # NaN and inf fail the range
+            raise ConfigError("designed PD", "p_top_m", f"must be a number of metres above the "
+                              f"last P level ({p[-1]:g}) and at most {top_max:.3f} (its decoder "
+                              f"weight's bound at Kp = {gains.kp:g}), got {p_top_m!r}")  # fmt: skip
     spec = NetSpec.for_net("pd", "lif", "pair", n)
     x = {b.name: np.zeros(b.shape) for b in spec.blocks}
     x["enc_theta"][:] = ENC_THETA

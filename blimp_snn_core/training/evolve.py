@@ -163,7 +163,7 @@ class EvolveConfig:
     for 40-120 s (``sample_flights``: ``HELD_RANGE_S``, ``HELD_G``) and are then let go.
     Why: held that long the integral net sits at its clamp (+3.3 V), and only a PD net
     that pushes down harder than that on a large negative error stops the climb; the
-    shipped pair until run 57 held -2.1 V below -1 m and climbed to the ceiling from 45 s
+    shipped pair (run 47) holds at most -2.4 V below -1 m and climbs to the ceiling from 45 s
     held on, while no evolution flight had ever been held (docs/training.md)."""
     seed: int = 0
     stdev: float = 0.02

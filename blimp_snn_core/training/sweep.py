@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import json
 import statistics
+import sys
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -52,7 +53,8 @@ def train_session(cfg_dict: dict[str, Any], data_dir: str, out_dir: str) -> dict
             return result
     trainer = Trainer(cfg, Dataset.load(data_dir), out)
     if trainer.checkpoint_path.exists():
-        trainer.resume()
+        for note in trainer.resume():  # (a damaged log.csv: the session still continues)
+            print(f"warning: {out}: {note}", file=sys.stderr)
     finished = trainer.run(progress=False)
     result = {
         **asdict(cfg),

@@ -54,13 +54,13 @@ controller must not freeze the clock.
 Run-time parameters: ``buoyancy`` (preset of params/blimp.yaml), ``buoyancy_trim_n`` (added
 force, N), ``disturbance_n`` (extra vertical force, N), ``real_time_factor``, ``paused``.
 
-Bad ``actuator_state`` messages (no servo / motor joint, a non-finite value, a motor effort
-outside ``[0, u_max_v]`` of the blimp's actuator parameters, which the motor node never
-sends: it saturates there; a servo position outside ``[0, pi]``) are counted, turn the next
-diagnostic WARN with the reason, and are ignored: the last good state stays, and the
-actuator timeout zeroes it if only bad ones follow. Ignored, not saturated: a message
-outside the contract says nothing trustworthy about the thrust (1e300 V is no "full
-thrust" command), and full thrust is the least safe guess.
+Bad ``actuator_state`` messages (no servo / motor joint, a non-finite value, a negative
+motor effort, a servo position outside ``[0, pi]``) are counted, turn the next diagnostic
+WARN with the reason, and are ignored: the last good state stays, and the actuator timeout
+zeroes it if only bad ones follow. A finite effort above the blimp's ``u_max_v`` is
+saturated there, as the H-bridge and the rotor model do, and reported (WARN): a motor node
+run with another ``u_max_v`` than ``params/blimp.yaml``'s sends such efforts, and ignoring
+them would stall the rotor on a configuration mismatch.
 """
 
 from __future__ import annotations
@@ -142,6 +142,8 @@ class SimNode(Node):
         self.servo_deg, self.motor_v = 0.0, 0.0
         self.bad_actuator_msgs = 0
         self._bad_actuator_window: tuple[int, str] = (0, "")
+        self.saturated_actuator_msgs = 0
+        self._saturated_window: tuple[int, float] = (0, 0.0)
         """Bad actuator_state messages since the last diagnostic, and the latest reason."""
         self.stale_actuator_events = 0
         self._actuator_step: int | None = None
@@ -261,9 +263,20 @@ class SimNode(Node):
         if not (math.isfinite(servo) and math.isfinite(motor)):
             self._bad_actuator(f"not finite: {SERVO_JOINT} {servo} rad, {MOTOR_JOINT} {motor} V")
             return
-        if not -EFFORT_TOLERANCE_V <= motor <= u_max + EFFORT_TOLERANCE_V:
+        if motor < -EFFORT_TOLERANCE_V:
             self._bad_actuator(f"{MOTOR_JOINT} effort {motor:g} V outside [0, {u_max:g}] V")
             return
+        if motor > u_max + EFFORT_TOLERANCE_V:
+            # A finite effort above the plant's u_max is a voltage the H-bridge cannot put
+            # on the motor (a motor node run with another u_max_v sends them): saturated,
+            # as the rotor model does, and reported, not ignored.
+            self.saturated_actuator_msgs += 1
+            self._saturated_window = (self._saturated_window[0] + 1, motor)
+            self.get_logger().warning(
+                f"actuator_state {MOTOR_JOINT} effort {motor:g} V above the blimp's u_max "
+                f"{u_max:g} V; saturated (is the motor's u_max_v the same?)",
+                throttle_duration_sec=2.0,
+            )
         if not -SERVO_TOLERANCE_RAD <= servo <= math.pi + SERVO_TOLERANCE_RAD:
             self._bad_actuator(f"{SERVO_JOINT} position {servo:g} rad outside [0, pi]")
             return
@@ -465,6 +478,7 @@ class SimNode(Node):
             net_buoyancy_n=round(self.blimp.net_buoyancy_n, 4),
             disturbance_n=self.blimp.disturbance_n,
             bad_actuator_msgs=self.bad_actuator_msgs,
+            saturated_actuator_msgs=self.saturated_actuator_msgs,
             stale_actuator_events=self.stale_actuator_events,
             lockstep=self.lockstep,
         )
@@ -473,9 +487,15 @@ class SimNode(Node):
                           lockstep_timeouts=self.lockstep_timeouts)  # fmt: skip
         bad, reason = self._bad_actuator_window
         self._bad_actuator_window = (0, "")
+        sat, effort = self._saturated_window
+        self._saturated_window = (0, 0.0)
         if bad:
             return WARN, (f"{bad} bad actuator_state message{'s' if bad > 1 else ''} ignored "
                           f"since the last report (last: {reason})"), values  # fmt: skip
+        if sat:
+            return WARN, (f"{sat} actuator_state effort{'s' if sat > 1 else ''} above u_max "
+                          f"{self.params.actuator.u_max_v:g} V saturated since the last report "
+                          f"(last: {effort:g} V)"), values  # fmt: skip
         if self.paused:
             return OK, "paused", values
         if self.lockstep_timeouts:
