@@ -199,3 +199,25 @@ def test_cli_freeze_blocks_names_patterns_or_the_integrator():
 def test_takeoff_fraction_outside_0_1_is_a_config_error(starts, bad):
     with pytest.raises(ConfigError, match="takeoff"):
         cfg(starts, takeoff=bad)
+
+
+def test_held_flights_are_flown_recorded_and_part_of_the_runs_identity(starts, tmp_path):
+    from blimp_snn_core.training.fitness import HELD_G, HELD_RANGE_S
+
+    held = cfg(starts, held=0.5, flight_s=150.0, generations=2, test_every=2)
+    tr = ClosedLoopTrainer(held, tmp_path / "held")
+    pushed = (tr.test_set.force_n < tr.test_set.force_n[:, -1:] - 1e-12).any(axis=1)
+    assert pushed.sum() == 1  # ceil(0.5 * 2) of the test flights, and each generation's too
+    assert tr.identity()["held"] == 0.5
+    assert tr.run(progress=False)
+    pd = ControllerFile.load(tr.write_outputs()["snn_pd_lif.json"])
+    fit = pd.provenance["fitness"]
+    assert (fit["held"], fit["held_range_s"], fit["held_g"]) == (0.5, list(HELD_RANGE_S), HELD_G)
+    plain = ClosedLoopTrainer(cfg(starts, flight_s=150.0), tmp_path / "plain")
+    assert "held" not in plain.identity()  # runs from before it resume as they were
+
+
+@pytest.mark.parametrize("bad", [dict(held=-0.1), dict(held=1.5), dict(held=0.25)])
+def test_a_held_fraction_outside_0_1_or_flights_too_short_for_it_are_refused(starts, bad):
+    with pytest.raises(ConfigError, match="held"):
+        cfg(starts, **bad)  # (flight_s 20 s: too short for holds of up to 120 s)
