@@ -145,10 +145,11 @@ ev $E/d6l_fz_s52 52 1500 $D6 $DL2 snn_full 1 --freeze i --takeoff 0.5
 # less noisy fitness make the recipe seed-robust?), seeds 53 and 54.
 ev $E/d6l16_fz_s53 53 1500 $D6 $DL2 snn_full 1 --freeze i --takeoff 0.5 --blimps 16
 ev $E/d6l16_fz_s54 54 1500 $D6 $DL2 snn_full 1 --freeze i --takeoff 0.5 --blimps 16
-# Runs 55 and 56: run 47's pair (the shipped snn_full then) evolved on, a quarter of the
-# flights held on the floor 40-120 s and let go (--held): validate's held-down 100 s case
-# found it climbing into the ceiling on release (its PD net held -2.1 V below -1 m, the
-# integral's clamp +3.3 V). Evolving the PD net there bent it lopsided (run 56: 16 of 21).
+# Runs 55 and 56: run 47's pair (the shipped snn_full) evolved on, a quarter of the
+# flights held on the floor 40-120 s and let go (--held): a review found it climbing to
+# the ceiling on release after 45 s or more held (its PD net holds at most -2.4 V below
+# -1 m, the integral's clamp +3.3 V; validate's held-down 100 s case since). Evolving the
+# PD net there bent it lopsided (run 56: 16 of 21).
 # (Runs 55-60 were started from the shipped files in params/, run 47's pair, by those
 # paths: a resume checks them.)
 P47=params/snn_full_pd_lif.json
