@@ -45,7 +45,7 @@ from blimp_snn_core.metrics import (
     summarize,
 )
 from blimp_snn_core.plants import Blimp, BlimpParams, Plant, load_blimp_params
-from blimp_snn_core.plants.params import GRAVITY_MPS2, default_blimp_params
+from blimp_snn_core.plants.params import GRAM_FORCE_N, default_blimp_params
 from blimp_snn_core.schedule import (
     PAPER_HOLD_S,
     PAPER_LEVELS_M,
@@ -53,8 +53,6 @@ from blimp_snn_core.schedule import (
     VALIDATION_LEVELS_M,
     step_schedule,
 )
-
-GRAM_FORCE_N = 1e-3 * GRAVITY_MPS2
 
 
 def _dyn(p: BlimpParams, **kw) -> BlimpParams:
@@ -241,14 +239,16 @@ _DESCRIPTIONS = {
 LEAK = Ramp(delta_g=-3.0, start_s=0.0, duration_s=300.0)
 STEP_FORCE = Step(delta_g=-2.0, start_s=105.0)
 """Mid-way through the 1.0 m hold, 25 s before its steady-state window."""
-HELD_DOWN = Hold(delta_g=-40.0, end_s=30.0)
+HELD_G = 40.0
+"""The held-down cases' downward force, grams-force: more than the rotors' 31 gf lift."""
+HELD_DOWN = Hold(delta_g=-HELD_G, end_s=30.0)
 """40 gf down for the first 30 s (more than the rotors' 31 gf): the blimp stays on the
 floor while the controller runs, then is let go. It asks for a clamped integrator: one
 that winds up meanwhile overshoots the first setpoint on release (an unclamped spiking
 integrator: 163-200 cm with ceiling contact; the PID's clamped one 112 cm, from 0.5 m
 with a 1 m setpoint, docs/training.md)."""
 
-HELD_DOWN_LONG = Hold(delta_g=-40.0, end_s=100.0)
+HELD_DOWN_LONG = Hold(delta_g=-HELD_G, end_s=100.0)
 """As :data:`HELD_DOWN` for 100 s: long enough for the integral to reach its clamp (~45 s
 on the floor), so on release only the PD part can stop the climb. Why a second case: at
 30 s the integral is still short of its clamp, and a PD net that pushes down less than the

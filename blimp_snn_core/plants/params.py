@@ -19,6 +19,8 @@ from blimp_snn_core.errors import ConfigError
 from blimp_snn_core.inputs import is_finite_number, read_yaml
 
 GRAVITY_MPS2 = 9.81
+GRAM_FORCE_N = 1e-3 * GRAVITY_MPS2
+"""One gram-force in newtons: buoyancy and forces are stated in grams-force."""
 
 
 def _f(lo: float, hi: float, *, integer: bool = False, nullable: bool = False) -> Any:
@@ -101,7 +103,7 @@ class DynamicsParams:
     @property
     def net_buoyancy_n(self) -> float:
         """Net buoyancy force, N (positive up)."""
-        return self.net_buoyancy_g * 1e-3 * GRAVITY_MPS2
+        return self.net_buoyancy_g * 1e-3 * GRAVITY_MPS2  # (this order: the shipped runs)
 
 
 @dataclass(frozen=True)

@@ -36,8 +36,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from blimp_snn_core.evaluation import HELD_G  # (validate's held-down force: the same)
 from blimp_snn_core.pid import REFERENCE_GAINS, PIDGains
-from blimp_snn_core.plants.params import GRAVITY_MPS2, BlimpParams, default_blimp_params
+from blimp_snn_core.plants.params import GRAM_FORCE_N, BlimpParams, default_blimp_params
 from blimp_snn_core.population.flight import FEATURES, FlightResult, Flights, fly, prepare_flights
 from blimp_snn_core.schedule import Schedule, step_schedule
 from blimp_snn_core.spec import NetSpec
@@ -150,11 +151,6 @@ def sample_schedule(
     return step_schedule(levels, [t * dt for t in ticks], dt)
 
 
-GRAM_FORCE_N = 1e-3 * GRAVITY_MPS2
-HELD_G = 40.0
-"""Held-down flights: the downward force, grams-force, more than the rotors' 31 gf lift (so
-the blimp stays on the floor while the controller runs and its integrator winds to the
-clamp), as ``validate``'s held-down cases (:data:`blimp_snn_core.evaluation.HELD_DOWN`)."""
 HELD_RANGE_S = (40.0, 120.0)
 """How long a held-down flight is held. Why from 40 s: the integral reaches its clamp
 after ~45 s on the floor (Ki x the clipped 0.3 m error), and a PD net too weak against the
