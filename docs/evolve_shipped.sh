@@ -169,3 +169,9 @@ ev $E/d6t_held_s58 58 1500 $D6T $I47 snn_full 1 --freeze i --takeoff 0.5 --held 
 ev $E/d6t_held_s59 59 1500 $D6T $I47 snn_full 1 --freeze i --takeoff 0.5 --held 0.25
 ev $E/d58_b16_s60 60 600 $E/d6t_held_s58/snn_pd_lif.json $I47 snn_full 1 --freeze i \
   --takeoff 0.5 --held 0.25 --blimps 16
+# Runs 61 and 62: run 58's recipe (the --p-top 1.5 start, held flights) with the PD held
+# map's odd-symmetry hinge (--pd-odd 1, training/probes.pd_odd_cost): runs 57-59 bent the
+# map lopsided the other way (run 58: -4.65 V at -1 m, +1.59 V at +1 m), and heavy blimps
+# sat back on the floor after take-off. Seeds 61 and 62.
+ev $E/d6t_odd_s61 61 1500 $D6T $I47 snn_full 1 --freeze i --takeoff 0.5 --held 0.25 --pd-odd 1
+ev $E/d6t_odd_s62 62 1500 $D6T $I47 snn_full 1 --freeze i --takeoff 0.5 --held 0.25 --pd-odd 1

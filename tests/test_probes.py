@@ -188,3 +188,58 @@ def test_evolution_adds_exactly_the_weighted_identity_cost(tmp_path):
     extra = sum(P.identity_cost(k, *nets[k]) for k in ("pd", "i"))
     np.testing.assert_allclose(on.test_loss(genes), off.test_loss(genes) + 2.0 * extra, atol=1e-12)
     assert extra[0] > 0.0  # random nets are neither a PD nor an integrator
+
+
+def test_pd_odd_cost_charges_a_lopsided_map_but_not_a_symmetric_one_of_any_gain():
+    pr = P.probes("pd")
+    for gain in (0.5, 1.0, 1.5):
+        assert P.pd_odd_cost(gain * pr.targets[None], pr)[0] == 0.0
+    held_neg = np.all(pr.errors < 0, axis=1)[:, None]  # the held -e rows (not the triangles)
+
+    def scaled(neg: float) -> np.ndarray:
+        return np.where(held_neg, neg, 1.0) * pr.targets
+
+    # inside the free band: 20 % weaker on the negative side at every level
+    assert P.pd_odd_cost(scaled(0.8)[None], pr)[0] == 0.0
+    # run 58's shape: the negative side three times the positive one
+    lop = scaled(3.0)
+    assert P.pd_odd_cost(lop[None], pr)[0] > 0.3
+    # a lopsided map that every other hinge accepts: only the odd term charges it
+    assert P.pd_cost(lop[None], pr)[0] == 0.0
+    assert P.pd_odd_cost(scaled(4.0)[None], pr)[0] > P.pd_odd_cost(lop[None], pr)[0]
+
+
+def test_the_odd_term_enters_the_identity_cost_only_when_asked_and_only_for_pd():
+    pd = ControllerFile.load("docs/training_runs/evolve_d6t_held_s58/snn_pd_lif.json")
+    pr = P.probes("pd")
+    plain = P.identity_cost("pd", pd.spec, pd.values[None])[0]
+    odd = P.pd_odd_cost(P.simulate(pd.spec, pd.values[None], pr.errors).output, pr)[0]
+    assert odd > 0.3  # run 58's PD net: -4.65 V at -1 m against +1.59 V at +1 m
+    got = P.identity_cost("pd", pd.spec, pd.values[None], odd=2.0)[0]
+    assert got == pytest.approx(plain + 2.0 * odd)
+    i = ControllerFile.load("params/snn_full_i_rlif.json")
+    assert P.identity_cost("i", i.spec, i.values[None], odd=2.0)[0] == \
+        P.identity_cost("i", i.spec, i.values[None])[0]
+
+
+def test_pd_odd_is_part_of_a_runs_identity_only_when_on(tmp_path):
+    from blimp_snn_core.errors import ConfigError
+    from blimp_snn_core.training.evolve import ClosedLoopTrainer, EvolveConfig
+
+    rng = np.random.default_rng(1)
+    files = {}
+    for kind, hidden in (("pd", "lif"), ("i", "iwta")):
+        spec = NetSpec.for_net(kind, hidden, n=6)
+        files[kind] = str(ControllerFile(kind, spec, spec.random(rng)).save(
+            tmp_path / f"{kind}.json"))
+    base = EvolveConfig(mode="snn_full", pd_file=files["pd"], i_file=files["i"], generations=2,
+                        popsize=6, blimps=2, flight_s=20.0, hold_s=(4.0, 8.0), test_flights=2)
+    off = ClosedLoopTrainer(base, tmp_path / "off").identity()
+    assert "pd_odd" not in off  # runs from before the term resume as they were
+    on = ClosedLoopTrainer(dataclasses.replace(base, pd_odd=1.0), tmp_path / "on").identity()
+    assert on["pd_odd"] == 1.0
+    for bad in (-1.0, float("nan")):
+        with pytest.raises(ConfigError, match="pd_odd"):
+            dataclasses.replace(base, pd_odd=bad)
+    with pytest.raises(ConfigError, match="pd_odd"):  # nothing to act inside
+        dataclasses.replace(base, pd_odd=1.0, behaviour_weight=0.0)

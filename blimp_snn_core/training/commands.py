@@ -234,6 +234,9 @@ def add_evolve(p: argparse.ArgumentParser) -> None:
                    help="m of cost per V of imitation loss; 0 = closed loop only")  # fmt: skip
     p.add_argument("--behaviour-weight", type=float, default=1.0,
                    help="m of cost per V of the nets' identity cost (training.probes); 0 = off")
+    p.add_argument("--pd-odd", type=float, default=0.0,
+                   help="weight of the PD held map's odd-symmetry hinge inside the identity "
+                   "cost (training.probes.pd_odd_cost); 0 = off")
     p.add_argument("--freeze", default="", choices=("", "pd", "i"),
                    help="a net that flies but does not evolve")  # fmt: skip
     p.add_argument("--takeoff", type=float, default=0.0,
@@ -271,6 +274,7 @@ def run_evolve(args: argparse.Namespace) -> int:
         pd_data=args.pd_data, i_data=args.i_data, imitation_weight=args.imitation_weight,
         behaviour_weight=args.behaviour_weight, frozen=(args.freeze,) if args.freeze else (),
         frozen_blocks=_blocks(args.freeze_blocks), takeoff=args.takeoff, held=args.held,
+        pd_odd=args.pd_odd,
     )  # fmt: skip
     tr = ClosedLoopTrainer(cfg, args.out)
     _resume_or_check(tr, args.resume)

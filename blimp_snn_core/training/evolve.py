@@ -179,6 +179,10 @@ class EvolveConfig:
     behaviour_weight: float = 1.0
     """m of cost per V of :func:`~blimp_snn_core.training.probes.identity_cost` (0: off).
     The defaults are those of the evolution runs behind the shipped nets (docs/training.md)."""
+    pd_odd: float = 0.0
+    """Weight, inside the identity cost, of the PD held map's odd-symmetry hinge
+    (:func:`~blimp_snn_core.training.probes.pd_odd_cost`; 0: off, as every run before it).
+    Acts only with ``behaviour_weight`` > 0, on an evolved PD net."""
     frozen: tuple[str, ...] = ()
     """Nets that fly but do not evolve (e.g. ``("i",)``: the integral net stays as trained)."""
     frozen_blocks: tuple[str, ...] = ()
@@ -210,6 +214,8 @@ class EvolveConfig:
             and self.imitation_weight >= 0,
             "behaviour_weight": math.isfinite(self.behaviour_weight)
             and self.behaviour_weight >= 0,
+            "pd_odd": math.isfinite(self.pd_odd) and self.pd_odd >= 0 and (
+                self.pd_odd == 0 or self.behaviour_weight > 0),
         }
         check_config(self, src, checks)
         bad = [k for k in self.frozen if k not in EVOLVED_NETS[self.mode]]
@@ -296,6 +302,8 @@ class ClosedLoopTrainer(Session):
             d.pop("takeoff")  # likewise
         if not d["held"]:
             d.pop("held")  # likewise
+        if not d["pd_odd"]:
+            d.pop("pd_odd")  # likewise
         d["weights"] = dataclasses.asdict(self.weights)
         if self.cfg.behaviour_weight > 0:
             d["identity_cost_version"] = PROBES_VERSION
@@ -339,7 +347,8 @@ class ClosedLoopTrainer(Session):
                 cost = cost + self.cfg.imitation_weight * loss(out, s.target) / len(group)
         if self.cfg.behaviour_weight > 0:
             for kind in self.kinds:
-                cost = cost + self.cfg.behaviour_weight * identity_cost(kind, *nets[kind])
+                cost = cost + self.cfg.behaviour_weight * identity_cost(
+                    kind, *nets[kind], odd=self.cfg.pd_odd)
         return cost
 
     def case_loss(self, genes: np.ndarray) -> np.ndarray:
@@ -383,7 +392,9 @@ class ClosedLoopTrainer(Session):
                 "test_loss": imitation.get(kind),  # None: no dataset
                 "imitation_weight": self.cfg.imitation_weight,
                 "behaviour_weight": self.cfg.behaviour_weight,
-                "identity_cost_v": float(identity_cost(kind, spec, values[:1])[0]),
+                "identity_cost_v": float(identity_cost(kind, spec, values[:1],
+                                                       odd=self.cfg.pd_odd)[0]),
+                "pd_odd": self.cfg.pd_odd,
                 "datasets": {k: getattr(self.cfg, f"{k}_data") for k in self.data},
                 "fitness": {"definition": "blimp_snn_core.training.fitness.fitness",
                             "weights": dataclasses.asdict(self.weights),

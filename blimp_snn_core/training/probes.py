@@ -39,6 +39,9 @@ gain free inside a band, on simple probes that have a known answer (those of
   up to 0.4 m, gave +0.65 V at e = -0.5 m, pushing the blimp further up after every
   upward step (its 1 m steps overshot 55-85 cm against the PID's 22-55).
 
+Opt-in, not part of the definition's version (``odd`` > 0, ``evolve --pd-odd``): the PD net's
+held map should be odd, as Kp e is (:func:`pd_odd_cost`).
+
 Both nets (v6): e = 0 held from reset must give |output| <= :data:`ZERO_SLACK_V` in every
 1 s block: no hidden bias.
 
@@ -103,6 +106,10 @@ ZERO_SLACK_V = 0.1
 A net that pushes at zero error carries a hidden bias, not a PD or an integral term:
 measured, evolution run 18's integral net gave +0.34-0.38 V at e = 0 (it helps a heavy
 blimp and hurts a light one), which nothing charged before v6."""
+ODD_SLACK_V = 0.2
+"""Free difference between the PD's sign-fixed outputs for +e and -e, V (opt-in term)."""
+ODD_FRAC = 0.25
+"""Free difference as a fraction of their mean, on top of :data:`ODD_SLACK_V`."""
 VERSION = 6
 """Definition version of the identity cost: part of an evolution run's identity, so a
 run made under another definition is not resumed under this one."""
@@ -224,11 +231,37 @@ def _rise_cost(out: np.ndarray, sign: np.ndarray, held: np.ndarray) -> np.ndarra
     return drop.sum(axis=(1, 2)) / h.sum() + worst.mean(axis=1)
 
 
+def pd_odd_cost(out: np.ndarray, pr: Probes) -> np.ndarray:
+    """Odd-symmetry hinge of PD outputs (P, S, T) on ``probes("pd")``: (P,), V.
+
+    Why: the sign and growth hinges leave each side's gain free, and closed-loop evolution
+    used that freedom to make the held map lopsided. Run 47's PD net (shipped) gives -2.05 V
+    at e = -1 m against +2.49 V at +1 m and never more than -2.4 V, so a blimp held down
+    until the integral sits at +3.3 V climbs to the ceiling on release; run 58's, evolved
+    on held flights, gives -4.65 against +1.59 V and drops heavy blimps back on the floor
+    after take-off (docs/training.md). Per held level |e|, on the mean of the 1 s blocks
+    from :data:`PD_FROM_S`: the excess of |out(+e) + out(-e)| over :data:`ODD_SLACK_V` +
+    :data:`ODD_FRAC` x the mean of the two magnitudes, averaged over the levels. The gain
+    stays the loop's to choose; only the difference between the two signs is charged.
+    """
+    n_tri = 2 * len(pr.speeds)
+    held = slice(1, out.shape[1] - n_tri)
+    sign = np.sign(pr.errors[held, :1])  # (S, 1)
+    lvl = _blocks(out[:, held] * sign[None])[..., round(PD_FROM_S / BLOCK_S):].mean(axis=-1)
+    pos, neg = lvl[:, 0::2], lvl[:, 1::2]  # (P, levels), sign-fixed magnitudes
+    free = ODD_SLACK_V + ODD_FRAC * 0.5 * (np.abs(pos) + np.abs(neg))
+    return np.maximum(np.abs(pos - neg) - free, 0.0).mean(axis=1)
+
+
 COSTS = {"pd": pd_cost, "i": i_cost}
 
 
-def identity_cost(kind: str, spec: NetSpec, values: np.ndarray) -> np.ndarray:
-    """Identity cost (V) of each row of parameter values (P, size) of a ``kind`` net."""
+def identity_cost(kind: str, spec: NetSpec, values: np.ndarray, odd: float = 0.0) -> np.ndarray:
+    """Identity cost (V) of each row of parameter values (P, size) of a ``kind`` net;
+    ``odd`` > 0 adds that many times :func:`pd_odd_cost` to a PD net's."""
     pr = probes(kind)
     out = simulate(spec, values, pr.errors).output
-    return COSTS[kind](out, pr)
+    cost = COSTS[kind](out, pr)
+    if odd > 0 and kind == "pd":
+        cost = cost + odd * pd_odd_cost(out, pr)
+    return cost
