@@ -103,7 +103,9 @@ def run_inspect(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from blimp_snn_core.behaviour import format_report, inspect_file, plot_report
+    from blimp_snn_core.inputs import check_plot_path
 
+    check_plot_path("--plot", args.plot)
     report = inspect_file(args.net)
     print(format_report(report))
     try:

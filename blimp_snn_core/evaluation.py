@@ -793,6 +793,7 @@ def add_validate(p: argparse.ArgumentParser) -> None:
 def run_validate(args: argparse.Namespace) -> int:
     from blimp_snn_core.controllers import build_controller
     from blimp_snn_core.errors import ConfigError
+    from blimp_snn_core.inputs import check_plot_path
 
     if args.list_cases:
         for c in CASES.values():
@@ -813,6 +814,7 @@ def run_validate(args: argparse.Namespace) -> int:
     n_seeds = args.seeds if args.seeds is not None else (QUICK_SEEDS if args.quick else 5)
     if n_seeds < 1:
         raise ConfigError("validate", "seeds", "need at least 1")
+    check_plot_path("--plot", args.plot, make_folder=True)  # not after minutes of flights
     factories = {m: functools.partial(build_controller, m, pd_file=args.pd_file,
                                       i_file=args.i_file) for m in modes}  # fmt: skip
     v = run_validation(factories, cases=cases, seeds=tuple(range(n_seeds)),

@@ -46,3 +46,23 @@ def read_yaml(path: Path, error: type[ConfigError] = ConfigError, what: str = "f
         raise error(src, None, f"not valid YAML ({exc})") from None
     except RecursionError:
         raise error(src, None, "not valid YAML (nested too deeply)") from None
+
+
+def check_plot_path(flag: str, path: Path | str | None, *, make_folder: bool = False) -> None:
+    """Refuse, before any work, a figure path matplotlib cannot write: an extension it has
+    no writer for (its ValueError came only after the whole run), a folder, or a missing
+    folder (``make_folder``: the command creates it). ``None``: no figure asked for."""
+    if path is None:
+        return
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    p = Path(path)
+    src = f"{flag} {p}"  # as the commands' other write errors: "--plot x.png: cannot write"
+    kinds = FigureCanvasBase.get_supported_filetypes()
+    if p.suffix.lstrip(".").lower() not in kinds:
+        raise ConfigError(src, None, "not a figure file matplotlib writes (use one of "
+                          f".{', .'.join(sorted(kinds))}; .png is the usual)")  # fmt: skip
+    if p.is_dir():
+        raise ConfigError(src, None, "cannot write: it is a folder (name the figure file)")
+    if not make_folder and not p.parent.is_dir():
+        raise ConfigError(src, None, f"cannot write: its folder {p.parent} does not exist")

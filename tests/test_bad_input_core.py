@@ -302,3 +302,35 @@ def test_actuator_nan_command_is_no_thrust_and_keeps_the_servo_target():
         thrust = act.step(math.nan, 0.1)
     assert thrust == pytest.approx(0.0, abs=1e-9) and act.motor_v == pytest.approx(0.0, abs=1e-6)
     assert act.target_direction == -1 and not act.turning
+
+
+# --- 7. Figure paths matplotlib cannot write, refused before the work ------------------------
+
+
+@pytest.mark.parametrize("command", ["analyze", "validate", "inspect"])
+def test_a_plot_with_an_extension_matplotlib_has_no_writer_for_is_refused_first(
+        capsys, tmp_path, flight, command):  # fmt: skip
+    png = tmp_path / "figure.bogus"
+    argv = {"analyze": [flight], "validate": ["--default-only", "--seeds", "1"],
+            "inspect": [param_file("snn_full_pd_lif.json")]}[command]  # fmt: skip
+    rc, err = cli(capsys, command, *argv, "--plot", png)
+    assert rc == 2 and f"error: --plot {png}: not a figure file matplotlib writes" in err
+    assert ".png" in err and "Traceback" not in err and not png.exists()
+
+
+@pytest.mark.parametrize("command", ["validate", "inspect"])
+def test_a_plot_path_that_is_a_folder_is_refused_first(capsys, tmp_path, command):
+    folder = tmp_path / "a.png"
+    folder.mkdir()
+    argv = {"validate": ["--default-only", "--seeds", "1"],
+            "inspect": [param_file("snn_full_pd_lif.json")]}[command]  # fmt: skip
+    rc, err = cli(capsys, command, *argv, "--plot", folder)
+    assert rc == 2 and f"error: --plot {folder}: cannot write: it is a folder" in err
+
+
+def test_inspect_plot_into_a_missing_folder_is_refused_before_the_report(capsys, tmp_path):
+    png = tmp_path / "missing" / "x.png"
+    rc = main(["inspect", str(param_file("snn_full_pd_lif.json")), "--plot", str(png)])
+    got = capsys.readouterr()
+    assert rc == 2 and "cannot write: its folder" in got.err and "missing" in got.err
+    assert "Held error" not in got.out  # refused before the report was computed

@@ -461,12 +461,14 @@ def _write_plot(flag: str, path: Path, draw: Any, *data: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from blimp_snn_core.inputs import check_plot_path
     from blimp_snn_core.metrics import format_table
     from blimp_snn_core.records.flights import load_flight
 
     # before reading any run: `nan > 0` is False, and a NaN band made every step "settled"
     if not (math.isfinite(args.band) and args.band > 0):
         raise ConfigError("--band", None, f"must be a finite number > 0 m, got {args.band}")
+    check_plot_path("--plot", args.plot)
     flights = [load_flight(p, namespace=args.namespace) for p in args.runs]
     if args.evaluate is not None:
         return _run_evaluate(args, flights)
