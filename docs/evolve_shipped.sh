@@ -175,3 +175,13 @@ ev $E/d58_b16_s60 60 600 $E/d6t_held_s58/snn_pd_lif.json $I47 snn_full 1 --freez
 # sat back on the floor after take-off. Seeds 61 and 62.
 ev $E/d6t_odd_s61 61 1500 $D6T $I47 snn_full 1 --freeze i --takeoff 0.5 --held 0.25 --pd-odd 1
 ev $E/d6t_odd_s62 62 1500 $D6T $I47 snn_full 1 --freeze i --takeoff 0.5 --held 0.25 --pd-odd 1
+# Runs 63 and 64: runs 61-62's recipe with heavier blimps drawn (--buoyancy-g -15 5: runs
+# 61-62 sat back on the floor after take-off on the -10 g case, the default range's edge,
+# in 5 of 5 seeds); run 65: run 47's pair evolved on with held flights, the odd hinge and
+# the wider range (run 56's recipe, which bent run 47's PD net lopsided, plus both).
+ev $E/d6t_oddw_s63 63 1500 $D6T $I47 snn_full 1 --freeze i --takeoff 0.5 --held 0.25 \
+  --pd-odd 1 --buoyancy-g -15 5
+ev $E/d6t_oddw_s64 64 1500 $D6T $I47 snn_full 1 --freeze i --takeoff 0.5 --held 0.25 \
+  --pd-odd 1 --buoyancy-g -15 5
+ev $E/held47_oddw_s65 65 1000 $P47 $I47 snn_full 1 --freeze i --takeoff 0.5 --held 0.25 \
+  --pd-odd 1 --buoyancy-g -15 5

@@ -221,3 +221,28 @@ def test_held_flights_are_flown_recorded_and_part_of_the_runs_identity(starts, t
 def test_a_held_fraction_outside_0_1_or_flights_too_short_for_it_are_refused(starts, bad):
     with pytest.raises(ConfigError, match="held"):
         cfg(starts, **bad)  # (flight_s 20 s: too short for holds of up to 120 s)
+
+
+def test_a_wider_buoyancy_range_draws_heavier_blimps_and_is_part_of_the_identity(
+        starts, tmp_path):  # fmt: skip
+    wide = ClosedLoopTrainer(cfg(starts, buoyancy_g=(-15.0, -12.0), test_flights=4),
+                             tmp_path / "wide")  # fmt: skip
+    from blimp_snn_core.plants.params import GRAM_FORCE_N
+
+    g = wide.test_set.force_n[:, 0] / GRAM_FORCE_N  # net buoyancy: no held flights here
+    assert np.all((g >= -15.0 - 1e-9) & (g <= -12.0 + 1e-9))
+    wide.next_case()
+    g = wide._flights.force_n[:, 0] / GRAM_FORCE_N
+    assert np.all((g >= -15.0 - 1e-9) & (g <= -12.0 + 1e-9))
+    assert wide.identity()["buoyancy_g"] == [-15.0, -12.0]
+    assert wide.run(progress=False)
+    pd = ControllerFile.load(wide.write_outputs()["snn_pd_lif.json"])
+    assert pd.provenance["fitness"]["ranges"]["buoyancy_g"] == [-15.0, -12.0]
+    plain = ClosedLoopTrainer(cfg(starts), tmp_path / "plain")
+    assert "buoyancy_g" not in plain.identity()  # runs from before it resume as they were
+
+
+@pytest.mark.parametrize("bad", [(-5.0, -10.0), (float("nan"), 1.0), (-1000.0, 0.0)])
+def test_a_buoyancy_range_that_is_empty_non_finite_or_absurd_is_refused(starts, bad):
+    with pytest.raises(ConfigError, match="buoyancy_g"):
+        cfg(starts, buoyancy_g=bad)

@@ -241,6 +241,9 @@ def add_evolve(p: argparse.ArgumentParser) -> None:
                    help="a net that flies but does not evolve")  # fmt: skip
     p.add_argument("--takeoff", type=float, default=0.0,
                    help="fraction of the flights that start on the floor and take off")
+    p.add_argument("--buoyancy-g", type=float, nargs=2, default=(-10.0, 5.0),
+                   metavar=("MIN", "MAX"), help="range of the randomised blimps' net buoyancy, "
+                   "gf (default -10 5)")
     p.add_argument("--held", type=float, default=0.0,
                    help="fraction of the flights that start held on the floor for 40-120 s, "
                    "then let go (the integrator at its clamp)")
@@ -274,7 +277,7 @@ def run_evolve(args: argparse.Namespace) -> int:
         pd_data=args.pd_data, i_data=args.i_data, imitation_weight=args.imitation_weight,
         behaviour_weight=args.behaviour_weight, frozen=(args.freeze,) if args.freeze else (),
         frozen_blocks=_blocks(args.freeze_blocks), takeoff=args.takeoff, held=args.held,
-        pd_odd=args.pd_odd,
+        pd_odd=args.pd_odd, buoyancy_g=tuple(args.buoyancy_g),
     )  # fmt: skip
     tr = ClosedLoopTrainer(cfg, args.out)
     _resume_or_check(tr, args.resume)

@@ -90,6 +90,7 @@ from blimp_snn_core.spec import NetSpec
 from blimp_snn_core.training.fitness import (
     HELD_G,
     HELD_RANGE_S,
+    BlimpRanges,
     FitnessWeights,
     evaluate,
     sample_flights,
@@ -165,6 +166,10 @@ class EvolveConfig:
     that pushes down harder than that on a large negative error stops the climb; the
     shipped pair (run 47) holds at most -2.4 V below -1 m and climbs to the ceiling from 45 s
     held on, while no evolution flight had ever been held (docs/training.md)."""
+    buoyancy_g: tuple[float, float] = BlimpRanges.buoyancy_g
+    """Range of the randomised blimps' net buoyancy, gf (``BlimpRanges.buoyancy_g``).
+    Why it can be widened: validate's -10 g case sits at the default range's edge, where a
+    heavy blimp's take-off is drawn least often in training (docs/training.md)."""
     seed: int = 0
     stdev: float = 0.02
     test_every: int = 25
@@ -204,6 +209,8 @@ class EvolveConfig:
             and 0 < self.hold_s[0] <= self.hold_s[1],
             "test_flights": self.test_flights >= 1,
             "takeoff": 0.0 <= self.takeoff <= 1.0,
+            "buoyancy_g": len(self.buoyancy_g) == 2 and all(map(math.isfinite, self.buoyancy_g))
+            and -100.0 <= self.buoyancy_g[0] <= self.buoyancy_g[1] <= 100.0,
             "held": 0.0 <= self.held <= 1.0 and (
                 self.held == 0 or self.flight_s > HELD_RANGE_S[1] + 20.0),
             "stdev": 0 < self.stdev <= 0.5,
@@ -273,9 +280,10 @@ class ClosedLoopTrainer(Session):
         starts = [self.start[k].spec.to_genes(self.start[k].values)[self.free[k]]
                   for k in self.kinds]  # fmt: skip
         center = np.clip(np.concatenate(starts), 0.0, 1.0)
+        self._ranges = BlimpRanges(buoyancy_g=tuple(cfg.buoyancy_g))
         self.test_set = sample_flights((cfg.seed, TEST_SEED), cfg.test_flights, cfg.flight_s,
                                        hold_range_s=cfg.hold_s, takeoff=cfg.takeoff,
-                                       held=cfg.held)  # fmt: skip
+                                       held=cfg.held, ranges=self._ranges)  # fmt: skip
         self._flights = self.test_set
         self.data: dict[str, Dataset] = {}
         if cfg.imitation_weight > 0:
@@ -304,6 +312,8 @@ class ClosedLoopTrainer(Session):
             d.pop("held")  # likewise
         if not d["pd_odd"]:
             d.pop("pd_odd")  # likewise
+        if tuple(d["buoyancy_g"]) == BlimpRanges.buoyancy_g:
+            d.pop("buoyancy_g")  # likewise
         d["weights"] = dataclasses.asdict(self.weights)
         if self.cfg.behaviour_weight > 0:
             d["identity_cost_version"] = PROBES_VERSION
@@ -314,7 +324,8 @@ class ClosedLoopTrainer(Session):
         case = int(self.pick.integers(2**31))
         self._flights = sample_flights((self.cfg.seed, case), self.cfg.blimps, self.cfg.flight_s,
                                        hold_range_s=self.cfg.hold_s,
-                                       takeoff=self.cfg.takeoff, held=self.cfg.held)  # fmt: skip
+                                       takeoff=self.cfg.takeoff, held=self.cfg.held,
+                                       ranges=self._ranges)  # fmt: skip
         for k, ds in self.data.items():  # one imitation sequence per net, from the same case
             self._seqs[k] = ds.train[case % len(ds.train)]
         return case
@@ -404,7 +415,8 @@ class ClosedLoopTrainer(Session):
                             "takeoff": self.cfg.takeoff,
                             "takeoff_clearance_m": TAKEOFF_CLEARANCE_M,
                             "held": self.cfg.held, "held_range_s": list(HELD_RANGE_S),
-                            "held_g": HELD_G},
+                            "held_g": HELD_G,
+                            "ranges": dataclasses.asdict(self._ranges)},
                 "optimizer": {"algorithm": "CMA-ES (evotorch)", "popsize": self.cfg.popsize,
                               "covariance": "separable" if self.separable else "full",
                               "bounds": self.cfg.bounds, "stdev_init": self.cfg.stdev},
