@@ -185,3 +185,14 @@ ev $E/d6t_oddw_s64 64 1500 $D6T $I47 snn_full 1 --freeze i --takeoff 0.5 --held 
   --pd-odd 1 --buoyancy-g -15 5
 ev $E/held47_oddw_s65 65 1000 $P47 $I47 snn_full 1 --freeze i --takeoff 0.5 --held 0.25 \
   --pd-odd 1 --buoyancy-g -15 5
+# Runs 66 and 67: run 65's recipe with seeds 66 and 67 (how much the seed matters); runs 68
+# and 69: the same with setpoint steps of up to 1.4 m (--step-m 0.3 1.4: run 65 touched the
+# floor on probe_beyond.py's 1.4 m down-steps with a light blimp or a slow servo).
+ev $E/held47_oddw_s66 66 1000 $P47 $I47 snn_full 1 --freeze i --takeoff 0.5 --held 0.25 \
+  --pd-odd 1 --buoyancy-g -15 5
+ev $E/held47_oddw_s67 67 1000 $P47 $I47 snn_full 1 --freeze i --takeoff 0.5 --held 0.25 \
+  --pd-odd 1 --buoyancy-g -15 5
+ev $E/held47_oddws_s68 68 1000 $P47 $I47 snn_full 1 --freeze i --takeoff 0.5 --held 0.25 \
+  --pd-odd 1 --buoyancy-g -15 5 --step-m 0.3 1.4
+ev $E/held47_oddws_s69 69 1000 $P47 $I47 snn_full 1 --freeze i --takeoff 0.5 --held 0.25 \
+  --pd-odd 1 --buoyancy-g -15 5 --step-m 0.3 1.4

@@ -246,3 +246,26 @@ def test_a_wider_buoyancy_range_draws_heavier_blimps_and_is_part_of_the_identity
 def test_a_buoyancy_range_that_is_empty_non_finite_or_absurd_is_refused(starts, bad):
     with pytest.raises(ConfigError, match="buoyancy_g"):
         cfg(starts, buoyancy_g=bad)
+
+
+def test_a_step_range_sets_the_flights_steps_and_is_part_of_the_identity(starts, tmp_path):
+    big = ClosedLoopTrainer(cfg(starts, step_m=(1.2, 1.4), flight_s=60.0, test_flights=4),
+                            tmp_path / "big")  # fmt: skip
+    for flights in (big.test_set, (big.next_case(), big._flights)[1]):
+        for ref in flights.reference:
+            jumps = np.abs(np.diff(ref))
+            sizes = jumps[jumps > 1e-9]
+            assert sizes.size and np.all(sizes <= 1.4 + 1e-9)
+            assert sizes.max() >= 1.2 - 1e-9  # (a step may be shrunk to fit 0.4-1.8 m)
+    assert big.identity()["step_m"] == [1.2, 1.4]
+    plain = ClosedLoopTrainer(cfg(starts), tmp_path / "plain")
+    assert "step_m" not in plain.identity()
+    for ref in plain.test_set.reference:  # the default: 0.3-1.0 m, as every run before it
+        jumps = np.abs(np.diff(ref))
+        assert np.all(jumps[jumps > 1e-9] <= 1.0 + 1e-9)
+
+
+@pytest.mark.parametrize("bad", [(0.0, 1.0), (1.0, 0.5), (0.3, 1.5), (float("inf"), 1.0)])
+def test_a_step_range_outside_the_height_range_is_refused(starts, bad):
+    with pytest.raises(ConfigError, match="step_m"):
+        cfg(starts, step_m=bad)

@@ -90,6 +90,7 @@ from blimp_snn_core.spec import NetSpec
 from blimp_snn_core.training.fitness import (
     HELD_G,
     HELD_RANGE_S,
+    STEP_RANGE_M,
     BlimpRanges,
     FitnessWeights,
     evaluate,
@@ -170,6 +171,11 @@ class EvolveConfig:
     """Range of the randomised blimps' net buoyancy, gf (``BlimpRanges.buoyancy_g``).
     Why it can be widened: validate's -10 g case sits at the default range's edge, where a
     heavy blimp's take-off is drawn least often in training (docs/training.md)."""
+    step_m: tuple[float, float] = STEP_RANGE_M
+    """Sizes of the flights' setpoint steps, m (``sample_schedule``, heights 0.4-1.8 m).
+    Why it can be widened: a 1.4 m step (0.4 <-> 1.8 m) is beyond the default 1 m, and a PD
+    net that brakes hard enough for a held-down release can reach the floor there
+    (docs/training.md)."""
     seed: int = 0
     stdev: float = 0.02
     test_every: int = 25
@@ -209,6 +215,8 @@ class EvolveConfig:
             and 0 < self.hold_s[0] <= self.hold_s[1],
             "test_flights": self.test_flights >= 1,
             "takeoff": 0.0 <= self.takeoff <= 1.0,
+            "step_m": len(self.step_m) == 2 and all(map(math.isfinite, self.step_m))
+            and 0 < self.step_m[0] <= self.step_m[1] <= 1.4,
             "buoyancy_g": len(self.buoyancy_g) == 2 and all(map(math.isfinite, self.buoyancy_g))
             and -100.0 <= self.buoyancy_g[0] <= self.buoyancy_g[1] <= 100.0,
             "held": 0.0 <= self.held <= 1.0 and (
@@ -283,7 +291,8 @@ class ClosedLoopTrainer(Session):
         self._ranges = BlimpRanges(buoyancy_g=tuple(cfg.buoyancy_g))
         self.test_set = sample_flights((cfg.seed, TEST_SEED), cfg.test_flights, cfg.flight_s,
                                        hold_range_s=cfg.hold_s, takeoff=cfg.takeoff,
-                                       held=cfg.held, ranges=self._ranges)  # fmt: skip
+                                       held=cfg.held, ranges=self._ranges,
+                                       step_range_m=tuple(cfg.step_m))  # fmt: skip
         self._flights = self.test_set
         self.data: dict[str, Dataset] = {}
         if cfg.imitation_weight > 0:
@@ -314,6 +323,8 @@ class ClosedLoopTrainer(Session):
             d.pop("pd_odd")  # likewise
         if tuple(d["buoyancy_g"]) == BlimpRanges.buoyancy_g:
             d.pop("buoyancy_g")  # likewise
+        if tuple(d["step_m"]) == STEP_RANGE_M:
+            d.pop("step_m")  # likewise
         d["weights"] = dataclasses.asdict(self.weights)
         if self.cfg.behaviour_weight > 0:
             d["identity_cost_version"] = PROBES_VERSION
@@ -325,7 +336,8 @@ class ClosedLoopTrainer(Session):
         self._flights = sample_flights((self.cfg.seed, case), self.cfg.blimps, self.cfg.flight_s,
                                        hold_range_s=self.cfg.hold_s,
                                        takeoff=self.cfg.takeoff, held=self.cfg.held,
-                                       ranges=self._ranges)  # fmt: skip
+                                       ranges=self._ranges,
+                                       step_range_m=tuple(self.cfg.step_m))  # fmt: skip
         for k, ds in self.data.items():  # one imitation sequence per net, from the same case
             self._seqs[k] = ds.train[case % len(ds.train)]
         return case
@@ -416,7 +428,8 @@ class ClosedLoopTrainer(Session):
                             "takeoff_clearance_m": TAKEOFF_CLEARANCE_M,
                             "held": self.cfg.held, "held_range_s": list(HELD_RANGE_S),
                             "held_g": HELD_G,
-                            "ranges": dataclasses.asdict(self._ranges)},
+                            "ranges": dataclasses.asdict(self._ranges),
+                            "step_m": list(self.cfg.step_m)},
                 "optimizer": {"algorithm": "CMA-ES (evotorch)", "popsize": self.cfg.popsize,
                               "covariance": "separable" if self.separable else "full",
                               "bounds": self.cfg.bounds, "stdev_init": self.cfg.stdev},

@@ -103,13 +103,17 @@ def sample_blimps(
     return out
 
 
+STEP_RANGE_M: tuple[float, float] = (0.3, 1.0)
+"""Sizes of the randomised setpoint steps, m (:func:`sample_schedule`)."""
+
+
 def sample_schedule(
     rng: np.random.Generator,
     duration_s: float = 120.0,
     *,
     dt: float = 0.1,
     height_range_m: tuple[float, float] = (0.4, 1.8),
-    step_range_m: tuple[float, float] = (0.3, 1.0),
+    step_range_m: tuple[float, float] = STEP_RANGE_M,
     hold_range_s: tuple[float, float] = (15.0, 25.0),
 ) -> Schedule:
     """Random setpoint steps of ``step_range_m`` both ways, each held ``hold_range_s``.
@@ -172,6 +176,7 @@ def sample_flights(
     takeoff: float = 0.0,
     held: float = 0.0,
     held_range_s: tuple[float, float] = HELD_RANGE_S,
+    step_range_m: tuple[float, float] = STEP_RANGE_M,
 ) -> Flights:
     """``count`` randomised flights (blimp, schedule, noise seed), all from ``seed``.
 
@@ -182,12 +187,13 @@ def sample_flights(
     rest at their first setpoint. ``held``: the fraction of flights (rounded up, drawn
     on their own) that start on the floor held down by :data:`HELD_G` for a time uniform
     in ``held_range_s`` and are then let go, as ``validate``'s held-down cases. 0 draws
-    nothing more for either (flights as before each existed).
+    nothing more for either (flights as before each existed). ``step_range_m``: the
+    setpoint steps' sizes (:func:`sample_schedule`).
     """
     rng = np.random.default_rng(np.random.SeedSequence(seed))
     blimps = sample_blimps(rng, count, ranges, base)
-    schedules = [sample_schedule(rng, duration_s, dt=dt, hold_range_s=hold_range_s)
-                 for _ in range(count)]  # fmt: skip
+    schedules = [sample_schedule(rng, duration_s, dt=dt, hold_range_s=hold_range_s,
+                                 step_range_m=step_range_m) for _ in range(count)]  # fmt: skip
     noise_seeds = rng.integers(0, 2**63 - 1, count).tolist()
     h0 = None
     if takeoff > 0:
