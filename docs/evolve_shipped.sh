@@ -2,10 +2,11 @@
 # The closed-loop evolution runs of docs/training.md. Resumable: re-run after a stop; then
 #   .venv/bin/python docs/make_training_report.py --ship
 #   NUMBA_NUM_THREADS=1 bash docs/evolve_shipped.sh    (when other jobs share the cores)
-# Run 47 made the shipped snn_full pair (params/snn_full_*.json; runs 44 and 15 the ones
-# before it). The shipped pd_snn_i integral net is a design, not a run (blimp-snn design
-# --net i --e-sat 0.3: params/pd_snn_i_rlif.json); run 23 made the one before it, run 10
-# the one before that. Runs 1 and 6 made earlier snn_full pairs; the others are
+# Run 65 made the shipped snn_full PD net (params/snn_full_pd_lif.json, beside the designed
+# integral net params/snn_full_i_rlif.json; runs 47, 44 and 15 made the pairs before it).
+# The shipped pd_snn_i integral net is a design, not a run (blimp-snn design --net i
+# --e-sat 0.3: params/pd_snn_i_rlif.json); run 23 made the one before it, run 10 the one
+# before that. Runs 1 and 6 made earlier snn_full pairs; the others are
 # experiments (docs/training.md). Runs 1-11 start from the imitation nets in
 # docs/training_runs/evolve_start/ (seed 0 of docs/train_behaviour.sh at 8,673 / 5,371
 # generations, the state those runs were in when this work began).
@@ -152,7 +153,11 @@ ev $E/d6l16_fz_s54 54 1500 $D6 $DL2 snn_full 1 --freeze i --takeoff 0.5 --blimps
 # PD net there bent it lopsided (run 56: 16 of 21).
 # (Runs 55-60 were started from the shipped files in params/, run 47's pair, by those
 # paths: a resume checks them.)
-P47=params/snn_full_pd_lif.json
+# Since run 65 ships, params/snn_full_pd_lif.json holds run 65's PD net; run 47's (the same
+# bytes those runs started from) is kept in docs/training_runs/evolve_d6c_fz_s47/. A fresh
+# replay from it computes the same runs; a resume of a folder made under the old path is
+# refused (a run's identity holds its start file's path).
+P47=docs/training_runs/evolve_d6c_fz_s47/snn_pd_lif.json
 I47=params/snn_full_i_rlif.json
 ev $E/held47_s55 55 1000 $P47 $I47 snn_full 1 --freeze i --takeoff 0.5 --held 0.25
 ev $E/held47_s56 56 1000 $P47 $I47 snn_full 1 --freeze i --takeoff 0.5 --held 0.25

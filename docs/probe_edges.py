@@ -3,7 +3,7 @@ steps, large steps both ways, heavy take-offs, long holds on the floor, and 3-4 
 loop latency on a long hold. docs/training.md ("Edges beyond the validation") quotes it.
 
     NUMBA_NUM_THREADS=1 .venv/bin/python docs/probe_edges.py \
-        --pair "run 47=params/snn_full_pd_lif.json,params/snn_full_i_rlif.json" [--seeds 3]
+        --pair "run 65=params/snn_full_pd_lif.json,params/snn_full_i_rlif.json" [--seeds 3]
 
 Why a script of its own: the ninth session's review found these weak spots with one-off
 scripts that were not kept; this makes the figures reproducible and lets a candidate pair
