@@ -7,7 +7,8 @@
 ``--ship`` copies the evolved nets to params/ (the shipped defaults) and each run's log,
 curve and controller files to docs/training_runs/; the report then reads only committed
 files (docs/training_runs/, params/), so anyone can regenerate it. It rewrites the part of
-docs/training.md between its ``results`` markers and docs/img/*.png.
+docs/training.md between its ``results`` markers and docs/img/*.png. The sections after
+the end marker (runs 55-69: held down, odd symmetry) are written by hand and kept.
 """
 
 from __future__ import annotations
@@ -50,13 +51,16 @@ SEEDS = {"pd": [f"behaviour_pd_lif_s{s}" for s in range(3)],
 CHOICES = {"full + clip (defaults)": SEEDS["pd"],
            "separable + resample": [f"choices_50k_separable_resample_s{s}" for s in range(3)]}
 """docs/compare_cma_budget.sh: PD-LIF covariance and bounds at 50,000 generations."""
-EVOLVED = "evolve_d6c_fz_s47"
+EVOLVED = "evolve_held47_oddw_s65"
+"""Run 65: the shipped snn_full PD net (run 47's evolved on; docs/training.md)."""
+RUN47 = "evolve_d6c_fz_s47"
+"""Run 47: the snn_full pair before it."""
 RUN44 = "evolve_d6_fz_s44"
 """Run 44: the previous snn_full pair (the rate-coded integral net)."""
 LEVELS = STORE / "evolve_start" / "snn_i_rlif_levels.json"
 """The level-coded integral net (``design --net i --e-sat 0.3``): the shipped pd_snn_i."""
 LEVELS_FIRST = STORE / "evolve_d6c_fz_s46" / "snn_i_rlif.json"
-"""Its first level placement (``--uncentred``), frozen in runs 46-50 (run 47: snn_full)."""
+"""Its first level placement (``--uncentred``), frozen in runs 46-50 and 55-69 (snn_full)."""
 RUN15 = "evolve_des_jt_s1"
 """Run 15: the previous snn_full pair."""
 RUN10 = "evolve_pdi_beh_w1_s0"
@@ -125,7 +129,7 @@ EXPERIMENTS = {
     "evolve_d6_fz_s45": "45. run 43, seed 45",
     "evolve_d6c_fz_s46": "46. runs 43-45 with the level-coded integral net (conditional "
                          "integration) in place of the rate-coded one",
-    EVOLVED: "47. run 46, seed 47 (shipped snn_full)",
+    RUN47: "47. run 46, seed 47 (the previous snn_full)",
     "evolve_c44_fz_s49": "49. run 44's PD net beside the level-coded integral net (frozen), "
                          "500 generations",
     "evolve_c44_fz_s50": "50. run 49, seed 50",
@@ -133,6 +137,22 @@ EXPERIMENTS = {
     "evolve_d6l_fz_s52": "52. run 51, seed 52",
     "evolve_d6l16_fz_s53": "53. run 51 with 16 flights a generation (8 before), seed 53",
     "evolve_d6l16_fz_s54": "54. run 53, seed 54",
+    "evolve_held47_s55": "55. run 47's pair on, a quarter of the flights held down 40-120 s",
+    "evolve_held47_s56": "56. run 55, seed 56",
+    "evolve_d6t_held_s57": "57. the --p-top 1.5 design, run 47's recipe + held flights",
+    "evolve_d6t_held_s58": "58. run 57, seed 58",
+    "evolve_d6t_held_s59": "59. run 57, seed 59",
+    "evolve_d58_b16_s60": "60. run 58's PD net on, 16 flights a generation",
+    "evolve_d6t_odd_s61": "61. run 58's recipe + the odd-symmetry hinge (--pd-odd 1)",
+    "evolve_d6t_odd_s62": "62. run 61, seed 62",
+    "evolve_d6t_oddw_s63": "63. run 61 + blimps down to -15 g",
+    "evolve_d6t_oddw_s64": "64. run 63, seed 64",
+    EVOLVED: "65. run 47's PD net on: held flights, the odd hinge, blimps down to -15 g "
+             "(shipped snn_full)",
+    "evolve_held47_oddw_s66": "66. run 65, seed 66",
+    "evolve_held47_oddw_s67": "67. run 65, seed 67",
+    "evolve_held47_oddws_s68": "68. run 65 + steps of up to 1.4 m",
+    "evolve_held47_oddws_s69": "69. run 68, seed 69",
 }
 """The closed-loop evolution runs of snn_full, in the order they were made."""
 PAPER_TABLE_II = {"pd": 0.68}  # paper: PD LIF test loss (unit unstated)
@@ -192,7 +212,7 @@ def nets() -> dict[str, dict[str, Path]]:
                   STORE / PD_SNN_I / "snn_i_iwta.json",
               "pd_snn_i, level-coded design (conditional integration, shipped)":
                   PARAMS / SHIPPED["pd_snn_i"]["i"],
-              "snn_full, the first level placement, frozen beside run 47's PD net":
+              "snn_full, the first level placement, frozen beside the PD nets of runs 47 and 65":
                   PARAMS / SHIPPED["snn_full"]["i"]},
     }  # fmt: skip
 
@@ -423,7 +443,7 @@ DESIGNED_RUNS = [
     ("run 44 PD + first level code", "snn_full", {
         "pd_file": STORE / RUN44 / "snn_pd_lif.json", "i_file": LEVELS_FIRST}),
     ("run 47 PD + centred level code", "snn_full", {
-        "pd_file": STORE / EVOLVED / "snn_pd_lif.json", "i_file": LEVELS}),
+        "pd_file": STORE / RUN47 / "snn_pd_lif.json", "i_file": LEVELS}),
     ("run 49 snn_full", "snn_full", {"pd_file": STORE / "evolve_c44_fz_s49" / "snn_pd_lif.json",
                                      "i_file": STORE / "evolve_c44_fz_s49" / "snn_i_rlif.json"}),
     ("run 50 snn_full", "snn_full", {"pd_file": STORE / "evolve_c44_fz_s50" / "snn_pd_lif.json",
@@ -447,7 +467,8 @@ DESIGNED_RUNS = [
 validated beside the shipped ones."""
 
 PROBED = {
-    "snn_full (run 47)": (STORE / EVOLVED / "snn_pd_lif.json", STORE / EVOLVED / "snn_i_rlif.json"),
+    "snn_full (run 65)": (STORE / EVOLVED / "snn_pd_lif.json", STORE / EVOLVED / "snn_i_rlif.json"),
+    "run 47": (STORE / RUN47 / "snn_pd_lif.json", STORE / RUN47 / "snn_i_rlif.json"),
     "run 44": (STORE / RUN44 / "snn_pd_lif.json", STORE / RUN44 / "snn_i_rlif.json"),
     "run 44 PD + first level code": (STORE / RUN44 / "snn_pd_lif.json", LEVELS_FIRST),
     "run 51": (STORE / "evolve_d6l_fz_s51" / "snn_pd_lif.json",
@@ -577,7 +598,7 @@ cases, snn_full {verdict["snn_full"]["passed"]} of {verdict["snn_full"]["cases"]
 
 ![Figs. 9 and 10](img/{fig.name})
 
-### The other runs with a designed integral net (37-54; run 47 ships above)
+### The other runs with a designed integral net (37-54; runs 55-69 below the results)
 
 Same validation, same seeds, for the evolved pairs whose integral net is one of the
 designs (`training/design.py`; every open-loop check passes), and run 23, the previous

@@ -40,24 +40,25 @@ recorder:
 check:
   ros__parameters:
     band_m: 0.10                 # settling band, m: the limit cycle is +-3-7 cm with pid
-                                 # and +-3-4 cm with snn_full (run 47's pair; run 6's was
+                                 # and +-3-7 cm with snn_full (run 65's pair; run 6's was
                                  # +-6-10 cm and needed 0.15)
     # Limits, each applied to EVERY segment of the run (not to the mean).
     # Figures: worst of 4 pid runs at 5x on the loaded build machine, and of 2 snn_full runs
-    # (run 47's pair, the shipped one, on the quiet build machine, 2026-12-16; run 15's pair
-    # before it: 8-10 cm overshoot, settled in 2.0-2.3 s). The limits are those of a
+    # (run 65's pair, the shipped one, on the build machine, 2026-12-17; run 47's pair before
+    # it: 10-11 cm overshoot, 2.0-2.1 s rise, 2.5-4.3 s settling, 3 cm ss, +-3-4 cm). The limits are those of a
     # graph that flies the steps; whether the controller meets the product's targets is
     # `blimp-snn validate`'s job.
     thresholds:
-      max_rise_time_s: 6.0       # 10-90 % rise, s; pid 1.9-3.6, snn_full 2.0-2.1 s
+      max_rise_time_s: 6.0       # 10-90 % rise, s; pid 1.9-3.6, snn_full 1.9-2.0 s
       max_overshoot_m: 0.30      # m; pid 0.12-0.16 (paper's real blimp: 0.14 up, 0.20 down);
-                                 # snn_full 0.10-0.11 (validate: 19 / 7 cm on 1 m steps)
+                                 # snn_full 0.07 (validate: 16 / 15 cm on 1 m steps)
       max_settling_time_s: 20.0  # into +-band_m, s, of the 30 s hold; pid 6.8-8.2, snn_full
-                                 # 2.5-4.3 s; a step outside the band at its end fails
+                                 # 2.3-2.4 s; a step outside the band at its end fails
       max_ss_error_m: 0.15       # mean |e| over each segment's last 10 s, m; pid 0.04-0.09,
-                                 # snn_full 0.03; a blimp resting on the floor gives 0.5
+                                 # snn_full 0.05 (the first hold, its integral from empty);
+                                 # a blimp resting on the floor gives 0.5
       max_oscillation_m: 0.15    # half peak-to-peak of e over the last 10 s, m; pid 0.03-0.07,
-                                 # snn_full 0.03-0.04
+                                 # snn_full 0.06-0.07
     start_timeout_s: 90.0        # --live: wall s for every node to be up and matched
     finish_timeout_s: 60.0       # --live: wall s for the recording to cover the run, after
                                  # the schedule's end plus 3x its nominal wall time
