@@ -252,8 +252,8 @@ HELD_DOWN_LONG = Hold(delta_g=-HELD_G, end_s=100.0)
 """As :data:`HELD_DOWN` for 100 s: long enough for the integral to reach its clamp (~45 s
 on the floor), so on release only the PD part can stop the climb. Why a second case: at
 30 s the integral is still short of its clamp, and a PD net that pushes down less than the
-clamp pushes up (run 47's PD net, shipped: at most -2.4 V held for any e below -1 m, against
-+3.3 V) passes it and climbs to the ceiling after 45 s or more (docs/training.md). Why
+clamp pushes up (run 47's PD net, shipped until run 65: at most -2.4 V held for any e below -1 m,
+against +3.3 V) passes it and climbs to the ceiling after 45 s or more (docs/training.md). Why
 100 s: the release then falls 30 s before the steady-state window of its hold (the 1.0 m
 one, 70-140 s), as the 30 s case's does in its own (0.5 m, 0-70 s), so the two cases
 differ only in the integral's state on release."""

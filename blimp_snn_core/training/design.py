@@ -103,7 +103,8 @@ the whole error, only late), so this design codes e by levels instead:
   cm to within half a level (0.75 cm) for |e| <= 0.29 m (tested), 20 levels from 0.305 m
   on and no further; nothing is kept past the saturation. (The first placement, c_k =
   1.5 cm (k + 1), ``centred=False``, counts the hover's 1-2 cm 1.5x and 5 cm 1.2x; runs
-  46-50 were evolved beside it, and run 47, the shipped snn_full, flies it.)
+  46-50 were evolved beside it, and the shipped snn_full (run 65, run 47 before it) flies
+  it.)
 * **Integrating: full connectivity.** Every hidden neuron reads every encoder (+w from
   the positive ones, -w from the negative ones, or the reverse), so each holds the same
   count of the sum; tau_syn = 1 holds it exactly at e = 0, where the first pair's two

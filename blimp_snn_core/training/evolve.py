@@ -165,8 +165,9 @@ class EvolveConfig:
     for 40-120 s (``sample_flights``: ``HELD_RANGE_S``, ``HELD_G``) and are then let go.
     Why: held that long the integral net sits at its clamp (+3.3 V), and only a PD net
     that pushes down harder than that on a large negative error stops the climb; the
-    shipped pair (run 47) holds at most -2.4 V below -1 m and climbs to the ceiling from 45 s
-    held on, while no evolution flight had ever been held (docs/training.md)."""
+    pair shipped before run 65 (run 47) holds at most -2.4 V below -1 m and climbs to the
+    ceiling from 45 s held on, while no evolution flight had ever been held
+    (docs/training.md)."""
     buoyancy_g: tuple[float, float] = BlimpRanges.buoyancy_g
     """Range of the randomised blimps' net buoyancy, gf (``BlimpRanges.buoyancy_g``).
     Why it can be widened: validate's -10 g case sits at the default range's edge, where a

@@ -157,10 +157,10 @@ def sample_schedule(
 
 HELD_RANGE_S = (40.0, 120.0)
 """How long a held-down flight is held. Why from 40 s: the integral reaches its clamp
-after ~45 s on the floor (Ki x the clipped 0.3 m error), and a PD net too weak against the
-clamp (run 47's PD net, shipped: at most -2.4 V held below -1 m, against the
-clamp's +3.3 V) climbs to the ceiling only from there on; 30 s (validate's first
-case) did not show it."""
+after ~45 s on the floor (Ki x the clipped 0.3 m error), and a PD net too weak against
+the clamp (run 47's PD net, shipped until run 65: at most -2.4 V held below -1 m,
+against the clamp's +3.3 V) climbs to the ceiling only from there on; 30 s (validate's
+first case) did not show it."""
 
 
 def sample_flights(
