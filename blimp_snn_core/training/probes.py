@@ -239,10 +239,12 @@ def pd_odd_cost(out: np.ndarray, pr: Probes) -> np.ndarray:
     gives -2.05 V at e = -1 m against +2.49 V at +1 m and never more than -2.4 V, so a
     blimp held down until the integral sits at +3.3 V climbs to the ceiling on release;
     run 58's, evolved on held flights, gives -4.65 against +1.59 V and drops heavy blimps
-    back on the floor after take-off (docs/training.md). Per held level |e|, on the mean of the 1 s blocks
-    from :data:`PD_FROM_S`: the excess of |out(+e) + out(-e)| over :data:`ODD_SLACK_V` +
-    :data:`ODD_FRAC` x the mean of the two magnitudes, averaged over the levels. The gain
-    stays the loop's to choose; only the difference between the two signs is charged.
+    back on the floor after take-off (docs/training.md).
+
+    Per held level |e|, on the mean of the 1 s blocks from :data:`PD_FROM_S`: the excess of
+    |out(+e) + out(-e)| over :data:`ODD_SLACK_V` + :data:`ODD_FRAC` x the mean of the two
+    magnitudes, averaged over the levels. The gain stays the loop's to choose; only the
+    difference between the two signs is charged.
     """
     n_tri = 2 * len(pr.speeds)
     held = slice(1, out.shape[1] - n_tri)
