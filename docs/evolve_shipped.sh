@@ -201,3 +201,14 @@ ev $E/held47_oddws_s68 68 1000 $P47 $I47 snn_full 1 --freeze i --takeoff 0.5 --h
   --pd-odd 1 --buoyancy-g -15 5 --step-m 0.3 1.4
 ev $E/held47_oddws_s69 69 1000 $P47 $I47 snn_full 1 --freeze i --takeoff 0.5 --held 0.25 \
   --pd-odd 1 --buoyancy-g -15 5 --step-m 0.3 1.4
+# Runs 70 and 71: run 65's PD net (shipped) evolved on, 600 generations, with up to 3
+# extra samples of lidar delay (--extra-delay 0 3: every snn_full pair holds a limit cycle
+# with 3-4 ticks of loop latency, docs/probe_edges.py); run 72: run 65's recipe from run
+# 47's net with the same delays.
+S65=docs/training_runs/evolve_held47_oddw_s65/snn_pd_lif.json
+ev $E/d65_delay_s70 70 600 $S65 $I47 snn_full 1 --freeze i --takeoff 0.5 --held 0.25 \
+  --pd-odd 1 --buoyancy-g -15 5 --extra-delay 0 3
+ev $E/d65_delay_s71 71 600 $S65 $I47 snn_full 1 --freeze i --takeoff 0.5 --held 0.25 \
+  --pd-odd 1 --buoyancy-g -15 5 --extra-delay 0 3
+ev $E/held47_oddwd_s72 72 1000 $P47 $I47 snn_full 1 --freeze i --takeoff 0.5 --held 0.25 \
+  --pd-odd 1 --buoyancy-g -15 5 --extra-delay 0 3

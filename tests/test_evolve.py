@@ -269,3 +269,21 @@ def test_a_step_range_sets_the_flights_steps_and_is_part_of_the_identity(starts,
 def test_a_step_range_outside_the_height_range_is_refused(starts, bad):
     with pytest.raises(ConfigError, match="step_m"):
         cfg(starts, step_m=bad)
+
+
+def test_an_extra_delay_range_sets_the_lidar_delays_and_is_part_of_the_identity(starts, tmp_path):
+    from blimp_snn_core.plants.params import default_blimp_params
+
+    shipped = default_blimp_params().lidar.delay_samples
+    slow = ClosedLoopTrainer(cfg(starts, extra_delay=(3, 3), test_flights=3), tmp_path / "slow")
+    plain = ClosedLoopTrainer(cfg(starts, test_flights=3), tmp_path / "plain")
+    assert np.all(slow.test_set.plant_int[:, 1] == shipped + 3)  # (R, 2): substeps, delay
+    assert np.all(plain.test_set.plant_int[:, 1] <= shipped + 1)
+    assert slow.identity()["extra_delay"] == [3, 3]
+    assert "extra_delay" not in plain.identity()
+
+
+@pytest.mark.parametrize("bad", [(-1, 1), (2, 1), (0, 9), (0.5, 1)])
+def test_an_extra_delay_range_that_is_negative_empty_or_fractional_is_refused(starts, bad):
+    with pytest.raises(ConfigError, match="extra_delay"):
+        cfg(starts, extra_delay=bad)

@@ -244,6 +244,9 @@ def add_evolve(p: argparse.ArgumentParser) -> None:
     p.add_argument("--buoyancy-g", type=float, nargs=2, default=(-10.0, 5.0),
                    metavar=("MIN", "MAX"), help="range of the randomised blimps' net buoyancy, "
                    "gf (default -10 5)")
+    p.add_argument("--extra-delay", type=int, nargs=2, default=(0, 1), metavar=("MIN", "MAX"),
+                   help="range of the randomised blimps' extra lidar delay, samples "
+                   "(default 0 1; at most 5)")
     p.add_argument("--step-m", type=float, nargs=2, default=(0.3, 1.0), metavar=("MIN", "MAX"),
                    help="sizes of the flights' setpoint steps, m, heights 0.4-1.8 m "
                    "(default 0.3 1.0; at most 1.4)")
@@ -281,7 +284,7 @@ def run_evolve(args: argparse.Namespace) -> int:
         behaviour_weight=args.behaviour_weight, frozen=(args.freeze,) if args.freeze else (),
         frozen_blocks=_blocks(args.freeze_blocks), takeoff=args.takeoff, held=args.held,
         pd_odd=args.pd_odd, buoyancy_g=tuple(args.buoyancy_g),
-        step_m=tuple(args.step_m),
+        step_m=tuple(args.step_m), extra_delay=tuple(args.extra_delay),
     )  # fmt: skip
     tr = ClosedLoopTrainer(cfg, args.out)
     _resume_or_check(tr, args.resume)

@@ -172,6 +172,10 @@ class EvolveConfig:
     """Range of the randomised blimps' net buoyancy, gf (``BlimpRanges.buoyancy_g``).
     Why it can be widened: validate's -10 g case sits at the default range's edge, where a
     heavy blimp's take-off is drawn least often in training (docs/training.md)."""
+    extra_delay: tuple[int, int] = BlimpRanges.extra_delay
+    """Range (inclusive) of the randomised blimps' extra lidar delay, samples
+    (``BlimpRanges.extra_delay``). Why it can be widened: with 3-4 ticks of loop latency in
+    all, every evolved PD net so far holds a limit cycle (docs/training.md)."""
     step_m: tuple[float, float] = STEP_RANGE_M
     """Sizes of the flights' setpoint steps, m (``sample_schedule``, heights 0.4-1.8 m).
     Why it can be widened: a 1.4 m step (0.4 <-> 1.8 m) is beyond the default 1 m, and a PD
@@ -216,6 +220,9 @@ class EvolveConfig:
             and 0 < self.hold_s[0] <= self.hold_s[1],
             "test_flights": self.test_flights >= 1,
             "takeoff": 0.0 <= self.takeoff <= 1.0,
+            "extra_delay": len(self.extra_delay) == 2
+            and all(isinstance(k, int) and not isinstance(k, bool) for k in self.extra_delay)
+            and 0 <= self.extra_delay[0] <= self.extra_delay[1] <= 5,
             "step_m": len(self.step_m) == 2 and all(map(math.isfinite, self.step_m))
             and 0 < self.step_m[0] <= self.step_m[1] <= 1.4,
             "buoyancy_g": len(self.buoyancy_g) == 2 and all(map(math.isfinite, self.buoyancy_g))
@@ -289,7 +296,8 @@ class ClosedLoopTrainer(Session):
         starts = [self.start[k].spec.to_genes(self.start[k].values)[self.free[k]]
                   for k in self.kinds]  # fmt: skip
         center = np.clip(np.concatenate(starts), 0.0, 1.0)
-        self._ranges = BlimpRanges(buoyancy_g=tuple(cfg.buoyancy_g))
+        self._ranges = BlimpRanges(buoyancy_g=tuple(cfg.buoyancy_g),
+                                   extra_delay=tuple(cfg.extra_delay))
         self.test_set = sample_flights((cfg.seed, TEST_SEED), cfg.test_flights, cfg.flight_s,
                                        hold_range_s=cfg.hold_s, takeoff=cfg.takeoff,
                                        held=cfg.held, ranges=self._ranges,
@@ -324,6 +332,8 @@ class ClosedLoopTrainer(Session):
             d.pop("pd_odd")  # likewise
         if tuple(d["buoyancy_g"]) == BlimpRanges.buoyancy_g:
             d.pop("buoyancy_g")  # likewise
+        if tuple(d["extra_delay"]) == BlimpRanges.extra_delay:
+            d.pop("extra_delay")  # likewise
         if tuple(d["step_m"]) == STEP_RANGE_M:
             d.pop("step_m")  # likewise
         d["weights"] = dataclasses.asdict(self.weights)
