@@ -51,7 +51,8 @@ def read_yaml(path: Path, error: type[ConfigError] = ConfigError, what: str = "f
 def check_plot_path(flag: str, path: Path | str | None, *, make_folder: bool = False) -> None:
     """Refuse, before any work, a figure path matplotlib cannot write: an extension it has
     no writer for (its ValueError came only after the whole run), a folder, or a missing
-    folder (``make_folder``: the command creates it). ``None``: no figure asked for."""
+    folder (``make_folder``: the command creates it). ``None``: no figure asked for; no
+    extension: matplotlib's default format (png)."""
     if path is None:
         return
     from matplotlib.backend_bases import FigureCanvasBase
@@ -59,7 +60,8 @@ def check_plot_path(flag: str, path: Path | str | None, *, make_folder: bool = F
     p = Path(path)
     src = f"{flag} {p}"  # as the commands' other write errors: "--plot x.png: cannot write"
     kinds = FigureCanvasBase.get_supported_filetypes()
-    if p.suffix.lstrip(".").lower() not in kinds:
+    ext = p.suffix.lstrip(".").lower()
+    if ext and ext not in kinds:  # no extension: matplotlib writes savefig.format (png)
         raise ConfigError(src, None, "not a figure file matplotlib writes (use one of "
                           f".{', .'.join(sorted(kinds))}; .png is the usual)")  # fmt: skip
     if p.is_dir():

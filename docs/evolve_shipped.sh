@@ -17,7 +17,15 @@ R() { [ -f "$1/checkpoint.npz" ] && echo --resume || true; }
 ev() {  # out seed generations pd_file i_file mode identity_weight [extra...]
   local out=$1 seed=$2 gens=$3 pd=$4 i=$5 mode=$6 w=$7
   shift 7
-  local pdarg=
+  local pdarg= last=
+  # a finished run is left as it is: runs made from a start file that has moved since (runs
+  # 55, 56, 65-69 from params/snn_full_pd_lif.json, which held run 47's net then) would
+  # refuse a resume under the new path
+  last=$(tail -n 1 "$out/log.csv" 2>/dev/null | cut -d, -f1)
+  if [ -n "$last" ] && [ "$last" -ge "$gens" ] 2>/dev/null; then
+    echo "$out: finished ($last generations)"
+    return 0
+  fi
   [ -n "$pd" ] && pdarg="--pd-file $pd"
   $B evolve --mode "$mode" $pdarg --i-file "$i" --imitation-weight 0 --behaviour-weight "$w" \
     --generations "$gens" --seed "$seed" --test-every 20 --checkpoint-every 20 --out "$out" \
@@ -155,8 +163,8 @@ ev $E/d6l16_fz_s54 54 1500 $D6 $DL2 snn_full 1 --freeze i --takeoff 0.5 --blimps
 # paths: a resume checks them.)
 # Since run 65 ships, params/snn_full_pd_lif.json holds run 65's PD net; run 47's (the same
 # bytes those runs started from) is kept in docs/training_runs/evolve_d6c_fz_s47/. A fresh
-# replay from it computes the same runs; a resume of a folder made under the old path is
-# refused (a run's identity holds its start file's path).
+# replay from it computes the same runs; a finished run is skipped (ev), and an unfinished
+# one made under the old path would be refused (a run's identity holds its start's path).
 P47=docs/training_runs/evolve_d6c_fz_s47/snn_pd_lif.json
 I47=params/snn_full_i_rlif.json
 ev $E/held47_s55 55 1000 $P47 $I47 snn_full 1 --freeze i --takeoff 0.5 --held 0.25

@@ -125,7 +125,7 @@ EXPERIMENTS = {
     "evolve_dto_fb_s41": "41. run 38 with half of the flights taking off from the floor",
     "evolve_d6_fz_s43": "43. designed PD start with 6 derivative levels (to 0.95 m) beside "
                         "the designed integral net (frozen), PD evolved, take-off flights",
-    RUN44: "44. run 43, seed 44 (the previous snn_full)",
+    RUN44: "44. run 43, seed 44 (the snn_full before run 47)",
     "evolve_d6_fz_s45": "45. run 43, seed 45",
     "evolve_d6c_fz_s46": "46. runs 43-45 with the level-coded integral net (conditional "
                          "integration) in place of the rate-coded one",

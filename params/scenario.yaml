@@ -40,7 +40,7 @@ recorder:
 check:
   ros__parameters:
     band_m: 0.10                 # settling band, m: the limit cycle is +-3-7 cm with pid
-                                 # and +-3-7 cm with snn_full (run 65's pair; run 6's was
+                                 # and +-6-7 cm with snn_full (run 65's pair; run 6's was
                                  # +-6-10 cm and needed 0.15)
     # Limits, each applied to EVERY segment of the run (not to the mean).
     # Figures: worst of 4 pid runs at 5x on the loaded build machine, and of 2 snn_full runs

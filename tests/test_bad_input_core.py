@@ -313,9 +313,11 @@ def test_a_plot_with_an_extension_matplotlib_has_no_writer_for_is_refused_first(
     png = tmp_path / "figure.bogus"
     argv = {"analyze": [flight], "validate": ["--default-only", "--seeds", "1"],
             "inspect": [param_file("snn_full_pd_lif.json")]}[command]  # fmt: skip
-    rc, err = cli(capsys, command, *argv, "--plot", png)
-    assert rc == 2 and f"error: --plot {png}: not a figure file matplotlib writes" in err
-    assert ".png" in err and "Traceback" not in err and not png.exists()
+    rc = main([command, *map(str, argv), "--plot", str(png)])
+    got = capsys.readouterr()
+    assert rc == 2 and f"error: --plot {png}: not a figure file matplotlib writes" in got.err
+    assert ".png" in got.err and "Traceback" not in got.err and not png.exists()
+    assert got.out == ""  # refused before any flight, run or report was computed
 
 
 @pytest.mark.parametrize("command", ["validate", "inspect"])
@@ -334,3 +336,17 @@ def test_inspect_plot_into_a_missing_folder_is_refused_before_the_report(capsys,
     got = capsys.readouterr()
     assert rc == 2 and "cannot write: its folder" in got.err and "missing" in got.err
     assert "Held error" not in got.out  # refused before the report was computed
+
+
+def test_analyze_creates_a_missing_plot_folder_as_it_always_did(capsys, tmp_path, flight):
+    png = tmp_path / "new" / "deeper" / "p.png"
+    assert main(["analyze", str(flight), "--plot", str(png)]) == 0
+    assert png.is_file() and png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_a_plot_path_without_an_extension_is_written_as_png(tmp_path):
+    from blimp_snn_core.inputs import check_plot_path
+
+    check_plot_path("--plot", tmp_path / "figure")  # matplotlib's savefig.format: png
+    with pytest.raises(ConfigError, match="not a figure file"):
+        check_plot_path("--plot", tmp_path / "figure.docx")

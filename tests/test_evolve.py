@@ -287,3 +287,43 @@ def test_an_extra_delay_range_sets_the_lidar_delays_and_is_part_of_the_identity(
 def test_an_extra_delay_range_that_is_negative_empty_or_fractional_is_refused(starts, bad):
     with pytest.raises(ConfigError, match="extra_delay"):
         cfg(starts, extra_delay=bad)
+
+
+def test_the_evolve_commands_range_defaults_are_the_fitness_defaults():
+    """The CLI writes them as literals (importing the fitness would slow every command's
+    start); they must stay those of ``BlimpRanges`` and ``STEP_RANGE_M``."""
+    import argparse
+
+    from blimp_snn_core.training.commands import add_evolve
+    from blimp_snn_core.training.fitness import STEP_RANGE_M, BlimpRanges
+
+    p = argparse.ArgumentParser()
+    add_evolve(p)
+    a = p.parse_args(["--out", "x", "--i-file", "i.json"])
+    assert tuple(a.buoyancy_g) == BlimpRanges.buoyancy_g
+    assert tuple(a.extra_delay) == BlimpRanges.extra_delay
+    assert tuple(a.step_m) == STEP_RANGE_M
+    assert a.pd_odd == 0.0
+
+
+def test_pd_odd_without_an_evolved_pd_net_is_refused(starts):
+    with pytest.raises(ConfigError, match="pd_odd"):
+        cfg(starts, pd_odd=1.0, behaviour_weight=1.0, frozen=("pd",))
+    with pytest.raises(ConfigError, match="pd_odd"):
+        cfg(starts, mode="pd_snn_i", pd_file="", pd_odd=1.0, behaviour_weight=1.0)
+
+
+def test_the_odd_hinge_enters_the_training_cost_and_its_version_the_identity(starts, tmp_path):
+    from blimp_snn_core.training import probes as P
+
+    base = cfg(starts, imitation_weight=0.0, behaviour_weight=1.0)
+    off = ClosedLoopTrainer(base, tmp_path / "off")
+    on = ClosedLoopTrainer(dataclasses.replace(base, pd_odd=3.0), tmp_path / "on")
+    genes = np.stack([on.searcher.m.numpy()] * 2)
+    spec, values = on.nets(genes)["pd"]
+    out = simulate(spec, values, P.probes("pd").errors).output
+    odd = P.pd_odd_cost(out, P.probes("pd"))
+    assert odd[0] > 0.0  # a random net is not odd
+    np.testing.assert_allclose(on.test_loss(genes), off.test_loss(genes) + 3.0 * odd, atol=1e-12)
+    assert on.identity()["pd_odd_version"] == P.PD_ODD_VERSION
+    assert "pd_odd_version" not in off.identity()

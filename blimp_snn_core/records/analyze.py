@@ -468,7 +468,7 @@ def run(args: argparse.Namespace) -> int:
     # before reading any run: `nan > 0` is False, and a NaN band made every step "settled"
     if not (math.isfinite(args.band) and args.band > 0):
         raise ConfigError("--band", None, f"must be a finite number > 0 m, got {args.band}")
-    check_plot_path("--plot", args.plot)
+    check_plot_path("--plot", args.plot, make_folder=True)  # analyze creates its folder
     flights = [load_flight(p, namespace=args.namespace) for p in args.runs]
     if args.evaluate is not None:
         return _run_evaluate(args, flights)

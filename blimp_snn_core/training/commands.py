@@ -244,7 +244,8 @@ def add_evolve(p: argparse.ArgumentParser) -> None:
     p.add_argument("--buoyancy-g", type=float, nargs=2, default=(-10.0, 5.0),
                    metavar=("MIN", "MAX"), help="range of the randomised blimps' net buoyancy, "
                    "gf (default -10 5)")
-    p.add_argument("--extra-delay", type=int, nargs=2, default=(0, 1), metavar=("MIN", "MAX"),
+    p.add_argument("--extra-delay", type=int, nargs=2, default=(0, 1),
+                   metavar=("MIN", "MAX"),
                    help="range of the randomised blimps' extra lidar delay, samples "
                    "(default 0 1; at most 5)")
     p.add_argument("--step-m", type=float, nargs=2, default=(0.3, 1.0), metavar=("MIN", "MAX"),

@@ -96,8 +96,8 @@ from blimp_snn_core.training.fitness import (
     evaluate,
     sample_flights,
 )
+from blimp_snn_core.training.probes import PD_ODD_VERSION, identity_cost
 from blimp_snn_core.training.probes import VERSION as PROBES_VERSION
-from blimp_snn_core.training.probes import identity_cost
 from blimp_snn_core.training.trainer import Session, check_config, use_separable
 
 EVOLVED_NETS = {"snn_full": ("pd", "i"), "pd_snn_i": ("i",), "snn_pd": ("pd",)}
@@ -251,6 +251,9 @@ class EvolveConfig:
             if kind not in EVOLVED_NETS[self.mode] or kind in self.frozen or not pattern:
                 raise ConfigError(src, "frozen_blocks", f"{item!r}: need net:pattern with a "
                                   f"net {self.mode} evolves ({', '.join(EVOLVED_NETS[self.mode])})")
+        if self.pd_odd > 0 and ("pd" not in EVOLVED_NETS[self.mode] or "pd" in self.frozen):
+            raise ConfigError(src, "pd_odd", f"{self.pd_odd}: the odd hinge acts on an evolved "
+                              f"PD net, and mode {self.mode} evolves none here (or pd_odd 0)")
         for kind in EVOLVED_NETS[self.mode]:
             if kind not in self.frozen and self.imitation_weight > 0 and \
                     not getattr(self, f"{kind}_data"):
@@ -330,6 +333,8 @@ class ClosedLoopTrainer(Session):
             d.pop("held")  # likewise
         if not d["pd_odd"]:
             d.pop("pd_odd")  # likewise
+        else:  # its slack constants are not part of VERSION: a change of them is refused too
+            d["pd_odd_version"] = PD_ODD_VERSION
         if tuple(d["buoyancy_g"]) == BlimpRanges.buoyancy_g:
             d.pop("buoyancy_g")  # likewise
         if tuple(d["extra_delay"]) == BlimpRanges.extra_delay:

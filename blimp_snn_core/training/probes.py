@@ -110,6 +110,9 @@ ODD_SLACK_V = 0.2
 """Free difference between the PD's sign-fixed outputs for +e and -e, V (opt-in term)."""
 ODD_FRAC = 0.25
 """Free difference as a fraction of their mean, on top of :data:`ODD_SLACK_V`."""
+PD_ODD_VERSION = 1
+"""Definition version of :func:`pd_odd_cost` (its constants): part of the identity of a run
+that uses it, as :data:`VERSION` is of the rest."""
 VERSION = 6
 """Definition version of the identity cost: part of an evolution run's identity, so a
 run made under another definition is not resumed under this one."""
@@ -235,11 +238,11 @@ def pd_odd_cost(out: np.ndarray, pr: Probes) -> np.ndarray:
     """Odd-symmetry hinge of PD outputs (P, S, T) on ``probes("pd")``: (P,), V.
 
     Why: the sign and growth hinges leave each side's gain free, and closed-loop evolution
-    used that freedom to make the held map lopsided. Run 47's PD net (shipped until run 65)
-    gives -2.05 V at e = -1 m against +2.49 V at +1 m and never more than -2.4 V, so a
-    blimp held down until the integral sits at +3.3 V climbs to the ceiling on release;
-    run 58's, evolved on held flights, gives -4.65 against +1.59 V and drops heavy blimps
-    back on the floor after take-off (docs/training.md).
+    used that freedom to make the held map lopsided. Run 58's PD net, evolved on held
+    flights to fix a release, gives -4.65 V at e = -1 m against +1.59 V at +1 m and drops
+    heavy blimps back on the floor after take-off (docs/training.md). (Run 47's net, weak
+    below -1 m, costs only 0.03 V here: the probes end at 1 m; the held flights, not this
+    term, make a PD net push down past the integral's clamp.)
 
     Per held level |e|, on the mean of the 1 s blocks from :data:`PD_FROM_S`: the excess of
     |out(+e) + out(-e)| over :data:`ODD_SLACK_V` + :data:`ODD_FRAC` x the mean of the two
