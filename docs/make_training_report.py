@@ -8,7 +8,7 @@
 curve and controller files to docs/training_runs/; the report then reads only committed
 files (docs/training_runs/, params/), so anyone can regenerate it. It rewrites the part of
 docs/training.md between its ``results`` markers and docs/img/*.png. The sections after
-the end marker (runs 55-69: held down, odd symmetry) are written by hand and kept.
+the end marker (runs 55-72: held down, odd symmetry, latency) are written by hand and kept.
 """
 
 from __future__ import annotations
@@ -153,6 +153,9 @@ EXPERIMENTS = {
     "evolve_held47_oddw_s67": "67. run 65, seed 67",
     "evolve_held47_oddws_s68": "68. run 65 + steps of up to 1.4 m",
     "evolve_held47_oddws_s69": "69. run 68, seed 69",
+    "evolve_d65_delay_s70": "70. run 65's PD net on, 0-3 extra samples of lidar delay",
+    "evolve_d65_delay_s71": "71. run 70, seed 71",
+    "evolve_held47_oddwd_s72": "72. run 65's recipe with the delays of run 70",
 }
 """The closed-loop evolution runs of snn_full, in the order they were made."""
 PAPER_TABLE_II = {"pd": 0.68}  # paper: PD LIF test loss (unit unstated)
