@@ -220,3 +220,10 @@ ev $E/d65_delay_s71 71 600 $S65 $I47 snn_full 1 --freeze i --takeoff 0.5 --held 
   --pd-odd 1 --buoyancy-g -15 5 --extra-delay 0 3
 ev $E/held47_oddwd_s72 72 1000 $P47 $I47 snn_full 1 --freeze i --takeoff 0.5 --held 0.25 \
   --pd-odd 1 --buoyancy-g -15 5 --extra-delay 0 3
+# Runs 73 and 74: run 71's PD net (latency fixed, heavy take-offs sink back) evolved on with
+# three quarters of the flights taking off and blimps down to -20 g, the delays kept.
+S71=docs/training_runs/evolve_d65_delay_s71/snn_pd_lif.json
+ev $E/d71_tk_s73 73 600 $S71 $I47 snn_full 1 --freeze i --takeoff 0.75 --held 0.25 \
+  --pd-odd 1 --buoyancy-g -20 5 --extra-delay 0 3
+ev $E/d71_tk_s74 74 600 $S71 $I47 snn_full 1 --freeze i --takeoff 0.75 --held 0.25 \
+  --pd-odd 1 --buoyancy-g -20 5 --extra-delay 0 3
