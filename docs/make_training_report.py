@@ -8,7 +8,7 @@
 curve and controller files to docs/training_runs/; the report then reads only committed
 files (docs/training_runs/, params/), so anyone can regenerate it. It rewrites the part of
 docs/training.md between its ``results`` markers and docs/img/*.png. The sections after
-the end marker (runs 55-72: held down, odd symmetry, latency) are written by hand and kept.
+the end marker (runs 55-74: held down, odd symmetry, latency) are written by hand and kept.
 """
 
 from __future__ import annotations
@@ -156,6 +156,8 @@ EXPERIMENTS = {
     "evolve_d65_delay_s70": "70. run 65's PD net on, 0-3 extra samples of lidar delay",
     "evolve_d65_delay_s71": "71. run 70, seed 71",
     "evolve_held47_oddwd_s72": "72. run 65's recipe with the delays of run 70",
+    "evolve_d71_tk_s73": "73. run 71's PD net on, three quarters take-off, blimps to -20 g",
+    "evolve_d71_tk_s74": "74. run 73, seed 74",
 }
 """The closed-loop evolution runs of snn_full, in the order they were made."""
 PAPER_TABLE_II = {"pd": 0.68}  # paper: PD LIF test loss (unit unstated)
