@@ -91,8 +91,10 @@ def probe_table(pairs: dict[str, tuple[str, str]], seeds: int = 3, jobs: int = 2
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def parse_pairs(argv: list[str] | None, description: str) -> tuple[dict, int, int]:
+    """``--pair "label=PD.json,I.json"`` (repeated), ``--seeds``, ``--jobs``: the pairs,
+    seeds and jobs (shared with docs/probe_edges.py)."""
+    ap = argparse.ArgumentParser(description=description)
     ap.add_argument("--pair", action="append", default=[], help='"label=PD.json,I.json"')
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--jobs", type=int, default=2)
@@ -102,7 +104,11 @@ def main(argv: list[str] | None = None) -> int:
         label, files = text.split("=", 1)
         pd, i = files.split(",", 1)
         pairs[label] = (pd, i)
-    print(probe_table(pairs, a.seeds, a.jobs))
+    return pairs, a.seeds, a.jobs
+
+
+def main(argv: list[str] | None = None) -> int:
+    print(probe_table(*parse_pairs(argv, __doc__.splitlines()[0])))
     return 0
 
 

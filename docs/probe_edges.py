@@ -13,11 +13,11 @@ reference. Every flight starts at rest on the floor, as `validate`'s do.
 
 from __future__ import annotations
 
-import argparse
 from dataclasses import dataclass
 from multiprocessing import Pool
 
 import numpy as np
+from probe_beyond import parse_pairs  # docs/, beside this script
 
 from blimp_snn_core import evaluation as ev
 from blimp_snn_core.controllers import build_controller
@@ -116,17 +116,7 @@ def edge_table(pairs: dict[str, tuple[str, str]], seeds: int = 3, jobs: int = 2)
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--pair", action="append", default=[], help='"label=PD.json,I.json"')
-    ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--jobs", type=int, default=2)
-    a = ap.parse_args(argv)
-    pairs = {}
-    for text in a.pair:
-        label, files = text.split("=", 1)
-        pd, i = files.split(",", 1)
-        pairs[label] = (pd, i)
-    print(edge_table(pairs, a.seeds, a.jobs))
+    print(edge_table(*parse_pairs(argv, __doc__.splitlines()[0])))
     return 0
 
 
