@@ -142,6 +142,12 @@ def free_mask(spec: NetSpec, kind: str, frozen_blocks: Sequence[str]) -> np.ndar
     return free
 
 
+ADDED_LATER = ("frozen_blocks", "takeoff", "held", "pd_odd", "buoyancy_g", "extra_delay",
+               "step_m")
+""":class:`EvolveConfig` fields added after runs existed: a run's identity leaves each out at
+its default, so a run made before it resumes as it was."""
+
+
 @dataclass(frozen=True)
 class EvolveConfig:
     """Everything that determines an evolution run (``generations`` may grow on resume)."""
@@ -325,22 +331,13 @@ class ClosedLoopTrainer(Session):
         for k in self.flying:
             h.update(np.ascontiguousarray(self.start[k].values).tobytes())
         d["start_sha256"] = h.hexdigest()
-        if not d["frozen_blocks"]:
-            d.pop("frozen_blocks")  # runs from before block freezing resume as they were
-        if not d["takeoff"]:
-            d.pop("takeoff")  # likewise
-        if not d["held"]:
-            d.pop("held")  # likewise
-        if not d["pd_odd"]:
-            d.pop("pd_odd")  # likewise
-        else:  # its slack constants are not part of VERSION: a change of them is refused too
+        defaults = {f.name: f.default for f in dataclasses.fields(EvolveConfig)}
+        for k in ADDED_LATER:  # at their defaults, runs from before them resume as they were
+            v = d[k]
+            if (tuple(v) if isinstance(v, list | tuple) else v) == defaults[k]:
+                d.pop(k)
+        if self.cfg.pd_odd:  # its slack constants are not part of VERSION: a change is refused
             d["pd_odd_version"] = PD_ODD_VERSION
-        if tuple(d["buoyancy_g"]) == BlimpRanges.buoyancy_g:
-            d.pop("buoyancy_g")  # likewise
-        if tuple(d["extra_delay"]) == BlimpRanges.extra_delay:
-            d.pop("extra_delay")  # likewise
-        if tuple(d["step_m"]) == STEP_RANGE_M:
-            d.pop("step_m")  # likewise
         d["weights"] = dataclasses.asdict(self.weights)
         if self.cfg.behaviour_weight > 0:
             d["identity_cost_version"] = PROBES_VERSION

@@ -169,12 +169,17 @@ def _blocks(x: np.ndarray) -> np.ndarray:
     return x.reshape(*x.shape[:-1], x.shape[-1] // b, b).mean(axis=-1)
 
 
+def _pd_held_blocks(out: np.ndarray, pr: Probes) -> np.ndarray:
+    """Sign-fixed 1 s block means of PD outputs on the held-error probes from
+    :data:`PD_FROM_S` on: (P, S, blocks), rows in the order (+e1, -e1, +e2, -e2, ...)."""
+    held = slice(1, out.shape[1] - 2 * len(pr.speeds))  # row 0: the zero probe; last: triangles
+    sign = np.sign(pr.errors[held, :1])  # (S, 1)
+    return _blocks(out[:, held] * sign[None])[..., round(PD_FROM_S / BLOCK_S):]
+
+
 def pd_cost(out: np.ndarray, pr: Probes) -> np.ndarray:
     """Sign, growth and derivative hinges of PD outputs (P, S, T) on ``probes("pd")``: (P,)."""
-    n_tri = 2 * len(pr.speeds)
-    held = slice(1, out.shape[1] - n_tri)  # row 0 is the zero probe
-    sign = np.sign(pr.errors[held, :1])  # (S, 1)
-    blk = _blocks(out[:, held] * sign[None])[..., round(PD_FROM_S / BLOCK_S):]  # sign-fixed
+    blk = _pd_held_blocks(out, pr)
     sign_cost = np.maximum(PD_MARGIN_V - blk, 0.0).mean(axis=(1, 2))
     last = blk[..., -1]  # (P, S): |output| at 30 s, order (+e1, -e1, +e2, -e2, ...)
     pos, neg = last[:, 0::2], last[:, 1::2]  # each rising with |e|
@@ -249,10 +254,7 @@ def pd_odd_cost(out: np.ndarray, pr: Probes) -> np.ndarray:
     magnitudes, averaged over the levels. The gain stays the loop's to choose; only the
     difference between the two signs is charged.
     """
-    n_tri = 2 * len(pr.speeds)
-    held = slice(1, out.shape[1] - n_tri)
-    sign = np.sign(pr.errors[held, :1])  # (S, 1)
-    lvl = _blocks(out[:, held] * sign[None])[..., round(PD_FROM_S / BLOCK_S):].mean(axis=-1)
+    lvl = _pd_held_blocks(out, pr).mean(axis=-1)
     pos, neg = lvl[:, 0::2], lvl[:, 1::2]  # (P, levels), sign-fixed magnitudes
     free = ODD_SLACK_V + ODD_FRAC * 0.5 * (np.abs(pos) + np.abs(neg))
     return np.maximum(np.abs(pos - neg) - free, 0.0).mean(axis=1)
