@@ -283,6 +283,21 @@ def test_rotor_effort_inside_the_range_is_unchanged():
     assert thrust == pytest.approx(p.thrust_max_n * 0.5**p.thrust_exponent)
 
 
+def test_rotor_takes_a_nan_effort_as_0_v_and_recovers():
+    p = load_blimp_params(None).actuator
+    rotor = Rotor(p)
+    for _ in range(100):
+        rotor.step(p.u_max_v, 0.0, 0.1)
+    spun_up = rotor.motor_v
+    thrust = rotor.step(math.nan, 0.0, 0.1)
+    assert math.isfinite(thrust) and math.isfinite(rotor.motor_v)
+    assert 0.0 < rotor.motor_v < spun_up  # spinning down toward 0 V through the lag
+    assert rotor.step(math.nan, math.nan, 0.1) == 0.0  # no servo end: no vertical thrust
+    for _ in range(200):
+        thrust = rotor.step(p.u_max_v / 2, 0.0, 0.1)
+    assert thrust == pytest.approx(p.thrust_max_n * 0.5**p.thrust_exponent)
+
+
 @pytest.mark.parametrize("u", [1e300, -1e300, math.inf, -math.inf])
 def test_actuator_saturates_a_huge_command(u):
     act = Actuator()

@@ -508,6 +508,53 @@ def test_a_signal_while_a_node_script_imports_exits_0_quietly(sig, tmp_path):
             p.wait()
 
 
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_conducted_node_signalled_during_python_start_up_exits_0_quietly(sig):
+    # Before any code of ours runs (Python's site, the editable finder: the first ~60 ms) a
+    # SIGINT gave a KeyboardInterrupt traceback and exit 1 or -2; start_node holds it.
+    from blimp_snn_ros.graph.conductor import start_node
+
+    exe = str(Path(sys.executable).parent / "setpoint")
+    for delay_s in (0.0, 0.005, 0.01, 0.02, 0.03, 0.05):
+        p = start_node([exe, "--ros-args", "-p", "levels:=[0.5]"], env=env(),
+                       stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
+        try:
+            time.sleep(delay_s)
+            p.send_signal(sig)
+            out = p.communicate(timeout=30)[0]
+            assert p.returncode == 0, (delay_s, p.returncode, out)
+            assert "Traceback" not in out and "KeyboardInterrupt" not in out, (delay_s, out)
+        finally:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+
+
+def test_start_node_leaves_this_process_signal_mask_as_it_was():
+    from blimp_snn_ros.graph.conductor import start_node
+
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, [])
+    p = start_node([sys.executable, "-c", "pass"])
+    p.wait(timeout=30)
+    assert signal.pthread_sigmask(signal.SIG_BLOCK, []) == before
+
+
+def test_the_start_up_handler_unblocks_the_signals_a_conductor_held(monkeypatch):
+    main = sys.modules["__main__"]
+    monkeypatch.setattr(main, "__file__", "/x/bin/motor", raising=False)
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        assert nodes_pkg.arm_early_exit()
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, [])
+        assert signal.SIGINT not in held and signal.SIGTERM not in held
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        for s, h in handlers.items():
+            signal.signal(s, h)
+        nodes_pkg._ORIGINAL.clear()
+
+
 def test_other_scripts_importing_a_node_keep_their_signal_handlers(tmp_path):
     script = tmp_path / "probe_script"
     script.write_text(textwrap.dedent("""\

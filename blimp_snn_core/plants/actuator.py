@@ -109,11 +109,14 @@ class Rotor:
 
         ``v_applied`` is saturated to +-u_max first, as the H-bridge cannot put more on the
         motors: any finite value is then safe (1e300 V would overflow ``ratio ** n``), and
-        every value the sequencer gives passes unchanged. A NaN is not a voltage the model
-        defines; it passes through (min/max keep it) as before, so it shows in the thrust.
+        every value the sequencer gives passes unchanged. A NaN is no voltage at all: it is
+        taken as 0 V (the bridge off), as the sequencer and the motor node take a NaN
+        command. Passed on, it would stick in the motor's lag state and every later thrust
+        would be NaN. A NaN or off-end servo angle gives no vertical thrust (below).
         """
         p = self.params
-        v = min(max(float(v_applied), -p.u_max_v), p.u_max_v)
+        v = float(v_applied)
+        v = 0.0 if math.isnan(v) else min(max(v, -p.u_max_v), p.u_max_v)
         self.motor_v += (v - self.motor_v) * self._lag(dt)
         if self.motor_v <= 0.0 or (servo_angle_deg != UP_DEG and servo_angle_deg != DOWN_DEG):
             self.thrust_n = 0.0

@@ -35,6 +35,27 @@ LIVENESS_PERIOD_S = 2.0
 """How often (wall s) a running graph is checked for nodes that left it."""
 
 
+STOP_SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM})
+
+
+def start_node(argv: list[str], **popen: Any) -> subprocess.Popen:
+    """Start a node's console script with SIGINT/SIGTERM held until the node can take them.
+
+    Why: Python's own start-up (site, the editable install's finder, the first imports:
+    the first ~60 ms) runs before any code of ours, and a Ctrl-C there (it reaches the whole
+    process group, children included) gave a KeyboardInterrupt traceback and exit 1 or -2.
+    The signals are blocked in this thread around the fork, so the child inherits the
+    block; :func:`blimp_snn_ros.nodes.arm_early_exit` unblocks them once its start-up
+    handler is in, and a signal that came meanwhile is delivered then: exit 0, quietly.
+    This process gets its own pending signals when the mask is restored.
+    """
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+    try:
+        return subprocess.Popen(argv, **popen)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 class Interrupted(Exception):
     """SIGINT or SIGTERM while the conductor runs."""
 
@@ -150,7 +171,7 @@ class Conductor:
         self.log_dir = log_dir
         for name, argv in commands.items():
             self.logs[name] = open(log_dir / f"{name}.log", "w")  # closed by __exit__
-            self.children[name] = subprocess.Popen(
+            self.children[name] = start_node(
                 argv, env=env, stdout=self.logs[name], stderr=subprocess.STDOUT
             )
 

@@ -12,7 +12,9 @@ package, the first code of ours a node's script imports, arms a handler that exi
 once (nothing has started: no ROS, no output, no file); ``common.run`` replaces it with its
 stop flag in one ``signal.signal`` call and restores the handlers from before it. Only in
 a node's console script: a process that merely imports a node (a test, ``blimp-snn``)
-keeps its own handlers.
+keeps its own handlers. Before this package, Python's own start-up (~60 ms) is
+uncovered, except for nodes a conductor starts: they start with the signals blocked
+(``graph.conductor.start_node``), and this package unblocks them.
 """
 
 from __future__ import annotations
@@ -43,6 +45,10 @@ def arm_early_exit() -> bool:
     for s in (signal.SIGINT, signal.SIGTERM):
         if s not in _ORIGINAL:
             _ORIGINAL[s] = signal.signal(s, _exit_quietly)
+    # A conductor starts its nodes with these blocked (graph.conductor.start_node), to cover
+    # Python's own start-up; from here on they are ours. A signal pending since is
+    # delivered now and exits 0.
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
     return True
 
 
