@@ -172,7 +172,7 @@ def test_lane_kernel_equals_per_individual_kernel_bit_for_bit(pop, monkeypatch):
         scalar = numba_backend.simulate(spec, values, errors, dtype=dtype, lanes=False)[0]
         assert lanes.dtype == dtype
         np.testing.assert_array_equal(lanes, scalar)
-        for n_lane in {*range(0, pop, numba_backend.LANES), pop}:  # every split
+        for n_lane in {*range(0, pop, numba_backend.lanes_for(dtype)), pop}:  # every split
             monkeypatch.setattr(numba_backend, "lane_share", lambda n, t, k=n_lane, **_: k)
             split = numba_backend.simulate(spec, values, errors, dtype=dtype, lanes=True)[0]
             np.testing.assert_array_equal(split, scalar, err_msg=f"{n_lane} in lanes")
@@ -181,17 +181,36 @@ def test_lane_kernel_equals_per_individual_kernel_bit_for_bit(pop, monkeypatch):
 def test_lane_share_leaves_over_only_what_one_by_one_runs_cheaper():
     from blimp_snn_core.population.numba_backend import lane_share
 
-    assert lane_share(48, 2) == 48  # whole blocks: all in lanes
-    assert lane_share(50, 2) == 48  # 7 blocks would put 4 on one thread; 6 + 2 leftovers
-    assert lane_share(56, 2) == 56
-    assert lane_share(2, 2) == 0  # one padded block costs 8 lane slots; 2 one by one, 1.9
-    assert lane_share(7, 1) == 7  # one thread: a padded block beats 7 one by one
-    assert lane_share(100, 2) == 96
+    # 8 lanes (float32)
+    assert lane_share(48, 2, 8) == 48  # whole blocks: all in lanes
+    assert lane_share(50, 2, 8) == 48  # 7 blocks would put 4 on one thread; 6 + 2 leftovers
+    assert lane_share(56, 2, 8) == 56
+    assert lane_share(2, 2, 8) == 0  # one padded block costs 8 lane slots; 2 one by one, 2
+    assert lane_share(7, 1, 8) == 7  # one thread: a padded block beats 7 one by one
+    assert lane_share(100, 2, 8) == 96
     # Sequences multiply the jobs: 10 individuals, 2 threads, one sequence: 2 blocks, one
     # each, beat 1 block + 2 one by one on each; with two sequences, 4 blocks (2 each)
     # lose to 1 block + 2 one by one on each.
-    assert lane_share(10, 2) == 10
-    assert lane_share(10, 2, seqs=2) == 8
+    assert lane_share(10, 2, 8) == 10
+    assert lane_share(10, 2, 8, seqs=2) == 8
+    # 4 lanes (float64, the default)
+    assert lane_share(50, 2) == 48  # 13 blocks: 7 on one thread (28 slots); 12 + 2: 24 + 2
+    assert lane_share(52, 2) == 52
+    assert lane_share(3, 1) == 3  # one thread: a padded block (4 slots) beats 3 x 2
+    assert lane_share(6, 2) == 6  # 2 blocks, one each (4 slots), beat 1 block + 2 one by one (6)
+
+
+def test_lane_jobs_take_one_256_bit_vector_of_individuals():
+    from blimp_snn_core.population.numba_backend import lanes_for, to_lanes
+
+    assert lanes_for(np.float64) == 4 and lanes_for(np.float32) == 8
+    with pytest.raises(ValueError, match="float16"):
+        lanes_for(np.float16)
+    values = np.arange(30.0).reshape(10, 3)
+    blocks = to_lanes(values)
+    assert blocks.shape == (3, 3, 4)  # ceil(10 / 4) blocks, padded with the last individual
+    np.testing.assert_array_equal(blocks[2, :, 2:], values[[9, 9]].T)
+    assert to_lanes(values.astype(np.float32)).shape == (2, 3, 8)
 
 
 def test_the_first_launch_runs_on_sleeping_workqueue_threads(tmp_path):

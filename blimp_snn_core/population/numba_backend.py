@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import os
 import platform
+from typing import Any
 
 import numpy as np
 
@@ -336,12 +337,31 @@ def _kernel(values, off, n_enc, n_hid, pair, th_floor, errors, out, rec_enc, rec
         _flush_off(old)
 
 
-LANES = 8
-"""Individuals per job in the lane kernel (the SIMD axis): 2 AVX2 vectors of float64."""
+LANE_BYTES = 32
+"""Bytes of one lane group: the lane kernel takes ``LANE_BYTES // itemsize`` individuals
+per job (:func:`lanes_for`: 4 in float64, 8 in float32), one 256-bit vector. Why not more:
+a job's parameters and states are 14 arrays of n * lanes values (about 45 KB for 40 + 40
+neurons at 8 float64 lanes), and this machine's L1 holds 32 KB; at 4 float64 lanes (22 KB)
+the same job ran 1.25-1.27x faster per individual (one core, same run), and 2 lanes gave
+up SIMD width (0.84x of 4). In float32, 8 lanes are the same 22 KB and beat 4 and 16
+(docs/benchmarks.md, eleventh session)."""
 
-SCALAR_COST = 1.9
+LANES = LANE_BYTES // 8
+"""Lanes of a float64 job (the default precision); :func:`lanes_for` for any."""
+
+SCALAR_COST = 2.0
 """An individual in the per-individual kernel costs about this many lane slots (LIF/pair,
-one core: 22 M/s in lanes, 11.5 M/s per individual, measured in one run)."""
+one core, one run: 20.4 M/s in 4 float64 lanes against 10.4 M/s per individual, 1.95;
+23.3 against 9.2 M/s in float32, 2.5; 8 float64 lanes had 22 against 11.5, 1.9). The
+rule's choices for the populations training uses are the same for any of these."""
+
+
+def lanes_for(dtype: Any) -> int:
+    """Individuals per lane job for ``dtype`` (float64 4, float32 8: :data:`LANE_BYTES`)."""
+    size = np.dtype(dtype).itemsize
+    if size not in (4, 8):
+        raise ValueError(f"the lane kernel runs float32 or float64, not {np.dtype(dtype)}")
+    return LANE_BYTES // size
 
 
 def lane_share(n_pop: int, threads: int, lanes: int = LANES, seqs: int = 1) -> int:
@@ -350,9 +370,10 @@ def lane_share(n_pop: int, threads: int, lanes: int = LANES, seqs: int = 1) -> i
 
     Why: a lane block costs the same however many of its lanes are real, and the jobs
     (blocks x ``seqs`` sequences) are split evenly over the threads. With P = 50, one
-    sequence and 2 threads, 7 blocks put 4 on one thread (32 lane slots against 25 real
-    individuals); 6 full blocks and the 2 left over one by one cost 24 + 1.9 slots. The
-    rule compares the two by that cost model (the second launch is not counted).
+    sequence, 2 threads and 8 lanes, 7 blocks put 4 on one thread (32 lane slots against
+    25 real individuals); 6 full blocks and the 2 left over one by one cost 24 + 2 slots
+    (4 lanes: 28 against 24 + 2). The rule compares the two by that cost model (the
+    second launch is not counted).
     """
     full, rest = divmod(n_pop, lanes)
     if rest == 0:
@@ -365,14 +386,22 @@ def lane_share(n_pop: int, threads: int, lanes: int = LANES, seqs: int = 1) -> i
 
 def _lane_job(job, values_t, off, n_enc, errors, out, n_pop):  # pragma: no cover
     """One (block, sequence) job of :func:`_kernel_lanes`: block ``job // B``, sequence
-    ``job % B`` (numba-compiled)."""
+    ``job % B`` (numba-compiled), for the block's lane count (:func:`lanes_for`)."""
+    if values_t.shape[2] == 4:
+        _lane_body(job, values_t, off, n_enc, errors, out, n_pop, 4)
+    else:
+        _lane_body(job, values_t, off, n_enc, errors, out, n_pop, 8)
+
+
+def _lane_body(job, values_t, off, n_enc, errors, out, n_pop, L):  # pragma: no cover
+    """:func:`_lane_job`'s work for ``L`` lanes (4 or 8), inlined there with ``L`` a
+    constant, so the decoder's accumulators unroll and the ``L == 8`` branches fold."""
     n_seq, n_t = errors.shape
     dt = values_t.dtype
     one = np.ones(1, dt)[0]
     zero = np.zeros(1, dt)[0]
     n = n_enc  # pair: n_hid == n_enc
     half = n // 2
-    L = 8  # == LANES (a literal, so the decoder's accumulators unroll)
     m_all, m_half = n * L, half * L
     blk = job // n_seq
     b = job - blk * n_seq
@@ -429,31 +458,34 @@ def _lane_job(job, values_t, off, n_enc, errors, out, n_pop):  # pragma: no cove
             a1 += ds[r + 1]
             a2 += ds[r + 2]
             a3 += ds[r + 3]
-            a4 += ds[r + 4]
-            a5 += ds[r + 5]
-            a6 += ds[r + 6]
-            a7 += ds[r + 7]
+            if L == 8:
+                a4 += ds[r + 4]
+                a5 += ds[r + 5]
+                a6 += ds[r + 6]
+                a7 += ds[r + 7]
         y[0] = d_tau[0] * y[0] + a0
         y[1] = d_tau[1] * y[1] + a1
         y[2] = d_tau[2] * y[2] + a2
         y[3] = d_tau[3] * y[3] + a3
-        y[4] = d_tau[4] * y[4] + a4
-        y[5] = d_tau[5] * y[5] + a5
-        y[6] = d_tau[6] * y[6] + a6
-        y[7] = d_tau[7] * y[7] + a7
+        if L == 8:
+            y[4] = d_tau[4] * y[4] + a4
+            y[5] = d_tau[5] * y[5] + a5
+            y[6] = d_tau[6] * y[6] + a6
+            y[7] = d_tau[7] * y[7] + a7
         for q in range(n_here):
             out[blk * L + q, b, t] = y[q]
 
 
 def _kernel_lanes(values_t, off, n_enc, errors, out, n_pop, flush):
-    """LIF with pair connectivity, ``LANES`` individuals per job along the innermost axis.
+    """LIF with pair connectivity, L individuals per job along the innermost axis.
 
-    ``values_t`` is (n_blocks, size, LANES): parameters with the population innermost
-    (structure of arrays). Each layer's state is one flat array of n * LANES values,
+    ``values_t`` is (n_blocks, size, L), L = :func:`lanes_for` its dtype: parameters with
+    the population innermost (structure of arrays). Each layer's state is one flat array
+    of n * L values,
     neurons ordered evens first, then odds (a pair's two hidden neurons read the same two
     encoders, 2k and 2k+1), so every update, the pair input included, is one long
     elementwise loop that vectorises across individuals, and the decoder's per-individual
-    sum runs in eight register accumulators over the products d_w * s stored by the
+    sum runs in L register accumulators over the products d_w * s stored by the
     vectorised loop (no sum across a vector). Each lane does the
     scalar kernel's operations in the same order, the decoder's included, so the results
     equal :func:`_kernel`'s bit for bit. (W^r and W^th are dense sums: there the
@@ -513,6 +545,8 @@ def prefer_workqueue() -> None:
 def _jit_jobs() -> None:
     """Compile the per-job functions the kernels call (their globals, by name)."""
     g = globals()
+    if not isinstance(g["_lane_body"], numba.core.dispatcher.Dispatcher):  # (before its caller)
+        g["_lane_body"] = numba.njit(cache=True, nogil=True, inline="always")(g["_lane_body"])
     for name in ("_job", "_lane_job", "_flush_on", "_flush_off"):
         if not isinstance(g[name], numba.core.dispatcher.Dispatcher):
             g[name] = numba.njit(cache=True, nogil=True)(g[name])
@@ -554,9 +588,10 @@ def use_crew() -> bool:
     return "NUMBA_THREADING_LAYER" not in os.environ
 
 
-def to_lanes(values: np.ndarray, lanes: int = LANES) -> np.ndarray:
+def to_lanes(values: np.ndarray, lanes: int | None = None) -> np.ndarray:
     """(P, size) -> (ceil(P / lanes), size, lanes); padding lanes repeat the last individual
     (valid parameters: no NaN or subnormal slow paths), their outputs are dropped."""
+    lanes = lanes_for(values.dtype) if lanes is None else lanes
     n_pop, size = values.shape
     n_blk = -(-n_pop // lanes)
     out = np.empty((n_blk, size, lanes), values.dtype)
@@ -574,7 +609,8 @@ def _crew_call(values, errors, off, n_enc, n_hid, pair, floor, out, rec_enc, rec
     """One call's jobs (lane blocks of the first ``n_lane`` individuals first, the larger
     jobs, then one per remaining individual and sequence) shared by the crew."""
     n_pop, n_seq = values.shape[0], errors.shape[0]
-    values_t = to_lanes(values[:n_lane]) if n_lane else np.zeros((1, 1, LANES), values.dtype)
+    values_t = (to_lanes(values[:n_lane]) if n_lane
+                else np.zeros((1, 1, lanes_for(values.dtype)), values.dtype))  # fmt: skip
     n_lane_jobs = values_t.shape[0] * n_seq if n_lane else 0
     n_jobs = n_lane_jobs + (n_pop - n_lane) * n_seq
     if record:  # (rows of the individuals run one by one, as their outputs)
@@ -626,7 +662,7 @@ def simulate(
     _require_numba()
     prefer_workqueue()  # (before asking for the thread count: asking launches numba's pool)
     threads = numba.get_num_threads()
-    n_lane = lane_share(n_pop, threads, seqs=n_seq) if lanes else 0
+    n_lane = lane_share(n_pop, threads, lanes=lanes_for(dtype), seqs=n_seq) if lanes else 0
     if use_crew():
         _crew_call(values, errors, off, ne, nh, pair, floor, out, rec_enc, rec_hid, record,
                    n_lane, threads)  # fmt: skip
