@@ -395,7 +395,13 @@ def _lane_job(job, values_t, off, n_enc, errors, out, n_pop):  # pragma: no cove
 
 def _lane_body(job, values_t, off, n_enc, errors, out, n_pop, L):  # pragma: no cover
     """:func:`_lane_job`'s work for ``L`` lanes (4 or 8), inlined there with ``L`` a
-    constant, so the decoder's accumulators unroll and the ``L == 8`` branches fold."""
+    constant, so the decoder's accumulators unroll and the ``L == 8`` branches fold.
+
+    The membranes and the synaptic current are kept as the next tick's decay-and-reset
+    terms (``r_e = tau_e v - s theta_e``, ``r_i = tau_syn i``, ``r_v = tau v - s theta``),
+    computed at the end of each tick from the same operands the scalar kernel uses at the
+    start of the next, so every value is the same; two arrays fewer are loaded and
+    stored a tick (1.04-1.07x, one core, same run)."""
     n_seq, n_t = errors.shape
     dt = values_t.dtype
     one = np.ones(1, dt)[0]
@@ -428,28 +434,31 @@ def _lane_body(job, values_t, off, n_enc, errors, out, n_pop, L):  # pragma: no 
     d_tau = np.empty(L, dt)
     for q in range(L):
         d_tau[q] = x[off[12], q]
-    v_e, s_e = np.zeros(m_all, dt), np.zeros(m_all, dt)
-    i_h, v_h, s_h = np.zeros(m_all, dt), np.zeros(m_all, dt), np.zeros(m_all, dt)
-    ff, ds = np.zeros(m_all, dt), np.zeros(m_all, dt)
+    s_e, ff, ds = np.zeros(m_all, dt), np.zeros(m_all, dt), np.zeros(m_all, dt)
+    r_e, r_i, r_v = np.empty(m_all, dt), np.empty(m_all, dt), np.empty(m_all, dt)
+    for f in range(m_all):  # the first tick's decay-and-reset terms, from the zero state
+        r_e[f] = e_tau[f] * zero - zero * e_th[f]
+        r_i[f] = h_tsyn[f] * zero
+        r_v[f] = h_tau[f] * zero - zero * h_th[f]
     y = np.zeros(L, dt)
     n_here = min(L, n_pop - blk * L)
     for t in range(n_t):
         e = errors[b, t]
         for f in range(m_all):
-            v = e_tau[f] * v_e[f] - s_e[f] * e_th[f] + (e_w[f] * e + e_b[f])
-            v_e[f] = v
-            s_e[f] = one if v > e_th[f] else zero
+            v = r_e[f] + (e_w[f] * e + e_b[f])
+            s = one if v > e_th[f] else zero
+            s_e[f] = s
+            r_e[f] = e_tau[f] * v - s * e_th[f]
         for f in range(m_half):  # pair input: encoders 2k (evens) and 2k+1 (odds)
             sa, sb = s_e[f], s_e[m_half + f]
             ff[f] = w0[f] * sa + w1[f] * sb
             ff[m_half + f] = w0[m_half + f] * sa + w1[m_half + f] * sb
         for f in range(m_all):
-            cur = h_tsyn[f] * i_h[f] + ff[f]
-            i_h[f] = cur
-            v = h_tau[f] * v_h[f] - s_h[f] * h_th[f] + cur
-            v_h[f] = v
+            cur = r_i[f] + ff[f]
+            r_i[f] = h_tsyn[f] * cur
+            v = r_v[f] + cur
             s = one if v > h_th[f] else zero
-            s_h[f] = s
+            r_v[f] = h_tau[f] * v - s * h_th[f]
             ds[f] = d_w[f] * s
         a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = zero
         for i in range(n):  # decoder: neuron order 0, 1, 2, ... as the scalar kernel
