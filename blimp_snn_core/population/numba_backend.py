@@ -340,11 +340,13 @@ def _kernel(values, off, n_enc, n_hid, pair, th_floor, errors, out, rec_enc, rec
 LANE_BYTES = 32
 """Bytes of one lane group: the lane kernel takes ``LANE_BYTES // itemsize`` individuals
 per job (:func:`lanes_for`: 4 in float64, 8 in float32), one 256-bit vector. Why not more:
-a job's parameters and states are 14 arrays of n * lanes values (about 45 KB for 40 + 40
-neurons at 8 float64 lanes), and this machine's L1 holds 32 KB; at 4 float64 lanes (22 KB)
-the same job ran 1.25-1.27x faster per individual (one core, same run), and 2 lanes gave
-up SIMD width (0.84x of 4). In float32, 8 lanes are the same 22 KB and beat 4 and 16
-(docs/benchmarks.md, eleventh session)."""
+a job's parameters and states were 17 arrays of n * lanes values (44 KB for 40 + 40
+neurons at 8 float64 lanes; 16 since), more than the 32 KB L1 data cache of the AMD
+EPYC (Zen 3, AVX2) this was measured on; at 4 float64 lanes (22 KB, 20 since) the job ran
+1.25-1.27x faster per individual (one core, same run), and 2 lanes gave up SIMD width
+(0.84x of 4). In float32, 8 lanes are the same 22 KB (20 since) and beat 4 and 16.
+The AVX-512 machine of earlier sessions had a 48 KB L1, which 8 float64 lanes just
+fitted; 4 lanes fit both (docs/benchmarks.md, eleventh session)."""
 
 LANES = LANE_BYTES // 8
 """Lanes of a float64 job (the default precision); :func:`lanes_for` for any."""
