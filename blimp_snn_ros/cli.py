@@ -21,6 +21,7 @@ from blimp_snn_core import evaluation
 from blimp_snn_core.errors import BlimpSnnError
 from blimp_snn_core.records import analyze
 from blimp_snn_core.training import commands as training
+from blimp_snn_ros import startup
 from blimp_snn_ros.graph import check, loop, replay
 
 EXIT_USAGE = 2
@@ -83,6 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Parse ``argv`` (default: sys.argv[1:]) and run the subcommand; return the exit code."""
+    startup.disarm()  # imported: the commands handle their signals from here on
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

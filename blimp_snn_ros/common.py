@@ -32,7 +32,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from blimp_snn_core.errors import BlimpSnnError, ConfigError
 from blimp_snn_core.records import bag, contract
-from blimp_snn_ros.nodes import early_exit_original
+from blimp_snn_ros import startup
 
 RANGE_TOPIC = contract.RANGE
 SETPOINT_TOPIC = contract.SETPOINT
@@ -279,9 +279,9 @@ class _StopFlag:
 
     def install(self) -> None:
         for s in (signal.SIGINT, signal.SIGTERM):
-            # From the start-up handler (blimp_snn_ros.nodes) to this one in one call, so
+            # From the start-up handler (blimp_snn_ros.startup) to this one in one call, so
             # no signal finds Python's default in between; restore() goes back past both.
-            self.old[s] = early_exit_original(s, signal.signal(s, self._on_signal))
+            self.old[s] = startup.original(s, signal.signal(s, self._on_signal))
 
     def restore(self) -> None:
         for s, h in self.old.items():

@@ -29,8 +29,7 @@ from std_msgs.msg import Float64  # noqa: E402
 
 from blimp_snn_core.errors import ConfigError  # noqa: E402
 from blimp_snn_core.gate import MAX_RANGE_M, MIN_RANGE_M  # noqa: E402
-from blimp_snn_ros import common  # noqa: E402
-from blimp_snn_ros import nodes as nodes_pkg  # noqa: E402
+from blimp_snn_ros import common, startup  # noqa: E402
 from blimp_snn_ros.common import COMMAND_QOS, OK, SENSOR_QOS, SETPOINT_QOS, WARN  # noqa: E402
 from blimp_snn_ros.nodes import controller as controller_mod  # noqa: E402
 from blimp_snn_ros.nodes import setpoint as setpoint_mod  # noqa: E402
@@ -482,7 +481,7 @@ def test_motor_warns_naming_non_finite_commands_since_the_last_report():
 
 SLOW_START = """\
 import sys, time
-import blimp_snn_ros.nodes  # the console script's first import of ours
+import blimp_snn_ros  # the console script's first import of ours
 print("armed", flush=True)
 time.sleep(30)  # stands for rclpy, numpy and the messages loading
 from blimp_snn_ros.nodes.{node} import main
@@ -545,14 +544,62 @@ def test_the_start_up_handler_unblocks_the_signals_a_conductor_held(monkeypatch)
     handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
     try:
-        assert nodes_pkg.arm_early_exit()
+        assert startup.arm()
         held = signal.pthread_sigmask(signal.SIG_BLOCK, [])
         assert signal.SIGINT not in held and signal.SIGTERM not in held
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         for s, h in handlers.items():
             signal.signal(s, h)
-        nodes_pkg._ORIGINAL.clear()
+        startup._ORIGINAL.clear()
+
+
+CLI_SLOW_START = """\
+import sys, time
+import blimp_snn_ros  # the console script's first import of ours
+print("armed", flush=True)
+if sys.argv[1:] == ["wait"]:
+    time.sleep(30)  # stands for torch, numba and the rest of the command table loading
+from blimp_snn_ros.cli import main
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_while_the_cli_imports_exits_128_plus_the_signal_in_one_line(sig, tmp_path):
+    script = tmp_path / "blimp-snn"  # the command line's script name: its handler arms
+    script.write_text(CLI_SLOW_START)
+    p = subprocess.Popen([sys.executable, str(script), "wait"], env=env(),
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        assert p.stdout.readline().strip() == "armed"
+        p.send_signal(sig)
+        out, err = p.communicate(timeout=10)
+        assert p.returncode == 128 + sig, (p.returncode, out, err)
+        assert err.strip() == f"blimp-snn: {signal.Signals(sig).name} while starting; nothing done"
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+
+
+def test_the_cli_gives_its_commands_python_s_own_sigint_back(monkeypatch, capsys):
+    # Once imported, main() disarms: a command (train saves its controller on Ctrl-C) gets
+    # KeyboardInterrupt again, not the start-up exit.
+    from blimp_snn_ros import cli
+
+    monkeypatch.setattr(sys.modules["__main__"], "__file__", "/x/bin/blimp-snn", raising=False)
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        assert startup.arm()
+        assert signal.getsignal(signal.SIGINT) is not before[signal.SIGINT]
+        assert cli.main(["--help"]) == 0
+        for s, h in before.items():
+            assert signal.getsignal(s) is h
+    finally:
+        for s, h in before.items():
+            signal.signal(s, h)
+        startup._ORIGINAL.clear()
 
 
 def test_other_scripts_importing_a_node_keep_their_signal_handlers(tmp_path):
@@ -573,7 +620,7 @@ def test_run_takes_over_from_the_start_up_handler_and_restores_the_original(monk
     monkeypatch.setattr(main, "__file__", "/x/bin/controller", raising=False)
     before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        assert nodes_pkg.arm_early_exit()
+        assert startup.arm()
         assert signal.getsignal(signal.SIGINT) is not before[signal.SIGINT]
         stop = common._StopFlag()
         stop.install()

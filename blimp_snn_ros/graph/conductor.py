@@ -45,7 +45,7 @@ def start_node(argv: list[str], **popen: Any) -> subprocess.Popen:
     the first ~60 ms) runs before any code of ours, and a Ctrl-C there (it reaches the whole
     process group, children included) gave a KeyboardInterrupt traceback and exit 1 or -2.
     The signals are blocked in this thread around the fork, so the child inherits the
-    block; :func:`blimp_snn_ros.nodes.arm_early_exit` unblocks them once its start-up
+    block; :func:`blimp_snn_ros.startup.arm` unblocks them once its start-up
     handler is in, and a signal that came meanwhile is delivered then: exit 0, quietly.
     This process gets its own pending signals when the mask is restored.
     """
