@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from design_match import assert_same_design
 
 from blimp_snn_core import behaviour as bh
 from blimp_snn_core.errors import ConfigError
@@ -269,15 +270,15 @@ def test_a_bad_e_sat_is_refused():
 
 
 def test_the_default_integral_design_is_the_one_run_44_flew_frozen():
-    """The rate-coded design, bit for bit the net run 44 froze (a file the report does not
-    rewrite): a change of the level code must not move it."""
+    """The rate-coded design, the net run 44 froze (a file the report does not rewrite):
+    bit for bit but the least-squares decoder (BLAS rounds per CPU: design_match); a change
+    of the level code must not move it."""
     from blimp_snn_core.resources import params_dir
 
     stored = params_dir().parent / "docs" / "training_runs" / "evolve_d6_fz_s44"
     if not (stored / "snn_i_rlif.json").exists():
         pytest.skip("docs/training_runs is not beside this params/")
-    assert np.array_equal(ControllerFile.load(stored / "snn_i_rlif.json").values,
-                          designed_i().values)  # fmt: skip
+    assert_same_design(designed_i(), ControllerFile.load(stored / "snn_i_rlif.json"))
 
 
 def _mean_count_m(cf, e: float, ticks: int = 400) -> float:
@@ -317,7 +318,8 @@ def test_cli_writes_the_level_coded_integral_file_and_refuses_a_bad_e_sat(tmp_pa
     assert "needs e_sat" in capsys.readouterr().err
 
 
-def test_uncentred_is_bit_for_bit_the_shipped_snn_full_integral_net(tmp_path):
+def test_uncentred_is_the_shipped_snn_full_integral_net(tmp_path):
+    """Bit for bit but the least-squares decoder, which BLAS rounds per CPU (design_match)."""
     from blimp_snn_core.controllers import SHIPPED
     from blimp_snn_core.resources import params_dir
     from blimp_snn_ros.cli import main
@@ -325,7 +327,7 @@ def test_uncentred_is_bit_for_bit_the_shipped_snn_full_integral_net(tmp_path):
     out = tmp_path / "i.json"
     assert main(["design", "--net", "i", "--e-sat", "0.3", "--uncentred", "--out", str(out)]) == 0
     shipped = ControllerFile.load(params_dir() / SHIPPED["snn_full"]["i"])
-    assert np.array_equal(ControllerFile.load(out).values, shipped.values)
+    assert_same_design(ControllerFile.load(out), shipped)
 
 
 P_TOP_LEVELS = (0.025, 0.075, 0.125, 0.2, 0.3, 0.45, 0.75, 1.1)

@@ -157,7 +157,10 @@ def test_population_backends_apply_the_same_clamp(backend):
             np.testing.assert_allclose(out[i, b], ref, rtol=0, atol=1e-9)
 
 def test_an_iwta_net_without_threshold_weights_skips_the_update_with_the_same_spikes():
-    """W^th = 0: the threshold stays at its base exactly, so SNN drops the update."""
+    """W^th = 0: the threshold stays at its base exactly, so SNN drops the update: the same
+    spikes as the compiled simulator (which keeps it), and outputs within the rounding of
+    the decoder's sum (numpy's ``dot`` sums in the order the CPU's BLAS kernel picks: 43 of
+    600 outputs 4e-16 V apart on an AMD EPYC, none on the AVX-512 machine before)."""
     from blimp_snn_core.population import simulate
     from blimp_snn_core.training.design import designed_i
 
@@ -170,8 +173,12 @@ def test_an_iwta_net_without_threshold_weights_skips_the_update_with_the_same_sp
     assert net.w_th is None and net.tau_th is None
     rng = np.random.default_rng(3)
     e = np.repeat(rng.uniform(-1, 1, 30), 20)
-    u = np.array([net.step(x) for x in e])
-    ref = simulate(cf.spec, values[None], e[None]).output[0, 0]
-    np.testing.assert_array_equal(u, ref)
+    u, spikes = [], []
+    for x in e:
+        u.append(net.step(x))
+        spikes.append(net.s_hid > 0)
+    ref = simulate(cf.spec, values[None], e[None], record=True)
+    np.testing.assert_array_equal(np.array(spikes), ref.hid_spikes[0, 0])
+    np.testing.assert_allclose(u, ref.output[0, 0], rtol=0, atol=1e-12)
     p["hid_w_th"][3, 5] = 0.01  # one weight: adaptive again
     assert SNN(cf.spec, p).w_th is not None

@@ -105,6 +105,9 @@ class Probe:
 
 
 def test_console_scripts_fly_the_blimp_to_the_setpoint_and_hold_it():
+    # In lockstep (each tick waits for its command), so the figures are the loop's, not the
+    # machine's: paced at 10x without it, a loaded 2-core machine (the whole suite running)
+    # let the PID hold 1 m within 0.19 m instead of 0.15 (2026-12-17).
     dom = domain()
     probe = Probe(dom, sim_time=True)
     alt: list[tuple[float, float]] = []
@@ -114,7 +117,8 @@ def test_console_scripts_fly_the_blimp_to_the_setpoint_and_hold_it():
         COMMAND_QOS,
     )  # fmt: skip
     procs = [
-        start("sim", dom, "real_time_factor:=10.0", "initial_altitude_m:=0.5", "paused:=true"),
+        start("sim", dom, "real_time_factor:=10.0", "initial_altitude_m:=0.5", "paused:=true",
+              "lockstep:=true"),
         start("setpoint", dom, "use_sim_time:=true", "levels:=[0.5, 1.0]", "hold_s:=30.0"),
         start("controller", dom, "use_sim_time:=true", "mode:=pid"),
         start("motor", dom, "use_sim_time:=true", "backend:=sim"),

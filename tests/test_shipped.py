@@ -9,6 +9,7 @@ import itertools
 
 import numpy as np
 import pytest
+from design_match import assert_same_design
 
 from blimp_snn_core import behaviour as bh
 from blimp_snn_core.controllers import (
@@ -105,7 +106,8 @@ def test_snn_full_pd_net_pushes_both_ways_about_alike_and_beyond_the_integral_cl
 
 @pytest.mark.parametrize(("mode", "centred"), [("pd_snn_i", True), ("snn_full", False)])
 def test_both_modes_ship_a_level_coded_integral_net_and_it_integrates(mode, centred):
-    """``design --net i --e-sat 0.3`` bit for bit: unevolved in pd_snn_i; in snn_full its
+    """``design --net i --e-sat 0.3`` (bit for bit but the least-squares decoder, which
+    BLAS rounds per CPU: design_match): unevolved in pd_snn_i; in snn_full its
     first level placement (``--uncentred``), frozen while the PD nets of runs 47 and 65
     evolved beside it (docs/training.md). Every required check passes, the moving mean's part of
     i_rising included; it rises from 10 to 30 s on both signs, and beyond 0.3 m it
@@ -115,7 +117,7 @@ def test_both_modes_ship_a_level_coded_integral_net_and_it_integrates(mode, cent
     path = params_dir() / SHIPPED[mode]["i"]
     cf = ControllerFile.load(path)
     assert (cf.spec.hidden, cf.spec.connectivity) == ("rlif", "full")
-    assert (cf.values == designed_i(e_sat=E_SAT_M, centred=centred).values).all()
+    assert_same_design(designed_i(e_sat=E_SAT_M, centred=centred), cf)
     assert cf.provenance["e_sat_m"] == E_SAT_M
     r = bh.inspect_file(path)
     assert r.passed and r.check("i_pulse_keeps").passed and r.check("zero_at_rest").passed

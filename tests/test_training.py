@@ -95,7 +95,11 @@ def test_full_covariance_update_matches_stock_evotorch():
 
 
 def test_rank_mu_product_over_weighted_rows_is_bit_identical():
-    """Leaving out zero-weight rows (kept in order) changes no bit of (Y^T W) Y."""
+    """Leaving out zero-weight rows (kept in order) changes no bit of (Y^T W) Y at the size
+    training uses (popsize 50, d = 361) and at 12 x 30; below that MKL's small-matrix
+    kernels may group the sum otherwise (17 x 5: 7e-17 apart on an AMD EPYC, equal on the
+    AVX-512 machine before), so there only to rounding. Either way the step stays the same
+    maths; its bit-identity to EvoTorch's step does not rest on this (both use this update)."""
     g = torch.Generator().manual_seed(0)
     for pop, d in ((50, 361), (12, 30), (17, 5)):
         ys = torch.randn(pop, d, generator=g, dtype=torch.float64)
@@ -104,7 +108,11 @@ def test_rank_mu_product_over_weighted_rows_is_bit_identical():
             pop // 2, generator=g, dtype=torch.float64
         )
         keep = torch.nonzero(w).squeeze(1)
-        assert torch.equal((ys.T * w) @ ys, (ys[keep].T * w[keep]) @ ys[keep])
+        full, kept = (ys.T * w) @ ys, (ys[keep].T * w[keep]) @ ys[keep]
+        if d >= 30:
+            assert torch.equal(full, kept), (pop, d)
+        else:
+            assert torch.allclose(full, kept, rtol=0, atol=1e-15 * float(full.abs().max()))
 
 
 STATE = ("m", "C", "A", "sigma", "p_sigma", "p_c")
