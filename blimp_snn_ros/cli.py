@@ -25,6 +25,8 @@ from blimp_snn_ros import startup
 from blimp_snn_ros.graph import check, loop, replay
 
 EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+"""A command stopped by Ctrl-C (128 + SIGINT), as its own handling returns."""
 
 Subcommand = tuple[
     str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]
@@ -95,6 +97,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BlimpSnnError as exc:
         print(f"blimp-snn {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except KeyboardInterrupt:  # Ctrl-C before a command's own handling (torch, rclpy loading)
+        print(f"blimp-snn {args.command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

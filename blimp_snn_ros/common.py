@@ -282,6 +282,7 @@ class _StopFlag:
             # From the start-up handler (blimp_snn_ros.startup) to this one in one call, so
             # no signal finds Python's default in between; restore() goes back past both.
             self.old[s] = startup.original(s, signal.signal(s, self._on_signal))
+        startup.unblock()  # (a backstop: a conducted node whose start-up handler never armed)
 
     def restore(self) -> None:
         for s, h in self.old.items():

@@ -10,16 +10,21 @@ at once:
   does (nothing has started: no ROS, no output, no file); ``common.run`` replaces the
   handler with its stop flag in one ``signal.signal`` call and restores, through
   :func:`original`, the handlers from before it;
-* ``blimp-snn`` exits 128 + the signal (130 for Ctrl-C, as its commands do when
-  interrupted later) with one line on stderr; its ``main`` calls :func:`disarm` first, so
-  the commands get Python's own handling back (KeyboardInterrupt: ``train`` saves its
-  controller on Ctrl-C).
+* ``blimp-snn`` exits 128 + the signal (130 for Ctrl-C, 143 for SIGTERM) with one line on
+  stderr; its ``main`` calls :func:`disarm` first, so the commands get the handlers from
+  before back (Python's KeyboardInterrupt, which ``main`` turns into one line and 130
+  while a command still loads torch or rclpy; ``train`` and the conductor then install
+  their own, which must not save and later restore this one).
 
-Only in those scripts: a process that merely imports the package (a test, a user's
-program) keeps its own handlers. Before this module, Python's own start-up (site, the
-editable install's finder: the first ~60 ms) is uncovered, except for the nodes a
-conductor starts: they start with both signals blocked (``graph.conductor.start_node``),
-and :func:`arm` unblocks them once the handler is in.
+Only in those scripts: ``__main__``'s file must bear one of their names and sit beside
+both ``blimp-snn`` and ``controller``, as every install puts them (pip: the environment's
+``bin/``; colcon: ``lib/blimp_snn_ros/``). A process that merely imports the package (a
+test, a user's program, a user's own script called ``sim``) keeps its own handlers.
+
+Before this module, Python's own start-up (site, the editable install's finder: the first
+~60 ms) is uncovered, except for the nodes a conductor starts: they start with both
+signals blocked (``graph.conductor.start_node``), and :func:`arm` unblocks them once the
+handler is in (``common.run`` unblocks them too, as a backstop).
 """
 
 from __future__ import annotations
@@ -45,22 +50,34 @@ def _exit_node(signum: int, frame: Any) -> None:
 
 
 def _exit_cli(signum: int, frame: Any) -> None:
-    """``blimp-snn``'s start-up SIGINT/SIGTERM: nothing done yet; say so and exit 128 + sig."""
-    os.write(2, f"blimp-snn: {signal.Signals(signum).name} while starting; nothing done\n"
-             .encode())  # fmt: skip
+    """``blimp-snn``'s start-up SIGINT/SIGTERM: nothing done yet; say so and exit 128 + sig
+    (130 for SIGINT, 143 for SIGTERM). A closed or broken stderr must not keep it alive."""
+    try:
+        os.write(2, f"blimp-snn: {signal.Signals(signum).name} while starting; nothing done\n"
+                 .encode())  # fmt: skip
+    except OSError:
+        pass
     os._exit(128 + signum)
 
 
 def script_name() -> str:
-    """The running console script's name ("" when ``__main__`` is not a file)."""
+    """The running console script's name, "" unless it is one of ours (see the module)."""
     main = sys.modules.get("__main__")
-    return os.path.basename(getattr(main, "__file__", None) or "").removesuffix(".exe")
+    path = getattr(main, "__file__", None) or ""
+    folder, name = os.path.split(path)
+    name = name.removesuffix(".exe")
+    if name not in NODE_SCRIPTS | CLI_SCRIPTS:
+        return ""
+    for sibling in ("blimp-snn", "controller"):
+        if not any(os.path.exists(os.path.join(folder, sibling + ext)) for ext in ("", ".exe")):
+            return ""
+    return name
 
 
 def arm() -> bool:
     """Arm the start-up handler if this process is one of our console scripts; whether it did."""
     script = script_name()
-    if threading.current_thread() is not threading.main_thread():
+    if not script or threading.current_thread() is not threading.main_thread():
         return False
     if script in NODE_SCRIPTS:
         handler = _exit_node
@@ -74,8 +91,14 @@ def arm() -> bool:
     # A conductor starts its nodes with these blocked (graph.conductor.start_node), to cover
     # Python's own start-up; from here on they are ours. A signal pending since is
     # delivered now and exits.
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, set(STOP_SIGNALS))
+    unblock()
     return True
+
+
+def unblock() -> None:
+    """Unblock SIGINT/SIGTERM in this thread (where the platform has signal masks)."""
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, set(STOP_SIGNALS))
 
 
 def original(signum: int, handler: Any) -> Any:
@@ -93,4 +116,5 @@ def disarm() -> None:
     """Put back the handlers from before :func:`arm` (``blimp-snn``'s main, once imported)."""
     for s in STOP_SIGNALS:
         if s in _ORIGINAL and signal.getsignal(s) in (_exit_node, _exit_cli):
-            signal.signal(s, _ORIGINAL.pop(s))
+            old = _ORIGINAL.pop(s)
+            signal.signal(s, old if old is not None else signal.SIG_DFL)  # (None: set in C)

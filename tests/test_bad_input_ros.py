@@ -489,9 +489,19 @@ sys.exit(main())
 """
 
 
+def installed(tmp_path: Path, name: str) -> Path:
+    """Where console script ``name`` would be: a folder with ``blimp-snn`` and
+    ``controller`` beside it, as every install puts our scripts (startup.script_name)."""
+    folder = tmp_path / "bin"
+    folder.mkdir(exist_ok=True)
+    for sibling in ("blimp-snn", "controller"):
+        (folder / sibling).touch()
+    return folder / name
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_a_signal_while_a_node_script_imports_exits_0_quietly(sig, tmp_path):
-    script = tmp_path / "setpoint"  # a console script's name: the handler arms
+    script = installed(tmp_path, "setpoint")  # a console script of ours: the handler arms
     script.write_text(SLOW_START.format(node="setpoint"))
     p = subprocess.Popen([sys.executable, str(script)], env=env(), stdout=subprocess.PIPE,
                          stderr=subprocess.STDOUT, text=True)  # fmt: skip
@@ -538,9 +548,9 @@ def test_start_node_leaves_this_process_signal_mask_as_it_was():
     assert signal.pthread_sigmask(signal.SIG_BLOCK, []) == before
 
 
-def test_the_start_up_handler_unblocks_the_signals_a_conductor_held(monkeypatch):
+def test_the_start_up_handler_unblocks_the_signals_a_conductor_held(monkeypatch, tmp_path):
     main = sys.modules["__main__"]
-    monkeypatch.setattr(main, "__file__", "/x/bin/motor", raising=False)
+    monkeypatch.setattr(main, "__file__", str(installed(tmp_path, "motor")), raising=False)
     handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
     try:
@@ -567,7 +577,7 @@ sys.exit(main(sys.argv[2:]))
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_a_signal_while_the_cli_imports_exits_128_plus_the_signal_in_one_line(sig, tmp_path):
-    script = tmp_path / "blimp-snn"  # the command line's script name: its handler arms
+    script = installed(tmp_path, "blimp-snn")  # the command line's script: its handler arms
     script.write_text(CLI_SLOW_START)
     p = subprocess.Popen([sys.executable, str(script), "wait"], env=env(),
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
@@ -583,12 +593,13 @@ def test_a_signal_while_the_cli_imports_exits_128_plus_the_signal_in_one_line(si
             p.wait()
 
 
-def test_the_cli_gives_its_commands_python_s_own_sigint_back(monkeypatch, capsys):
+def test_the_cli_gives_its_commands_python_s_own_sigint_back(monkeypatch, capsys, tmp_path):
     # Once imported, main() disarms: a command (train saves its controller on Ctrl-C) gets
     # KeyboardInterrupt again, not the start-up exit.
     from blimp_snn_ros import cli
 
-    monkeypatch.setattr(sys.modules["__main__"], "__file__", "/x/bin/blimp-snn", raising=False)
+    script = str(installed(tmp_path, "blimp-snn"))
+    monkeypatch.setattr(sys.modules["__main__"], "__file__", script, raising=False)
     before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         assert startup.arm()
@@ -600,6 +611,50 @@ def test_the_cli_gives_its_commands_python_s_own_sigint_back(monkeypatch, capsys
         for s, h in before.items():
             signal.signal(s, h)
         startup._ORIGINAL.clear()
+
+
+@pytest.mark.parametrize("where", ["alone", "installed"])
+def test_a_users_own_script_called_sim_keeps_its_handlers_unless_installed_as_ours(where,
+                                                                                   tmp_path):
+    script = tmp_path / "sim" if where == "alone" else installed(tmp_path, "sim")
+    script.write_text(textwrap.dedent("""\
+        import signal
+        before = signal.getsignal(signal.SIGINT)
+        import blimp_snn_ros.graph.conductor
+        print(signal.getsignal(signal.SIGINT) is before)
+    """))
+    r = subprocess.run([sys.executable, str(script)], env=env(), capture_output=True, text=True,
+                       timeout=60)  # fmt: skip
+    assert r.stdout.strip() == ("True" if where == "alone" else "False"), r.stdout + r.stderr
+
+
+def test_start_node_restores_the_mask_when_the_start_fails_and_delivers_a_held_signal(
+        monkeypatch):  # fmt: skip
+    from blimp_snn_ros.graph import conductor
+
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, [])
+    with pytest.raises(FileNotFoundError):
+        conductor.start_node(["/nonexistent/blimp-snn-node"])
+    assert signal.pthread_sigmask(signal.SIG_BLOCK, []) == before
+    # A SIGINT that comes while a child starts is held, then reaches this process.
+    seen: list[int] = []
+    real = subprocess.Popen
+
+    def popen_signalled(*a, **k):
+        os.kill(os.getpid(), signal.SIGINT)  # blocked in this thread now: held
+        held = list(seen)
+        return real(*a, **k), held
+
+    old = signal.signal(signal.SIGINT, lambda s, f: seen.append(s))
+    try:
+        monkeypatch.setattr(conductor.subprocess, "Popen", popen_signalled)
+        child, held = conductor.start_node([sys.executable, "-c", "pass"])
+        child.wait(timeout=30)
+        time.sleep(0.05)  # (Python runs the handler between bytecodes)
+    finally:
+        signal.signal(signal.SIGINT, old)
+    assert held == [] and seen == [signal.SIGINT]
+    assert signal.pthread_sigmask(signal.SIG_BLOCK, []) == before
 
 
 def test_other_scripts_importing_a_node_keep_their_signal_handlers(tmp_path):
@@ -615,9 +670,10 @@ def test_other_scripts_importing_a_node_keep_their_signal_handlers(tmp_path):
     assert r.stdout.strip() == "True", r.stdout + r.stderr
 
 
-def test_run_takes_over_from_the_start_up_handler_and_restores_the_original(monkeypatch):
+def test_run_takes_over_from_the_start_up_handler_and_restores_the_original(monkeypatch,
+                                                                           tmp_path):
     main = sys.modules["__main__"]
-    monkeypatch.setattr(main, "__file__", "/x/bin/controller", raising=False)
+    monkeypatch.setattr(main, "__file__", str(installed(tmp_path, "controller")), raising=False)
     before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         assert startup.arm()

@@ -171,11 +171,13 @@ def test_lane_kernel_equals_per_individual_kernel_bit_for_bit(pop, monkeypatch):
         lanes = numba_backend.simulate(spec, values, errors, dtype=dtype, lanes=True)[0]
         scalar = numba_backend.simulate(spec, values, errors, dtype=dtype, lanes=False)[0]
         assert lanes.dtype == dtype
-        np.testing.assert_array_equal(lanes, scalar)
+        bits = f"u{lanes.itemsize}"  # (as raw bits: -0.0 and +0.0 differ too)
+        np.testing.assert_array_equal(lanes.view(bits), scalar.view(bits))
         for n_lane in {*range(0, pop, numba_backend.lanes_for(dtype)), pop}:  # every split
             monkeypatch.setattr(numba_backend, "lane_share", lambda n, t, k=n_lane, **_: k)
             split = numba_backend.simulate(spec, values, errors, dtype=dtype, lanes=True)[0]
-            np.testing.assert_array_equal(split, scalar, err_msg=f"{n_lane} in lanes")
+            np.testing.assert_array_equal(split.view(bits), scalar.view(bits),
+                                          err_msg=f"{n_lane} in lanes")  # fmt: skip
 
 
 def test_lane_share_leaves_over_only_what_one_by_one_runs_cheaper():
@@ -185,7 +187,7 @@ def test_lane_share_leaves_over_only_what_one_by_one_runs_cheaper():
     assert lane_share(48, 2, 8) == 48  # whole blocks: all in lanes
     assert lane_share(50, 2, 8) == 48  # 7 blocks would put 4 on one thread; 6 + 2 leftovers
     assert lane_share(56, 2, 8) == 56
-    assert lane_share(2, 2, 8) == 0  # one padded block costs 8 lane slots; 2 one by one, 2
+    assert lane_share(2, 2, 8) == 0  # one padded block costs 8 lane slots; 2 one by one, 1.95
     assert lane_share(7, 1, 8) == 7  # one thread: a padded block beats 7 one by one
     assert lane_share(100, 2, 8) == 96
     # Sequences multiply the jobs: 10 individuals, 2 threads, one sequence: 2 blocks, one
@@ -194,7 +196,8 @@ def test_lane_share_leaves_over_only_what_one_by_one_runs_cheaper():
     assert lane_share(10, 2, 8) == 10
     assert lane_share(10, 2, 8, seqs=2) == 8
     # 4 lanes (float64, the default)
-    assert lane_share(50, 2) == 48  # 13 blocks: 7 on one thread (28 slots); 12 + 2: 24 + 2
+    assert lane_share(50, 2) == 48  # 13 blocks: 7 on one thread (28 slots); 12 + 2: 25.95
+    assert lane_share(50, 1) == 48  # one thread: 13 blocks (52 slots) against 48 + 3.9
     assert lane_share(52, 2) == 52
     assert lane_share(3, 1) == 3  # one thread: a padded block (4 slots) beats 3 x 2
     assert lane_share(6, 2) == 6  # 2 blocks, one each (4 slots), beat 1 block + 2 one by one (6)
@@ -211,6 +214,8 @@ def test_lane_jobs_take_one_256_bit_vector_of_individuals():
     assert blocks.shape == (3, 3, 4)  # ceil(10 / 4) blocks, padded with the last individual
     np.testing.assert_array_equal(blocks[2, :, 2:], values[[9, 9]].T)
     assert to_lanes(values.astype(np.float32)).shape == (2, 3, 8)
+    with pytest.raises(ValueError, match="4 or 8"):
+        to_lanes(values, lanes=2)
 
 
 def test_the_first_launch_runs_on_sleeping_workqueue_threads(tmp_path):

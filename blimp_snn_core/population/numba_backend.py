@@ -351,11 +351,11 @@ fitted; 4 lanes fit both (docs/benchmarks.md, eleventh session)."""
 LANES = LANE_BYTES // 8
 """Lanes of a float64 job (the default precision); :func:`lanes_for` for any."""
 
-SCALAR_COST = 2.0
+SCALAR_COST = 1.95
 """An individual in the per-individual kernel costs about this many lane slots (LIF/pair,
 one core, one run: 20.4 M/s in 4 float64 lanes against 10.4 M/s per individual, 1.95;
-23.3 against 9.2 M/s in float32, 2.5; 8 float64 lanes had 22 against 11.5, 1.9). The
-rule's choices for the populations training uses are the same for any of these."""
+23.3 against 9.2 M/s in float32, 2.5; 8 float64 lanes had 22 against 11.5, 1.9). Only
+the speed depends on it: both kernels give the same numbers."""
 
 
 def lanes_for(dtype: Any) -> int:
@@ -373,9 +373,9 @@ def lane_share(n_pop: int, threads: int, lanes: int = LANES, seqs: int = 1) -> i
     Why: a lane block costs the same however many of its lanes are real, and the jobs
     (blocks x ``seqs`` sequences) are split evenly over the threads. With P = 50, one
     sequence, 2 threads and 8 lanes, 7 blocks put 4 on one thread (32 lane slots against
-    25 real individuals); 6 full blocks and the 2 left over one by one cost 24 + 2 slots
-    (4 lanes: 28 against 24 + 2). The rule compares the two by that cost model (the
-    second launch is not counted).
+    25 real individuals); 6 full blocks and the 2 left over one by one cost 24 + 1.95
+    slots (4 lanes: 28 against 24 + 1.95). The rule compares the two by that cost model
+    (the second launch is not counted).
     """
     full, rest = divmod(n_pop, lanes)
     if rest == 0:
@@ -391,8 +391,10 @@ def _lane_job(job, values_t, off, n_enc, errors, out, n_pop):  # pragma: no cove
     ``job % B`` (numba-compiled), for the block's lane count (:func:`lanes_for`)."""
     if values_t.shape[2] == 4:
         _lane_body(job, values_t, off, n_enc, errors, out, n_pop, 4)
-    else:
+    elif values_t.shape[2] == 8:
         _lane_body(job, values_t, off, n_enc, errors, out, n_pop, 8)
+    else:  # (to_lanes makes only these; anything else would index past the blocks)
+        raise ValueError("lane blocks hold 4 or 8 individuals")
 
 
 def _lane_body(job, values_t, off, n_enc, errors, out, n_pop, L):  # pragma: no cover
@@ -603,6 +605,8 @@ def to_lanes(values: np.ndarray, lanes: int | None = None) -> np.ndarray:
     """(P, size) -> (ceil(P / lanes), size, lanes); padding lanes repeat the last individual
     (valid parameters: no NaN or subnormal slow paths), their outputs are dropped."""
     lanes = lanes_for(values.dtype) if lanes is None else lanes
+    if lanes not in (4, 8):
+        raise ValueError(f"the lane kernel takes 4 or 8 lanes, not {lanes}")
     n_pop, size = values.shape
     n_blk = -(-n_pop // lanes)
     out = np.empty((n_blk, size, lanes), values.dtype)

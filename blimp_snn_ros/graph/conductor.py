@@ -41,6 +41,9 @@ STOP_SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM})
 def start_node(argv: list[str], **popen: Any) -> subprocess.Popen:
     """Start a node's console script with SIGINT/SIGTERM held until the node can take them.
 
+    For our node scripts only: another program started this way would keep the two
+    signals blocked.
+
     Why: Python's own start-up (site, the editable install's finder, the first imports:
     the first ~60 ms) runs before any code of ours, and a Ctrl-C there (it reaches the whole
     process group, children included) gave a KeyboardInterrupt traceback and exit 1 or -2.
@@ -49,6 +52,8 @@ def start_node(argv: list[str], **popen: Any) -> subprocess.Popen:
     handler is in, and a signal that came meanwhile is delivered then: exit 0, quietly.
     This process gets its own pending signals when the mask is restored.
     """
+    if not hasattr(signal, "pthread_sigmask"):  # (no signal masks on this platform)
+        return subprocess.Popen(argv, **popen)
     old = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
     try:
         return subprocess.Popen(argv, **popen)
