@@ -43,6 +43,13 @@ from blimp_snn_ros.graph.conductor import Conductor, Interrupted, child_env
 DT_S = 0.1
 NODES = ("sim", "setpoint", "controller", "motor", "recorder")
 START_TIMEOUT_S = 60.0
+SETTLE_S = 1.0
+"""Wall seconds spun after every loop endpoint is on the graph, before the unpause. Why:
+the monitor seeing both ends of a topic does not mean the two nodes have matched each
+other yet, and a reliable message sent before they have is lost. Without it a lockstep
+run's first tick once waited out its 1 s timeout for a motor answer ("no 1
+actuator_states (0 came) ... at t = 0.10 s"; 1 of 3 full suite runs on a slow 2-core AMD
+machine, 2026-12-17)."""
 TAIL_S = 1.0
 """Simulated seconds flown past the schedule's end, so its last ticks are recorded."""
 DEFAULT_SPEED = 10.0
@@ -187,7 +194,7 @@ def run_loop(
     with Conductor("sim_monitor", domain_id=domain) as graph:
         try:
             graph.start(cmds, child_env(domain), out)
-            graph.wait_ready(cmds, timeout_s=START_TIMEOUT_S)
+            graph.wait_ready(cmds, timeout_s=START_TIMEOUT_S, settle_s=SETTLE_S)
             graph.unpause()
             print(f"all nodes up after {time.monotonic() - wall0:.1f} s; flying", flush=True)
             t_fly = time.monotonic()
