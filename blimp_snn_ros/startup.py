@@ -29,10 +29,12 @@ handler is in (``common.run`` unblocks them too, as a backstop).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import sys
 import threading
+from collections.abc import Iterator
 from typing import Any
 
 NODE_SCRIPTS = frozenset({"lidar", "controller", "motor", "sim", "setpoint", "recorder"})
@@ -79,12 +81,7 @@ def arm() -> bool:
     script = script_name()
     if not script or threading.current_thread() is not threading.main_thread():
         return False
-    if script in NODE_SCRIPTS:
-        handler = _exit_node
-    elif script in CLI_SCRIPTS:
-        handler = _exit_cli
-    else:
-        return False
+    handler = _exit_node if script in NODE_SCRIPTS else _exit_cli
     for s in STOP_SIGNALS:
         if s not in _ORIGINAL:
             _ORIGINAL[s] = signal.signal(s, handler)
@@ -99,6 +96,20 @@ def unblock() -> None:
     """Unblock SIGINT/SIGTERM in this thread (where the platform has signal masks)."""
     if hasattr(signal, "pthread_sigmask"):
         signal.pthread_sigmask(signal.SIG_UNBLOCK, set(STOP_SIGNALS))
+
+
+@contextlib.contextmanager
+def held() -> Iterator[None]:
+    """SIGINT/SIGTERM blocked in this thread for the block, the mask restored after it;
+    a process forked inside inherits the block (``graph.conductor.start_node``)."""
+    if not hasattr(signal, "pthread_sigmask"):  # (no signal masks on this platform)
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, set(STOP_SIGNALS))
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def original(signum: int, handler: Any) -> Any:

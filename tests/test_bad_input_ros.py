@@ -14,6 +14,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from pathlib import Path
 
@@ -641,7 +642,9 @@ def test_start_node_restores_the_mask_when_the_start_fails_and_delivers_a_held_s
     real = subprocess.Popen
 
     def popen_signalled(*a, **k):
-        os.kill(os.getpid(), signal.SIGINT)  # blocked in this thread now: held
+        # to this thread, which blocks it now: held (os.kill could pick another thread
+        # of this process, rclpy's or numba's, which does not, and run the handler at once)
+        signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
         held = list(seen)
         return real(*a, **k), held
 

@@ -26,6 +26,7 @@ from typing import IO, Any
 
 from blimp_snn_core.errors import ConfigError
 from blimp_snn_core.records.contract import CLOCK, loop_endpoints
+from blimp_snn_ros import startup
 
 STOP_TIMEOUT_S = 15.0
 """Wall seconds the children get to exit after SIGINT before they are killed."""
@@ -33,9 +34,6 @@ STALL_S = 20.0
 """Wall seconds without /clock advancing before a run is given up."""
 LIVENESS_PERIOD_S = 2.0
 """How often (wall s) a running graph is checked for nodes that left it."""
-
-
-STOP_SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM})
 
 
 def start_node(argv: list[str], **popen: Any) -> subprocess.Popen:
@@ -52,13 +50,8 @@ def start_node(argv: list[str], **popen: Any) -> subprocess.Popen:
     handler is in, and a signal that came meanwhile is delivered then: exit 0, quietly.
     This process gets its own pending signals when the mask is restored.
     """
-    if not hasattr(signal, "pthread_sigmask"):  # (no signal masks on this platform)
+    with startup.held():
         return subprocess.Popen(argv, **popen)
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
-    try:
-        return subprocess.Popen(argv, **popen)
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 class Interrupted(Exception):
