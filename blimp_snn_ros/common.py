@@ -33,6 +33,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from blimp_snn_core.errors import BlimpSnnError, ConfigError
 from blimp_snn_core.records import bag, contract
 from blimp_snn_ros import startup
+from blimp_snn_ros.timers import Ticker
 
 RANGE_TOPIC = contract.RANGE
 SETPOINT_TOPIC = contract.SETPOINT
@@ -225,11 +226,12 @@ class Diagnostics:
     executor, so it may read the node's counters without locks.
 
     ``timer=False``: no timer of its own; the node calls :meth:`maybe_publish` from its
-    periodic callback (controller, motor, setpoint). Why: on simulated time a 1 Hz timer
-    falls due on the same /clock message as a 10 or 50 Hz one once a second, and rclpy's
-    EventsExecutor then at times ran only one of the two: in lockstep the control tick
-    was lost and the sim waited out its 1 s timeout (0-7 times in 350 s, always at
-    t = x.2 s, the phase both timers shared; 0 in 7,000 ticks with one timer per node).
+    periodic callback (controller, motor, setpoint): one tick per node and clock update.
+    Why first: on simulated time a 1 Hz rcl timer fell due on the same /clock message as
+    a 10 or 50 Hz one once a second, and rclpy's EventsExecutor then at times lost the
+    control tick (0-7 times in 350 s, always at t = x.2 s). The cause was its repeated
+    dispatch of ROS-time timers, which :class:`blimp_snn_ros.timers.Ticker` (this class's
+    own timer too) now avoids.
     """
 
     def __init__(
@@ -245,7 +247,7 @@ class Diagnostics:
         self.pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.period_ns = round(1e9 / rate_hz)
         self._last_ns: int | None = None
-        self.timer = node.create_timer(1.0 / rate_hz, self.publish) if timer else None
+        self.timer = Ticker(node, 1.0 / rate_hz, self.publish) if timer else None
 
     def maybe_publish(self) -> None:
         """Publish if a period of the node's clock has passed since the last one (or the

@@ -61,6 +61,7 @@ from blimp_snn_ros.common import (
     refuse_unexpected,
     run,
 )
+from blimp_snn_ros.timers import Ticker
 
 BUILD_PARAMS = ("mode", "pd_file", "i_file", "gains_file")
 GATE_PARAMS = ("stale_timeout_s", "reset_after_s", "min_range_m", "max_range_m")
@@ -114,7 +115,7 @@ class ControllerNode(Node):
             self._term_pub(name)
         self.create_subscription(Range, RANGE_TOPIC, self.on_range, SENSOR_QOS)
         self.create_subscription(Float64, SETPOINT_TOPIC, self.on_setpoint, SETPOINT_QOS)
-        self.timer = self.create_timer(self.controller.dt, self.tick)
+        self.timer = Ticker(self, self.controller.dt, self.tick)
         add_parameter_callbacks(self, self.validate, self.apply)
         self.diagnostics = Diagnostics(self, self.status, timer=False)  # published by tick
         self.get_logger().info(f"mode {self.mode}, {1 / self.controller.dt:g} Hz")

@@ -49,6 +49,7 @@ from blimp_snn_ros.common import (
     now_s,
     run,
 )
+from blimp_snn_ros.timers import Ticker
 
 BACKENDS = ("sim", "pwm")
 WINDOW_BAD_SHOWN = 3
@@ -114,7 +115,7 @@ class MotorNode(Node):
         """The first non-finite commands since the last diagnostic (the report names them)."""
         self._window_bad_count = 0
         self.create_subscription(Float64, COMMAND_TOPIC, self.on_command, COMMAND_QOS)
-        self.timer = self.create_timer(1.0 / self.output_rate_hz, self.on_timer)
+        self.timer = Ticker(self, 1.0 / self.output_rate_hz, self.on_timer)
         self.diagnostics = Diagnostics(self, self.status, hardware_id=f"motor {self.backend_name}",
                                        timer=False)  # published by on_timer  # fmt: skip
         self._output()

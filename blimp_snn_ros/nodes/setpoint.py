@@ -59,6 +59,7 @@ from blimp_snn_ros.common import (
     refuse_unexpected,
     run,
 )
+from blimp_snn_ros.timers import Ticker
 
 KINDS = ("steps", "random", "file")
 SCHEDULE_PARAMS = ("schedule", "levels", "hold_s", "duration_s", "seed", "file")
@@ -164,7 +165,7 @@ class SetpointNode(Node):
         self.current: float | None = None
         self.finished = False
         self.pub = self.create_publisher(Float64, SETPOINT_TOPIC, SETPOINT_QOS)
-        self.timer = self.create_timer(DT_S, self.tick)
+        self.timer = Ticker(self, DT_S, self.tick)
         add_parameter_callbacks(self, self.validate, self.apply)
         self.diagnostics = Diagnostics(self, self.status, timer=False)  # published by tick
         self._publish(float(self.schedule.reference[0]))

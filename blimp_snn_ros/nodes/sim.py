@@ -357,9 +357,8 @@ class SimNode(Node):
                 self._release(timed_out=True)
             elif time.monotonic() - self._clock_wall > HOLD_REPUBLISH_S:
                 # Send the tick's clock again, 1 us later each time: rclpy's /clock readers
-                # are best effort (a lost one leaves the tick unseen), and the
-                # EventsExecutor's sim-time timers were seen to miss a clock update (3 ticks
-                # in 3,500); re-sending the same time does not wake them, a later one does.
+                # are best effort (a lost one leaves the tick unseen), and the same time
+                # again is no clock jump, so it would not wake the nodes' ticks (timers.py).
                 self._resends += 1
                 self._publish_clock(1000 * self._resends)
             return
