@@ -252,8 +252,10 @@ def _lockstep_steps(out: Path, speed: str) -> list:
     duration = 12.0 * len(LOCKSTEP_STEPS.split(","))
     # A held tick the loop does not answer within 1 s runs on (WARN, "(N timeouts)"). On a
     # slow 2-core machine under the suite, 3 of the 840 ticks once did (the controller's
-    # command missing, mid-run; 2026-12-17): allowed up to 1 % here, and the figures below
-    # must still agree. None is the rule on a quiet machine (docs/benchmarks.md).
+    # command missing, mid-run; 2026-12-17): rclpy's EventsExecutor had called the tick's
+    # timer twice and skipped the next (fixed: blimp_snn_ros/timers.py). Up to 1 % stays
+    # allowed for a machine that stalls a node for over 1 s; the figures below must still
+    # agree. None is the rule (docs/benchmarks.md).
     log = (out / "sim.log").read_text()
     timeouts = max((int(n) for n in re.findall(r"\((\d+) timeouts\)", log)), default=0)
     assert timeouts <= 0.01 * duration / 0.1, log[-2000:]
