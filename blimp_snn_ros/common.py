@@ -32,7 +32,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from blimp_snn_core.errors import BlimpSnnError, ConfigError
 from blimp_snn_core.records import bag, contract
-from blimp_snn_ros import startup
+from blimp_snn_ros import startup, timers
 from blimp_snn_ros.timers import Ticker
 
 RANGE_TOPIC = contract.RANGE
@@ -421,6 +421,7 @@ def run(
                 close = getattr(node, "close", None)
                 if callable(close):
                     close()
+                timers.cancel_all(node)  # (their jump callbacks live on the node clock)
         finally:
             try:
                 if executor is not None:  # first: let go of the node's entities ...

@@ -181,3 +181,77 @@ def test_a_ticker_refuses_a_period_of_zero():
         node.destroy_node()
     finally:
         rclpy.shutdown(context=ctx)
+
+
+@pytest.mark.parametrize("executor", sorted(EXECUTORS))
+def test_a_ticker_cancelled_with_its_wake_pending_does_not_tick(loops, executor):
+    lp = loops(executor)
+    lp.clock.set_ros_time_override(Time(nanoseconds=PERIOD_NS, clock_type=lp.clock.clock_type))
+    lp.tick.cancel()  # (the jump has started the wake; the executor has not run it)
+    lp.spin(20)
+    assert lp.calls == []
+
+
+def test_a_ticker_whose_node_was_destroyed_lets_the_clock_be_set(loops):
+    """The clock (kept by whoever holds it) outlives the node: setting it neither raises
+    nor ticks."""
+    lp = loops("events")
+    lp.feed(_held(2, 0))
+    lp.ex.remove_node(lp.node)
+    lp.node.destroy_node()
+    for k in range(3, 6):
+        lp.clock.set_ros_time_override(Time(nanoseconds=k * PERIOD_NS,
+                                            clock_type=lp.clock.clock_type))  # fmt: skip
+    assert [c // PERIOD_NS for c in lp.calls] == [1, 2]
+
+
+def test_a_collected_ticker_leaves_a_clock_that_can_still_be_set(tmp_path):
+    """Node and ticker garbage-collected, the clock kept: rclpy holds jump callbacks by a
+    borrowed pointer, so a registration that died with its ticker would crash the process
+    (a segfault: hence a child process)."""
+    script = tmp_path / "collected.py"
+    script.write_text(
+        "import gc\n"
+        "import rclpy\n"
+        "from rclpy.parameter import Parameter\n"
+        "from rclpy.time import Time\n"
+        "from blimp_snn_ros.timers import Ticker\n"
+        "ctx = rclpy.Context(); rclpy.init(context=ctx)\n"
+        "node = rclpy.create_node('g', context=ctx,\n"
+        "                         parameter_overrides=[Parameter('use_sim_time', value=True)])\n"
+        "Ticker(node, 0.1, lambda: None)\n"
+        "clock = node.get_clock()\n"
+        "node.destroy_node(); del node; gc.collect()\n"
+        "for k in range(1, 4):\n"
+        "    clock.set_ros_time_override(Time(nanoseconds=k * 10**8,\n"
+        "                                     clock_type=clock.clock_type))\n"
+        "print('set', flush=True)\n"
+        "rclpy.shutdown(context=ctx)\n"
+    )
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                       timeout=60)  # fmt: skip
+    assert r.returncode == 0 and "set" in r.stdout, (r.returncode, r.stdout, r.stderr)
+
+
+@pytest.mark.parametrize("executor", sorted(EXECUTORS))
+def test_a_ticker_follows_use_sim_time_switched_off_and_on(loops, executor):
+    """Off: ticks at the wall rate (a plain timer); on again: ticks on the clock's jumps,
+    a period after the switch."""
+    lp = loops(executor)
+    lp.feed(_held(2, 0))
+    lp.node.set_parameters([Parameter("use_sim_time", value=False)])
+    n0 = len(lp.calls)
+    end = time.monotonic() + 0.65
+    while time.monotonic() < end:
+        lp.ex.spin_once(timeout_sec=0.01)
+    on_wall = len(lp.calls) - n0
+    assert 4 <= on_wall <= 8, lp.calls  # 10 Hz of wall time for 0.65 s
+    lp.node.set_parameters([Parameter("use_sim_time", value=True)])
+    lp.spin()
+    n1 = len(lp.calls)
+    base = lp.clock.now().nanoseconds
+    lp.feed([[base + k * PERIOD_NS] for k in range(1, 5)])
+    assert [c - base for c in lp.calls[n1:]] == [k * PERIOD_NS for k in range(1, 5)], lp.calls
