@@ -223,3 +223,26 @@ def test_evaluate_without_controller_error_uses_setpoint_minus_range(tmp_path):
     assert ev.error_source == "altitude_setpoint - range"
     assert ev.figures["pid vs flown"]["pearson"] > 0.99
     assert np.isfinite(ev.command).all()
+
+
+def test_a_flight_whose_controller_missed_ticks_says_so_and_sim_prints_it(tmp_path, capsys):
+    """One command a tick is the controller's promise; a recording with a tenth of them
+    missing (a paced loop behind its clock) gets a note, which ``blimp-snn sim``'s scoring
+    prints with its figures. A whole one gets none."""
+    from dataclasses import replace
+
+    from blimp_snn_ros.graph.loop import score
+
+    full = pid_flight(3, 60.0)
+    keep = np.arange(full.t_ctl.size) % 10 != 4
+    thin = replace(full, t_ctl=full.t_ctl[keep], error=full.error[keep],
+                   command=full.command[keep],
+                   terms={k: v[keep] for k, v in full.terms.items()})  # fmt: skip
+    whole = load_flight(write_flight(tmp_path / "sim_pid.mcap", full))
+    assert not [n for n in whole.notes if "motor_command at" in n], whole.notes
+    gappy = load_flight(write_flight(tmp_path / "gappy_pid.mcap", thin))
+    (note,) = [n for n in gappy.notes if "motor_command at" in n]
+    assert f"at {int(keep.sum())} of the " in note and "missed ticks" in note, note
+    capsys.readouterr()
+    assert score(tmp_path / "gappy_pid.mcap", duration=60.0, h0=0.8, png=None) == 0
+    assert "note: motor_command at" in capsys.readouterr().out

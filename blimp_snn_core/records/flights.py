@@ -14,6 +14,9 @@ Rules, so every user gets the same numbers from the same file:
 * **Grid**: the controller's tick (:func:`tick_period` of ``controller/error``, else of
   ``motor_command``, else 0.1 s); every signal is sampled on it by zero-order hold (the
   latest sample at or before the tick), as the controller itself sees its inputs.
+* **Missed ticks**: the controller publishes one ``motor_command`` a tick (0 V on a refused
+  one), so fewer than :data:`ANSWERED_SHARE` of the grid's ticks get a note with the count
+  (``analyze`` and ``blimp-snn sim`` print the notes): ticks the controller did not run.
 * **Altitude**: ``sim/altitude`` (the simulator's true altitude) when recorded, else
   ``range`` (the lidar; readings outside the message's [min_range, max_range] or non-finite
   are dropped and counted). :attr:`Flight.altitude_source` says which.
@@ -49,6 +52,8 @@ from blimp_snn_core.records.contract import MODES, TERMS
 MCAP_MAGIC = bag.MCAP_MAGIC
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 DEFAULT_DT_S = 0.1
+ANSWERED_SHARE = 0.98
+"""Fewer commands than this share of the control ticks gets a note (:func:`load_flight`)."""
 CLOCK_MISMATCH_S = 0.5
 
 SETPOINT, RANGE, ALTITUDE = contract.SETPOINT, contract.RANGE, contract.SIM_ALTITUDE
@@ -398,6 +403,15 @@ def load_flight(path: str | os.PathLike[str], *, namespace: str = "") -> Flight:
     n = math.floor((t_end - t0) / dt + 1e-6) + 1
     if n < 2:
         raise FlightError(f"{path}: less than two control ticks after the first setpoint")
+    if COMMAND in signals:
+        c = signals[COMMAND].t
+        got = int(np.count_nonzero((c >= t0 - 0.5 * dt) & (c <= t_end)))
+        if got < ANSWERED_SHARE * n:
+            notes.append(
+                f"motor_command at {got} of the {n} control ticks ({got / n:.0%}; the "
+                "controller sends one a tick, 0 V on a refused one): it missed ticks "
+                "(a paced simulation running ahead of the loop, or a stalled node)"
+            )
     abs_grid = t0 + np.arange(n) * dt
     ref = signals[SETPOINT].hold(abs_grid)
     alt = signals[alt_name].hold(abs_grid, before=float(signals[alt_name].v[0]))

@@ -240,6 +240,8 @@ def score(mcap: Path, *, duration: float, h0: float, png: Path | None) -> int:
     run = analyze_flight(cut_flight(flight, duration, h0))
     print(f"figures from the recording ({flight.altitude_source}, "
           f"{flight.messages} messages{'; ' + flight.damage if flight.damage else ''})")
+    for note in flight.notes:  # (missed ticks, late ticks, dropped readings: as analyze)
+        print(f"  note: {note}")
     print(format_table(run.steps, run.summary))
     print(f"MCAP: {mcap}")
     if png is not None:
