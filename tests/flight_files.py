@@ -37,6 +37,8 @@ class FlightSpec:
     terms: dict[str, np.ndarray] = field(default_factory=dict)
     mode: str | None = None
     """Written as the controller's /diagnostics ``mode`` value when set."""
+    period_s: float | None = None
+    """Written beside ``mode`` as the controller's ``period_s`` when both are set."""
 
 
 def step_response(
@@ -128,8 +130,10 @@ def write_flight(
             events.append((t, 5, f"controller/{name}", Float64(data=float(v[k]))))
     if spec.mode is not None:
         for t in np.arange(0.0, float(spec.t_ctl[-1]), 1.0).tolist():
-            st = DiagnosticStatus(name="controller", message="flying",
-                                  values=[KeyValue(key="mode", value=spec.mode)])  # fmt: skip
+            kv = [KeyValue(key="mode", value=spec.mode)]
+            if spec.period_s is not None:
+                kv.append(KeyValue(key="period_s", value=str(spec.period_s)))
+            st = DiagnosticStatus(name="controller", message="flying", values=kv)
             events.append((t, 6, "diagnostics", DiagnosticArray(status=[st])))
     if rosbag2:
         for t in np.arange(0.0, float(spec.t_ctl[-1]), 0.01).tolist():

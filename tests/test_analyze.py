@@ -225,24 +225,43 @@ def test_evaluate_without_controller_error_uses_setpoint_minus_range(tmp_path):
     assert np.isfinite(ev.command).all()
 
 
+def _thinned(spec, keep):
+    from dataclasses import replace
+
+    return replace(spec, t_ctl=spec.t_ctl[keep], error=spec.error[keep],
+                   command=spec.command[keep],
+                   terms={k: v[keep] for k, v in spec.terms.items()})  # fmt: skip
+
+
 def test_a_flight_whose_controller_missed_ticks_says_so_and_sim_prints_it(tmp_path, capsys):
     """One command a tick is the controller's promise; a recording with a tenth of them
     missing (a paced loop behind its clock) gets a note, which ``blimp-snn sim``'s scoring
     prints with its figures. A whole one gets none."""
-    from dataclasses import replace
-
     from blimp_snn_ros.graph.loop import score
 
     full = pid_flight(3, 60.0)
     keep = np.arange(full.t_ctl.size) % 10 != 4
-    thin = replace(full, t_ctl=full.t_ctl[keep], error=full.error[keep],
-                   command=full.command[keep],
-                   terms={k: v[keep] for k, v in full.terms.items()})  # fmt: skip
     whole = load_flight(write_flight(tmp_path / "sim_pid.mcap", full))
     assert not [n for n in whole.notes if "motor_command at" in n], whole.notes
-    gappy = load_flight(write_flight(tmp_path / "gappy_pid.mcap", thin))
+    gappy = load_flight(write_flight(tmp_path / "gappy_pid.mcap", _thinned(full, keep)))
     (note,) = [n for n in gappy.notes if "motor_command at" in n]
     assert f"at {int(keep.sum())} of the " in note and "missed ticks" in note, note
     capsys.readouterr()
     assert score(tmp_path / "gappy_pid.mcap", duration=60.0, h0=0.8, png=None) == 0
     assert "note: motor_command at" in capsys.readouterr().out
+
+
+def test_a_controller_that_gives_its_period_keeps_the_grid_when_it_misses_many_ticks(tmp_path):
+    """With 40 % of the ticks missing the spacing looks like a 6 Hz controller; the period
+    our controller reports in /diagnostics keeps the grid at its 0.1 s, and the note counts
+    the ticks missed. Without it the grid follows the spacing (another controller's rate)."""
+    from dataclasses import replace
+
+    full = replace(pid_flight(4, 60.0), period_s=0.1)
+    keep = np.isin(np.arange(full.t_ctl.size) % 5, (0, 2, 3))
+    said = load_flight(write_flight(tmp_path / "said_pid.mcap", _thinned(full, keep)))
+    assert said.dt == 0.1
+    assert [n for n in said.notes if f"motor_command at {int(keep.sum())} of the " in n]
+    silent = load_flight(write_flight(tmp_path / "silent_pid.mcap",
+                                      _thinned(replace(full, period_s=None), keep)))  # fmt: skip
+    assert silent.dt > 0.15  # (read as a slower controller: nothing says otherwise)

@@ -11,8 +11,9 @@ Rules, so every user gets the same numbers from the same file:
   simulator's clock. ``ros2 bag record`` without ``--use-sim-time`` logs wall time; when such
   a file holds ``/clock`` and the two disagree (by > 0.5 s), log times are mapped to sim time
   through the recorded ``/clock``. Time 0 is the first setpoint message: the scenario's start.
-* **Grid**: the controller's tick (:func:`tick_period` of ``controller/error``, else of
-  ``motor_command``, else 0.1 s); every signal is sampled on it by zero-order hold (the
+* **Grid**: the controller's tick: the ``period_s`` its ``/diagnostics`` status gives (our
+  controller node's), else :func:`tick_period` of ``controller/error``, else of
+  ``motor_command``, else 0.1 s; every signal is sampled on it by zero-order hold (the
   latest sample at or before the tick), as the controller itself sees its inputs.
 * **Missed ticks**: the controller publishes one ``motor_command`` a tick (0 V on a refused
   one), so fewer than :data:`ANSWERED_SHARE` of the grid's ticks get a note with the count
@@ -52,6 +53,8 @@ from blimp_snn_core.records.contract import MODES, TERMS
 MCAP_MAGIC = bag.MCAP_MAGIC
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 DEFAULT_DT_S = 0.1
+MAX_PERIOD_S = 10.0
+"""Largest controller period taken from a recording's diagnostics, s (a sanity bound)."""
 ANSWERED_SHARE = 0.98
 """Fewer commands than this share of the control ticks gets a note (:func:`load_flight`)."""
 CLOCK_MISMATCH_S = 0.5
@@ -327,6 +330,22 @@ def _mode_from_diagnostics(items: list[tuple[int, Any]]) -> list[str]:
     return modes
 
 
+def _period_from_diagnostics(items: list[tuple[int, Any]]) -> float | None:
+    """The controller's own tick period (``period_s`` beside ``mode`` in its status), s."""
+    for _, arr in items:
+        for st in arr.status:
+            kv = {k.key: k.value for k in st.values}
+            if "mode" not in kv or "period_s" not in kv:
+                continue
+            try:
+                p = float(kv["period_s"])
+            except ValueError:
+                continue
+            if 0.0 < p <= MAX_PERIOD_S:
+                return p
+    return None
+
+
 def _controller(path: Path, raw, terms: Iterable[str], notes: list[str]) -> tuple[str, str]:
     modes = _mode_from_diagnostics(raw.get(DIAGNOSTICS, []))
     if modes:
@@ -395,6 +414,9 @@ def load_flight(path: str | os.PathLike[str], *, namespace: str = "") -> Flight:
     ticked = [signals[n] for n in (ERROR, COMMAND) if n in signals and signals[n].t.size > 2]
     tick_src = ticked[0] if ticked else None
     dt, mean = tick_period(tick_src.t) if tick_src is not None else (DEFAULT_DT_S, math.nan)
+    own = _period_from_diagnostics(raw.get(DIAGNOSTICS, []))
+    if own is not None:  # the controller said its period: a sparse recording missed ticks
+        dt = own
     if abs(mean - dt) > 0.05 * dt:
         notes.append(f"controller ticks every {mean:.3f} s on average ({dt:g} s nominal): "
                      "ticks came late or were skipped")  # fmt: skip

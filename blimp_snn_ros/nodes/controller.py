@@ -272,6 +272,7 @@ class ControllerNode(Node):
         """Faults since the last diagnostic: short kind -> latest full message."""
         values = dict(
             mode=self.mode,
+            period_s=self.controller.dt,  # (the tick a recording is read on: records/flights)
             range_m=self.range_m,
             setpoint_m=self.setpoint_m,
             command_v=round(self.command_v, 4),
