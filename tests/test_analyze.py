@@ -245,7 +245,8 @@ def test_a_flight_whose_controller_missed_ticks_says_so_and_sim_prints_it(tmp_pa
     assert not [n for n in whole.notes if "motor_command at" in n], whole.notes
     gappy = load_flight(write_flight(tmp_path / "gappy_pid.mcap", _thinned(full, keep)))
     (note,) = [n for n in gappy.notes if "motor_command at" in n]
-    assert f"at {int(keep.sum())} of the " in note and "missed ticks" in note, note
+    assert f"at {int(keep.sum())} of the {full.t_ctl.size} control" in note, note
+    assert "missed ticks" in note, note
     capsys.readouterr()
     assert score(tmp_path / "gappy_pid.mcap", duration=60.0, h0=0.8, png=None) == 0
     assert "note: motor_command at" in capsys.readouterr().out
@@ -261,7 +262,18 @@ def test_a_controller_that_gives_its_period_keeps_the_grid_when_it_misses_many_t
     keep = np.isin(np.arange(full.t_ctl.size) % 5, (0, 2, 3))
     said = load_flight(write_flight(tmp_path / "said_pid.mcap", _thinned(full, keep)))
     assert said.dt == 0.1
-    assert [n for n in said.notes if f"motor_command at {int(keep.sum())} of the " in n]
+    ticks = full.t_ctl.size - np.flatnonzero(keep[::-1])[0]  # (first to last command kept)
+    assert [n for n in said.notes
+            if f"motor_command at {int(keep.sum())} of the {ticks} control ticks" in n]  # fmt: skip
     silent = load_flight(write_flight(tmp_path / "silent_pid.mcap",
                                       _thinned(replace(full, period_s=None), keep)))  # fmt: skip
     assert silent.dt > 0.15  # (read as a slower controller: nothing says otherwise)
+
+
+def test_a_controller_that_starts_late_or_stops_early_missed_no_ticks(tmp_path):
+    """Range and setpoint recorded for longer than the controller ran (a bag stopped after
+    the launch, a controller up after the first setpoint): no missed-tick note."""
+    full = pid_flight(5, 60.0)
+    keep = (full.t_ctl > 3.0) & (full.t_ctl < 52.0)
+    late = load_flight(write_flight(tmp_path / "late_pid.mcap", _thinned(full, keep)))
+    assert not [n for n in late.notes if "motor_command at" in n], late.notes

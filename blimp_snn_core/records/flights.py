@@ -425,14 +425,16 @@ def load_flight(path: str | os.PathLike[str], *, namespace: str = "") -> Flight:
     n = math.floor((t_end - t0) / dt + 1e-6) + 1
     if n < 2:
         raise FlightError(f"{path}: less than two control ticks after the first setpoint")
-    if COMMAND in signals:
-        c = signals[COMMAND].t
-        got = int(np.count_nonzero((c >= t0 - 0.5 * dt) & (c <= t_end)))
-        if got < ANSWERED_SHARE * n:
+    c = signals[COMMAND].t if COMMAND in signals else np.empty(0)
+    c = c[c >= t0 - 0.5 * dt]
+    if c.size >= 2:  # (over the controller's own span: it may start late or stop early)
+        ticks = math.floor((c[-1] - max(t0, c[0])) / dt + 0.5) + 1
+        if c.size < ANSWERED_SHARE * ticks:
             notes.append(
-                f"motor_command at {got} of the {n} control ticks ({got / n:.0%}; the "
-                "controller sends one a tick, 0 V on a refused one): it missed ticks "
-                "(a paced simulation running ahead of the loop, or a stalled node)"
+                f"motor_command at {c.size} of the {ticks} control ticks from its first to "
+                f"its last ({math.floor(1000 * c.size / ticks) / 10:g}%; the controller "
+                "sends one a tick, 0 V on a refused one): it missed ticks (a paced "
+                "simulation running ahead of the loop, or a stalled node)"
             )
     abs_grid = t0 + np.arange(n) * dt
     ref = signals[SETPOINT].hold(abs_grid)
@@ -510,6 +512,7 @@ def dataset_from_flights(
     for k, f in enumerate(flights):
         if f.damage:
             notes.append(f"{f.path}: {f.damage}")
+        notes += [f"{f.path}: {n}" for n in f.notes]  # (missed ticks, dropped readings ...)
         t, e, src = f.error_signal()
         is_test = len(flights) > 1 and k == len(flights) - 1
         pieces = [(start, piece, targets(kind, piece)) for start, piece in reset_pieces(t, e)]
