@@ -343,7 +343,7 @@ def make_executor(context: rclpy.Context, name: str | None = None) -> Any:
 
 
 def run(
-    make_node: Callable[..., Node], args: list[str] | None = None, *, events_ok: bool = True
+    make_node: Callable[..., Node], args: list[str] | None = None
 ) -> int:
     """The main of every node: spin until SIGINT/SIGTERM, then close while ROS is still up.
 
@@ -377,8 +377,7 @@ def run(
     change any of this: both kinds honour ``signal_handler_options=NO`` (they install no
     handler of their own) and return from ``spin_once`` between callbacks. A node with a
     guard condition (the lidar's serial thread wakes the executor with one) gets the
-    SingleThreadedExecutor: the EventsExecutor refuses guard conditions; so does a node
-    whose main passes ``events_ok=False`` (the recorder: see its ``main``).
+    SingleThreadedExecutor: the EventsExecutor refuses guard conditions.
     """
     from rclpy.signals import SignalHandlerOptions
 
@@ -402,7 +401,7 @@ def run(
     try:
         node = make_node(context=context)
         check_param_args(node, sys.argv if args is None else list(args))
-        if kind == "events" and (not events_ok or list(node.guards)):
+        if kind == "events" and list(node.guards):
             kind = "single"  # the EventsExecutor refuses guard conditions (the lidar's wake-up)
         executor = make_executor(context, kind)
         executor.add_node(node)

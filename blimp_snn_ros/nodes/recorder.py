@@ -279,7 +279,9 @@ class Recorder(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Console entry point: ``recorder --ros-args -p path:=runs/x.mcap``."""
-    # SingleThreadedExecutor even where the others use the EventsExecutor: under the
-    # shutdown stress test (tests/shutdown_stress.py) the recorder hung after finalising its
-    # file in 1 of its first 8 stops with it; it gains little (it reacts to nothing in the loop).
-    return run(Recorder, args, events_ok=False)
+    # The EventsExecutor, as every node: it once hung here after finalising the file (1 of
+    # 8 stops, 2026-12-16), before common.run shut the executor down ahead of the node; with
+    # that order 0 of 30 recorder stops hung (tests/shutdown_stress.py --stops 180), and on
+    # the 2-core machine lockstep runs 1.2x faster than with this node's old
+    # SingleThreadedExecutor, whose Python wait set took the loop's CPU (docs/ros.md).
+    return run(Recorder, args)
