@@ -89,9 +89,7 @@ class Ticker:
         _held_handles(self._clock).add(self._jump)
         if not self.sim:
             self.timer = node.create_timer(period_s, callback)
-        if not hasattr(node, TICKERS_ATTR):
-            setattr(node, TICKERS_ATTR, [])
-        getattr(node, TICKERS_ATTR).append(self)
+        vars(node).setdefault(TICKERS_ATTR, []).append(self)
 
     @property
     def sim(self) -> bool:
@@ -148,7 +146,7 @@ class Ticker:
 
 def cancel_all(node: Node) -> None:
     """Cancel every :class:`Ticker` made on ``node`` (before it is destroyed)."""
-    for t in getattr(node, TICKERS_ATTR, ()):
+    for t in vars(node).get(TICKERS_ATTR, ()):
         t.cancel()
 
 
@@ -172,11 +170,7 @@ class _JumpRelay:
 
 def _held_handles(clock: Clock) -> set:
     """The jump handles registered by tickers on ``clock``, kept alive by the clock."""
-    held = getattr(clock, "_blimp_snn_ticker_handles", None)
-    if held is None:
-        held = set()
-        clock._blimp_snn_ticker_handles = held  # type: ignore[attr-defined]
-    return held
+    return vars(clock).setdefault("_blimp_snn_ticker_handles", set())
 
 
 def _release(clock: Clock, handle: JumpHandle) -> None:

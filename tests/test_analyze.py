@@ -277,3 +277,14 @@ def test_a_controller_that_starts_late_or_stops_early_missed_no_ticks(tmp_path):
     keep = (full.t_ctl > 3.0) & (full.t_ctl < 52.0)
     late = load_flight(write_flight(tmp_path / "late_pid.mcap", _thinned(full, keep)))
     assert not [n for n in late.notes if "motor_command at" in n], late.notes
+
+
+@pytest.mark.parametrize("bad", ["fast", "nan", "-0.1", "0", "1e9", ""])
+def test_a_malformed_period_in_the_diagnostics_is_ignored(tmp_path, bad):
+    """A period_s that is not a number in (0, 10] s: the grid comes from the ticks, as
+    for a recording without one."""
+    from dataclasses import replace
+
+    spec = replace(pid_flight(6, 30.0), period_s=bad)
+    f = load_flight(write_flight(tmp_path / "bad_pid.mcap", spec))
+    assert f.dt == 0.1 and f.t.size > 250
