@@ -37,8 +37,9 @@ class FlightSpec:
     terms: dict[str, np.ndarray] = field(default_factory=dict)
     mode: str | None = None
     """Written as the controller's /diagnostics ``mode`` value when set."""
-    period_s: float | None = None
-    """Written beside ``mode`` as the controller's ``period_s`` when both are set."""
+    period_s: float | str | tuple[float, ...] | None = None
+    """Written beside ``mode`` as the controller's ``period_s`` when both are set; a tuple
+    takes turns, one a second (two controllers, or a restart with another period)."""
 
 
 def step_response(
@@ -132,7 +133,9 @@ def write_flight(
         for t in np.arange(0.0, float(spec.t_ctl[-1]), 1.0).tolist():
             kv = [KeyValue(key="mode", value=spec.mode)]
             if spec.period_s is not None:
-                kv.append(KeyValue(key="period_s", value=str(spec.period_s)))
+                periods = spec.period_s if isinstance(spec.period_s, tuple) else (spec.period_s,)
+                period = periods[round(t) % len(periods)]  # (a tuple: controllers in turn)
+                kv.append(KeyValue(key="period_s", value=str(period)))
             st = DiagnosticStatus(name="controller", message="flying", values=kv)
             events.append((t, 6, "diagnostics", DiagnosticArray(status=[st])))
     if rosbag2:

@@ -279,6 +279,19 @@ def test_a_controller_that_starts_late_or_stops_early_missed_no_ticks(tmp_path):
     assert not [n for n in late.notes if "motor_command at" in n], late.notes
 
 
+def test_two_reported_periods_leave_the_grid_to_the_spacing_and_say_so(tmp_path):
+    """Two controllers (or a restart with another dt_s) in one file: which period is this
+    flight's is not recorded, so neither is taken; the note names both."""
+    from dataclasses import replace
+
+    spec = replace(pid_flight(7, 30.0), period_s=(0.05, 0.1))
+    f = load_flight(write_flight(tmp_path / "two_pid.mcap", spec))
+    assert f.dt == 0.1 and f.t.size > 250
+    assert [n for n in f.notes if "more than one period_s" in n and "0.05, 0.1 s" in n], f.notes
+    one = load_flight(write_flight(tmp_path / "one_pid.mcap", replace(spec, period_s=0.1)))
+    assert not [n for n in one.notes if "period_s" in n], one.notes
+
+
 @pytest.mark.parametrize("bad", ["fast", "nan", "-0.1", "0", "1e9", ""])
 def test_a_malformed_period_in_the_diagnostics_is_ignored(tmp_path, bad):
     """A period_s that is not a number in (0, 10] s: the grid comes from the ticks, as

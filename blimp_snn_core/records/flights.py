@@ -330,8 +330,11 @@ def _mode_from_diagnostics(items: list[tuple[int, Any]]) -> list[str]:
     return modes
 
 
-def _period_from_diagnostics(items: list[tuple[int, Any]]) -> float | None:
-    """The controller's own tick period (``period_s`` beside ``mode`` in its status), s."""
+def _periods_from_diagnostics(items: list[tuple[int, Any]]) -> list[float]:
+    """The controller's own tick periods (``period_s`` beside ``mode`` in its status), s,
+    each once, in the order first seen: more than one means a restart with another
+    ``dt_s``, or two controllers (namespaced: a status names the node, not its namespace)."""
+    periods: list[float] = []
     for _, arr in items:
         for st in arr.status:
             kv = {k.key: k.value for k in st.values}
@@ -341,9 +344,9 @@ def _period_from_diagnostics(items: list[tuple[int, Any]]) -> float | None:
                 p = float(kv["period_s"])
             except ValueError:
                 continue
-            if 0.0 < p <= MAX_PERIOD_S:
-                return p
-    return None
+            if 0.0 < p <= MAX_PERIOD_S and p not in periods:
+                periods.append(p)
+    return periods
 
 
 def _controller(path: Path, raw, terms: Iterable[str], notes: list[str]) -> tuple[str, str]:
@@ -414,9 +417,15 @@ def load_flight(path: str | os.PathLike[str], *, namespace: str = "") -> Flight:
     ticked = [signals[n] for n in (ERROR, COMMAND) if n in signals and signals[n].t.size > 2]
     tick_src = ticked[0] if ticked else None
     dt, mean = tick_period(tick_src.t) if tick_src is not None else (DEFAULT_DT_S, math.nan)
-    own = _period_from_diagnostics(raw.get(DIAGNOSTICS, []))
-    if own is not None:  # the controller said its period: a sparse recording missed ticks
-        dt = own
+    own = _periods_from_diagnostics(raw.get(DIAGNOSTICS, []))
+    if len(own) == 1:  # the controller said its period: a sparse recording missed ticks
+        dt = own[0]
+    elif own:  # which one is this flight's is not in the file: the spacing decides
+        notes.append(
+            "controllers reported more than one period_s in /diagnostics "
+            f"({', '.join(f'{p:g}' for p in own)} s: a restart with another dt_s, or two "
+            f"controllers); the grid follows the command spacing, {dt:g} s"
+        )
     if abs(mean - dt) > 0.05 * dt:
         notes.append(f"controller ticks every {mean:.3f} s on average ({dt:g} s nominal): "
                      "ticks came late or were skipped")  # fmt: skip
