@@ -34,6 +34,10 @@ STALL_S = 20.0
 """Wall seconds without /clock advancing before a run is given up."""
 LIVENESS_PERIOD_S = 2.0
 """How often (wall s) a running graph is checked for nodes that left it."""
+FLY_POLL_S = 0.05
+"""Wall s between the looks at /clock while flying. The conductor only watches: spinning
+on every /clock (the loop's tick rate, 300 a second in lockstep at 30x) took a quarter of
+a core on the 2-core machine, CPU the loop itself needed (docs/benchmarks.md)."""
 
 
 def start_node(argv: list[str], **popen: Any) -> subprocess.Popen:
@@ -256,7 +260,9 @@ class Conductor:
         deadline = time.monotonic() + timeout_s
         next_look = time.monotonic() + LIVENESS_PERIOD_S
         while self.sim_time_s < until_s:
-            self.spin(0.05)
+            # Sleep, then take what came: the /clock reader keeps only the latest (depth 1).
+            time.sleep(FLY_POLL_S)
+            self.spin(0.0)
             self._dead_child("early")
             now = time.monotonic()
             if now - self._clock_wall > STALL_S:
