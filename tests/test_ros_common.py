@@ -59,8 +59,10 @@ def test_diagnostics_publish_status_and_values(context):
 
 def test_diagnostics_without_a_timer_publish_once_per_period_of_the_node_clock(context):
     """timer=False (controller, motor, setpoint): the node's periodic callback calls
-    maybe_publish, so the node has a single sim-time timer (docs/benchmarks.md: two timers
-    due on one /clock message cost lockstep ticks)."""
+    maybe_publish, so the node has one sim-time tick and no second timer of its own. (Two
+    timers due on one /clock were first blamed for lost lockstep ticks; the cause found
+    later, rclpy's EventsExecutor repeating ROS-time timers (docs/ros.md "Ticks on
+    simulated time"), probably explains those too; blimp_snn_ros.timers.Ticker avoids it.)"""
     from rclpy.parameter import Parameter
     from rclpy.time import Time
 

@@ -12,9 +12,11 @@ Rules, so every user gets the same numbers from the same file:
   a file holds ``/clock`` and the two disagree (by > 0.5 s), log times are mapped to sim time
   through the recorded ``/clock``. Time 0 is the first setpoint message: the scenario's start.
 * **Grid**: the controller's tick: the ``period_s`` its ``/diagnostics`` status gives (our
-  controller node's), else :func:`tick_period` of ``controller/error``, else of
-  ``motor_command``, else 0.1 s; every signal is sampled on it by zero-order hold (the
-  latest sample at or before the tick), as the controller itself sees its inputs.
+  controller node's; more than one in the file, a restart with another ``dt_s`` or two
+  controllers, is noted and none is taken), else :func:`tick_period` of
+  ``controller/error``, else of ``motor_command``, else 0.1 s; every signal is sampled
+  on it by zero-order hold (the latest sample at or before the tick), as the controller
+  itself sees its inputs.
 * **Missed ticks**: the controller publishes one ``motor_command`` a tick (0 V on a refused
   one), so fewer than :data:`ANSWERED_SHARE` of the grid's ticks get a note with the count
   (``analyze`` and ``blimp-snn sim`` print the notes): ticks the controller did not run.

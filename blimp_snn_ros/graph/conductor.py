@@ -38,6 +38,8 @@ FLY_POLL_S = 0.05
 """Wall s between the looks at /clock while flying. The conductor only watches: spinning
 on every /clock (the loop's tick rate, 300 a second in lockstep at 30x) took a quarter of
 a core on the 2-core machine, CPU the loop itself needed (docs/benchmarks.md)."""
+LOOK_S = 0.001
+"""The spin's timeout at each look while flying (see :meth:`Conductor.fly`)."""
 
 
 def start_node(argv: list[str], **popen: Any) -> subprocess.Popen:
@@ -261,8 +263,10 @@ class Conductor:
         next_look = time.monotonic() + LIVENESS_PERIOD_S
         while self.sim_time_s < until_s:
             # Sleep, then take what came: the /clock reader keeps only the latest (depth 1).
+            # A positive timeout: rclpy resumes its cached wait after a spin_once(0.0) that
+            # took a callback, and that wait ends at once, so every other look took nothing.
             time.sleep(FLY_POLL_S)
-            self.spin(0.0)
+            self.spin(LOOK_S)
             self._dead_child("early")
             now = time.monotonic()
             if now - self._clock_wall > STALL_S:
