@@ -26,6 +26,7 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     ParameterType,
 )
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -373,9 +374,12 @@ def run(
     cannot parse (``rclpy.init``), a :class:`BlimpSnnError` while building the node
     (bad mode, controller file, parameter), and a params file or ``-p`` value of the wrong
     type for a declared parameter (:func:`check_param_args`), which rcl would drop silently,
-    and an unknown :data:`EXECUTOR_ENV`. The executor (:func:`make_executor`) does not
-    change any of this: both kinds honour ``signal_handler_options=NO`` (they install no
-    handler of their own) and return from ``spin_once`` between callbacks. A node with a
+    and an unknown :data:`EXECUTOR_ENV`. A node refused by that check after it was built
+    is told so through its ``abandon()``, if it has one, before ``close()``: the recorder
+    then deletes the file it had opened instead of leaving an empty recording. The
+    executor (:func:`make_executor`) does not change any of this: both kinds honour
+    ``signal_handler_options=NO`` (they install no handler of their own) and return from
+    ``spin_once`` between callbacks. A node with a
     guard condition (the lidar's serial thread wakes the executor with one) gets the
     SingleThreadedExecutor: the EventsExecutor refuses guard conditions.
     """
@@ -400,7 +404,13 @@ def run(
     code = 0
     try:
         node = make_node(context=context)
-        check_param_args(node, sys.argv if args is None else list(args))
+        try:
+            check_param_args(node, sys.argv if args is None else list(args))
+        except BlimpSnnError:
+            abandon = getattr(node, "abandon", None)
+            if callable(abandon):  # (the recorder: no empty file for a refused start)
+                abandon()
+            raise
         if kind == "events" and list(node.guards):
             kind = "single"  # the EventsExecutor refuses guard conditions (the lidar's wake-up)
         executor = make_executor(context, kind)
@@ -411,6 +421,12 @@ def run(
             executor.spin_once(timeout_sec=SPIN_POLL_S)
     except BlimpSnnError as exc:
         print(f"error: {exc}", file=sys.stderr)
+        code = 2
+    except ParameterException as exc:  # rclpy's own parameter (use_sim_time) refused
+        if node is not None:
+            raise
+        print(f"error: {_refused_at_init(exc, sys.argv if args is None else list(args))}",
+              file=sys.stderr)  # fmt: skip
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -583,6 +599,19 @@ def check_param_args(node: Node, argv: list[str]) -> None:
                     f"{fqn} declares {name} as {_TYPE_WORDS.get(want, 'another type')}"
                     f"{hint}; rcl would drop it silently",
                 )  # fmt: skip
+
+
+def _refused_at_init(exc: ParameterException, argv: list[str]) -> str:
+    """One line for a parameter rclpy's ``Node.__init__`` itself refused: a wrongly typed
+    ``use_sim_time`` (the TimeSource declares it) raises there, before any of ours is
+    declared or :func:`check_param_args` can run. Names the last source that sets it."""
+    text = str(exc)
+    name = text.rsplit(": ", 1)[-1] if ": " in text else ""
+    problem = text.rsplit(": ", 1)[0] if name else text
+    sources = [src for src, sections in param_sources(argv)
+               if any(name in params for params in sections.values())]  # fmt: skip
+    where = sources[-1] if sources else f"ROS arguments ({_ros_args(argv)})"
+    return f"{where}: {name or 'parameter'}: {problem}"
 
 
 def _ros_args(args: list[str] | None) -> str:

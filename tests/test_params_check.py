@@ -132,6 +132,38 @@ def test_every_node_refuses_a_shadowed_wrongly_typed_value(tmp_path):
                 p.communicate()
 
 
+@pytest.mark.parametrize("how", ["-p", "file"])
+def test_every_node_refuses_a_wrongly_typed_use_sim_time_in_one_line(tmp_path, how):
+    """use_sim_time is declared by rclpy's TimeSource inside Node.__init__, so a winning
+    value of the wrong type raised there, past every check of ours: a traceback and exit
+    1. Now exit 2 and one line naming the source, the parameter and the types."""
+    env = {**os.environ, "ROS_DOMAIN_ID": str(DOMAIN_ID)}
+    bad = write(tmp_path / "bad.yaml", section("/**", use_sim_time=3))
+    args = ["-p", "use_sim_time:=fast"] if how == "-p" else ["--params-file", bad]
+    source = "-p use_sim_time:=fast" if how == "-p" else bad
+    ns = f"/usim{os.getpid()}"
+    procs = {}
+    for node in NODES:
+        argv = [str(Path(sys.executable).parent / node), "--ros-args", *args,
+                "-r", f"__ns:={ns}", "-p", f"path:={tmp_path / 'r.mcap'}"]  # fmt: skip
+        procs[node] = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE,
+                                       stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        for node, p in procs.items():
+            out, err = p.communicate(timeout=60)
+            assert p.returncode == 2, (node, out + err)
+            ours = [ln for ln in err.splitlines() if ln.startswith("error:")]
+            assert len(ours) == 1, (node, err)
+            assert ours[0].startswith(f"error: {source}: use_sim_time: "), ours[0]
+            assert "expecting type 'BOOL'" in ours[0] and "Traceback" not in err
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+                p.communicate()
+    assert not (tmp_path / "r.mcap").exists()
+
+
 # ---------------------------------------------------------------------------------------------
 # Controller net files: validated whenever set
 # ---------------------------------------------------------------------------------------------

@@ -235,3 +235,33 @@ def test_unwritable_path_exits_2_naming_the_path():
     )
     assert proc.returncode == 2
     assert re.search(r"error: /proc/x/y\.mcap: cannot create", proc.stderr), proc.stderr
+
+
+def test_a_start_refused_for_a_wrongly_typed_parameter_leaves_no_file(tmp_path):
+    """The recorder opens its file while it is built; a parameter of the wrong type is
+    found after that (common.run's check): exit 2 naming it, and no empty recording
+    left behind (one per refused start, in the default runs/ folder, before)."""
+    path = tmp_path / "refused.mcap"
+    bad = tmp_path / "bad.yaml"  # (shadowed by the -p value: rcl drops it, the check does not)
+    bad.write_text("recorder:\n  ros__parameters:\n    flush_period_s: fast\n")
+    proc = subprocess.run(
+        [str(RECORDER), "--ros-args", "--params-file", str(bad), "-p", f"path:={path}",
+         "-p", "flush_period_s:=0.5"],
+        capture_output=True, text=True, env=_env(), timeout=60,
+    )  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    assert f"{bad}: recorder flush_period_s" in proc.stderr, proc.stderr
+    assert not path.exists()
+    assert list(tmp_path.iterdir()) == [bad]
+
+
+def test_discard_keeps_a_recording_that_has_messages(tmp_path):
+    """BagWriter.discard deletes only a file no message went into."""
+    empty = bag.BagWriter(tmp_path / "empty.mcap")
+    empty.discard()
+    assert not (tmp_path / "empty.mcap").exists() and empty.closed
+    kept = bag.BagWriter(tmp_path / "kept.mcap")
+    kept.add_topic("/x", "std_msgs/msg/Float64")
+    kept.write("/x", b"\x00\x01\x00\x00" + bytes(8), 1)
+    kept.discard()
+    assert [m.topic for m in bag.read_messages(tmp_path / "kept.mcap")] == ["/x"]

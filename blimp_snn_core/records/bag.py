@@ -385,6 +385,22 @@ class BagWriter:
             os.fsync(self._file.fileno())
         self.last_flush = self._clock()
 
+    def discard(self) -> None:
+        """Close and delete the file: for a recording refused before it began (the
+        recorder's start failed after the file was opened), so no empty file is left.
+        A writer that has written messages keeps them: :meth:`close` instead."""
+        if self.closed:
+            return
+        if self.message_counts:
+            self.close()
+            return
+        self.closed = True
+        self._file.close()
+        try:
+            self.path.unlink()
+        except FileNotFoundError:
+            pass
+
     def close(self) -> None:
         """Write the summary and footer and close the file; safe to call twice."""
         if self.closed:

@@ -135,7 +135,7 @@ class Recorder(Node):
             )
             self._diagnostics = Diagnostics(self, self._status, hardware_id=str(self.path))
         except BaseException:
-            self.bag.close()
+            self.bag.discard()
             raise
         self.get_logger().info(f"recording to {self.path}")
 
@@ -259,6 +259,15 @@ class Recorder(Node):
         if age > 3 * self.bag.flush_period_s + 1.0:
             return WARN, f"no flush for {age:.1f} s (executor stalled?)", values
         return OK, f"recording {len(counts)} topics", values
+
+    def abandon(self) -> None:
+        """The start was refused after the file was opened (``common.run``: a wrongly typed
+        parameter): delete the empty file rather than leave one per refused start."""
+        if not self.bag.closed:
+            self.bag.discard()
+            rclpy.logging.get_logger(f"{self.get_logger().name}.close").info(
+                f"start refused; removed {self.path}"
+            )
 
     def close(self) -> None:
         """Finalise the file (summary, indexes, footer); called by ``common.run`` on exit.
