@@ -26,7 +26,7 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     ParameterType,
 )
-from rclpy.exceptions import ParameterException
+from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -374,10 +374,11 @@ def run(
     cannot parse (``rclpy.init``), a :class:`BlimpSnnError` while building the node
     (bad mode, controller file, parameter), and a params file or ``-p`` value of the wrong
     type for a declared parameter (:func:`check_param_args`), which rcl would drop silently,
-    and an unknown :data:`EXECUTOR_ENV`. A node refused by that check after it was built
-    is told so through its ``abandon()``, if it has one, before ``close()``: the recorder
-    then deletes the file it had opened instead of leaving an empty recording. The
-    executor (:func:`make_executor`) does not change any of this: both kinds honour
+    and an unknown :data:`EXECUTOR_ENV`; also a wrongly typed parameter of rclpy's own
+    (``use_sim_time``), which ``Node.__init__`` refuses before any check of ours. A node
+    that must refuse before it touches anything (the recorder opens its file, which
+    ``overwrite`` truncates) runs the check itself: :func:`started_with` gives it the
+    arguments. The executor (:func:`make_executor`) does not change any of this: both kinds honour
     ``signal_handler_options=NO`` (they install no handler of their own) and return from
     ``spin_once`` between callbacks. A node with a
     guard condition (the lidar's serial thread wakes the executor with one) gets the
@@ -402,15 +403,11 @@ def run(
     node = None
     executor = None
     code = 0
+    argv = sys.argv if args is None else list(args)
     try:
+        vars(context)[ARGV_ATTR] = argv
         node = make_node(context=context)
-        try:
-            check_param_args(node, sys.argv if args is None else list(args))
-        except BlimpSnnError:
-            abandon = getattr(node, "abandon", None)
-            if callable(abandon):  # (the recorder: no empty file for a refused start)
-                abandon()
-            raise
+        check_param_args(node, argv)
         if kind == "events" and list(node.guards):
             kind = "single"  # the EventsExecutor refuses guard conditions (the lidar's wake-up)
         executor = make_executor(context, kind)
@@ -422,11 +419,10 @@ def run(
     except BlimpSnnError as exc:
         print(f"error: {exc}", file=sys.stderr)
         code = 2
-    except ParameterException as exc:  # rclpy's own parameter (use_sim_time) refused
+    except InvalidParameterTypeException as exc:  # rclpy's own (use_sim_time) refused
         if node is not None:
             raise
-        print(f"error: {_refused_at_init(exc, sys.argv if args is None else list(args))}",
-              file=sys.stderr)  # fmt: skip
+        print(f"error: {_refused_at_init(exc, argv)}", file=sys.stderr)
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -601,17 +597,44 @@ def check_param_args(node: Node, argv: list[str]) -> None:
                 )  # fmt: skip
 
 
-def _refused_at_init(exc: ParameterException, argv: list[str]) -> str:
+ARGV_ATTR = "_blimp_snn_argv"
+"""Where :func:`run` keeps the command line on the node's context (:func:`started_with`)."""
+
+
+def started_with(context: Any) -> list[str] | None:
+    """The command line :func:`run` started the node on ``context`` with (None outside it),
+    for a node that runs :func:`check_param_args` before it opens anything."""
+    return vars(context).get(ARGV_ATTR)
+
+
+_REFUSED = re.compile(r"Trying to set parameter '(?P<name>[^']+)' to '(?P<value>.*)' of type "
+                      r"'\w+', expecting type '(?P<want>\w+)'")  # fmt: skip
+
+
+def _refused_at_init(exc: InvalidParameterTypeException, argv: list[str]) -> str:
     """One line for a parameter rclpy's ``Node.__init__`` itself refused: a wrongly typed
     ``use_sim_time`` (the TimeSource declares it) raises there, before any of ours is
-    declared or :func:`check_param_args` can run. Names the last source that sets it."""
-    text = str(exc)
-    name = text.rsplit(": ", 1)[-1] if ": " in text else ""
-    problem = text.rsplit(": ", 1)[0] if name else text
-    sources = [src for src, sections in param_sources(argv)
-               if any(name in params for params in sections.values())]  # fmt: skip
-    where = sources[-1] if sources else f"ROS arguments ({_ros_args(argv)})"
-    return f"{where}: {name or 'parameter'}: {problem}"
+    declared or :func:`check_param_args` can run.
+
+    Names the source of the refused value: among the files and ``-p`` values that set the
+    parameter, those whose value has another type than the one expected and reads as the
+    refused one (a source setting it correctly, or only for another node, is not it; which
+    of several wins is rcl's section order, so all that fit are named).
+    """
+    text = str(exc).rsplit(": ", 1)[0]
+    m = _REFUSED.search(text)
+    if m is None:
+        return f"ROS arguments ({_ros_args(argv)}): {text}"
+    name, value = m["name"], m["value"]
+    want = getattr(_T, f"PARAMETER_{m['want']}", None)
+    fits = []
+    for src, sections in param_sources(argv):
+        for params in sections.values():
+            if name in params and _value_type(params[name]) != want \
+                    and str(params[name]) == value and src not in fits:  # fmt: skip
+                fits.append(src)
+    where = " or ".join(fits) if fits else f"ROS arguments ({_ros_args(argv)})"
+    return f"{where}: {name}: {text}"
 
 
 def _ros_args(args: list[str] | None) -> str:

@@ -145,7 +145,7 @@ def test_every_node_refuses_a_wrongly_typed_use_sim_time_in_one_line(tmp_path, h
     procs = {}
     for node in NODES:
         argv = [str(Path(sys.executable).parent / node), "--ros-args", *args,
-                "-r", f"__ns:={ns}", "-p", f"path:={tmp_path / 'r.mcap'}"]  # fmt: skip
+                "-r", f"__ns:={ns}"]  # fmt: skip
         procs[node] = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE,
                                        stderr=subprocess.PIPE, text=True)  # fmt: skip
     try:
@@ -161,7 +161,33 @@ def test_every_node_refuses_a_wrongly_typed_use_sim_time_in_one_line(tmp_path, h
             if p.poll() is None:
                 p.kill()
                 p.communicate()
-    assert not (tmp_path / "r.mcap").exists()
+
+
+@pytest.mark.parametrize(
+    "layers, named",
+    [  # (another node's valid value, and a correct -p after the wrong one)
+        ([("-p", "use_sim_time:=fast"), ("file", section("sim", use_sim_time=True))], 0),
+        ([("-p", "use_sim_time:=false"), ("file", section("controller", use_sim_time="fast")),
+          ("-p", "use_sim_time:=true")], 1),
+    ],
+)  # fmt: skip
+def test_a_refused_use_sim_time_names_the_source_of_the_refused_value(tmp_path, layers, named):
+    """Several sources set use_sim_time; the line names the one whose value was refused,
+    not merely the last one that sets it."""
+    env = {**os.environ, "ROS_DOMAIN_ID": str(DOMAIN_ID)}
+    argv, sources = [str(Path(sys.executable).parent / "controller"), "--ros-args"], []
+    for k, (kind, what) in enumerate(layers):
+        if kind == "-p":
+            argv += ["-p", what]
+            sources.append(f"-p {what}")
+        else:
+            f = write(tmp_path / f"l{k}.yaml", what)
+            argv += ["--params-file", f]
+            sources.append(f)
+    p = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2, p.stdout + p.stderr
+    line = next(ln for ln in p.stderr.splitlines() if ln.startswith("error:"))
+    assert line.startswith(f"error: {sources[named]}: use_sim_time: "), line
 
 
 # ---------------------------------------------------------------------------------------------

@@ -237,31 +237,50 @@ def test_unwritable_path_exits_2_naming_the_path():
     assert re.search(r"error: /proc/x/y\.mcap: cannot create", proc.stderr), proc.stderr
 
 
-def test_a_start_refused_for_a_wrongly_typed_parameter_leaves_no_file(tmp_path):
-    """The recorder opens its file while it is built; a parameter of the wrong type is
-    found after that (common.run's check): exit 2 naming it, and no empty recording
-    left behind (one per refused start, in the default runs/ folder, before)."""
+@pytest.mark.parametrize("existing", [False, True])
+def test_a_start_refused_for_a_wrongly_typed_parameter_touches_no_file(tmp_path, existing):
+    """The recorder checks its arguments before it opens the file: a shadowed wrongly typed
+    value (rcl drops it, the check does not) exits 2 naming it, creates no file, and
+    with overwrite:=true leaves an earlier recording at the path as it was (opening it
+    would have truncated it; before, each refused start left an empty one in runs/)."""
     path = tmp_path / "refused.mcap"
-    bad = tmp_path / "bad.yaml"  # (shadowed by the -p value: rcl drops it, the check does not)
+    if existing:
+        path.write_bytes(b"an earlier recording")
+    bad = tmp_path / "bad.yaml"
     bad.write_text("recorder:\n  ros__parameters:\n    flush_period_s: fast\n")
     proc = subprocess.run(
         [str(RECORDER), "--ros-args", "--params-file", str(bad), "-p", f"path:={path}",
-         "-p", "flush_period_s:=0.5"],
+         "-p", "flush_period_s:=0.5", "-p", "overwrite:=true"],
         capture_output=True, text=True, env=_env(), timeout=60,
     )  # fmt: skip
     assert proc.returncode == 2, proc.stderr
     assert f"{bad}: recorder flush_period_s" in proc.stderr, proc.stderr
-    assert not path.exists()
-    assert list(tmp_path.iterdir()) == [bad]
+    if existing:
+        assert path.read_bytes() == b"an earlier recording"
+    else:
+        assert not path.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        ["bad.yaml"] + (["refused.mcap"] if existing else [])
+    )
 
 
-def test_discard_keeps_a_recording_that_has_messages(tmp_path):
-    """BagWriter.discard deletes only a file no message went into."""
+def test_discard_deletes_only_its_own_empty_file(tmp_path):
+    """BagWriter.discard: a file with no message (a topic registered or not) goes; one
+    with messages is closed and kept; a path that now names another file is left alone."""
     empty = bag.BagWriter(tmp_path / "empty.mcap")
     empty.discard()
     assert not (tmp_path / "empty.mcap").exists() and empty.closed
+    topic_only = bag.BagWriter(tmp_path / "topic_only.mcap")
+    topic_only.add_topic("/x", "std_msgs/msg/Float64")
+    topic_only.discard()
+    assert not (tmp_path / "topic_only.mcap").exists()
     kept = bag.BagWriter(tmp_path / "kept.mcap")
     kept.add_topic("/x", "std_msgs/msg/Float64")
     kept.write("/x", b"\x00\x01\x00\x00" + bytes(8), 1)
     kept.discard()
     assert [m.topic for m in bag.read_messages(tmp_path / "kept.mcap")] == ["/x"]
+    moved = bag.BagWriter(tmp_path / "moved.mcap")
+    (tmp_path / "moved.mcap").rename(tmp_path / "elsewhere.mcap")
+    (tmp_path / "moved.mcap").write_bytes(b"someone else's")
+    moved.discard()
+    assert (tmp_path / "moved.mcap").read_bytes() == b"someone else's"

@@ -386,20 +386,24 @@ class BagWriter:
         self.last_flush = self._clock()
 
     def discard(self) -> None:
-        """Close and delete the file: for a recording refused before it began (the
-        recorder's start failed after the file was opened), so no empty file is left.
-        A writer that has written messages keeps them: :meth:`close` instead."""
+        """Delete the file: for a recording refused before it began (the recorder's start
+        failed after the file was opened), so no empty file is left. A writer that holds
+        messages, or whose path no longer names its file (replaced, a symlink), or that
+        cannot delete it, closes it as :meth:`close` does instead."""
         if self.closed:
             return
-        if self.message_counts:
-            self.close()
-            return
-        self.closed = True
-        self._file.close()
-        try:
-            self.path.unlink()
-        except FileNotFoundError:
-            pass
+        if not any(self.message_counts.values()):
+            try:
+                mine = os.path.samestat(os.fstat(self._file.fileno()), os.lstat(self.path))
+                if mine:
+                    self.path.unlink()
+            except OSError:
+                mine = False
+            if mine:
+                self.closed = True
+                self._file.close()
+                return
+        self.close()
 
     def close(self) -> None:
         """Write the summary and footer and close the file; safe to call twice."""

@@ -34,7 +34,17 @@ from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 from blimp_snn_core.errors import ConfigError
 from blimp_snn_core.records import bag, contract
 from blimp_snn_ros.common import ERROR as DIAG_ERROR
-from blimp_snn_ros.common import OK, WARN, Diagnostics, declare, message_class, qos, run
+from blimp_snn_ros.common import (
+    OK,
+    WARN,
+    Diagnostics,
+    check_param_args,
+    declare,
+    message_class,
+    qos,
+    run,
+    started_with,
+)
 
 DEFAULT_PATH = "runs/run-%Y%m%d-%H%M%S.mcap"
 RECORD_DEPTH = 100
@@ -112,6 +122,9 @@ class Recorder(Node):
                 "recorder parameters", "compression",
                 f"{compression!r}; use one of {', '.join(bag.COMPRESSIONS)}",
             )
+        argv = started_with(self.context)
+        if argv is not None:  # (common.run checks again; here it comes before the file opens:
+            check_param_args(self, argv)  # a refused start must not truncate a recording)
         topics = self._resolve(topics)
         self.path = Path(time.strftime(path)).expanduser()
         self.bag = bag.BagWriter(
@@ -259,15 +272,6 @@ class Recorder(Node):
         if age > 3 * self.bag.flush_period_s + 1.0:
             return WARN, f"no flush for {age:.1f} s (executor stalled?)", values
         return OK, f"recording {len(counts)} topics", values
-
-    def abandon(self) -> None:
-        """The start was refused after the file was opened (``common.run``: a wrongly typed
-        parameter): delete the empty file rather than leave one per refused start."""
-        if not self.bag.closed:
-            self.bag.discard()
-            rclpy.logging.get_logger(f"{self.get_logger().name}.close").info(
-                f"start refused; removed {self.path}"
-            )
 
     def close(self) -> None:
         """Finalise the file (summary, indexes, footer); called by ``common.run`` on exit.
