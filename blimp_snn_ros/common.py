@@ -458,9 +458,13 @@ def param_sources(argv: list[str]) -> list[tuple[str, dict[str, dict[str, Any]]]
 
     Each is ``(source, {node key: {parameter: value}})``: the file's node sections (nested
     namespaces joined with ``/``, nested parameter maps with ``.``), or ``/**`` for ``-p``.
-    The files have already passed rcl's parser (``rclpy.init``), so they are valid YAML.
+    The files have already passed rcl's parser (``rclpy.init``), so they are valid YAML;
+    values are typed as rcl types them (:mod:`blimp_snn_ros.rcl_yaml`: ``1e-1`` is a
+    double), and a file is read as libyaml reads it (UTF-8, or UTF-16 with its mark).
     """
     import yaml
+
+    from blimp_snn_ros import rcl_yaml
 
     out: list[tuple[str, dict[str, dict[str, Any]]]] = []
     in_ros, i = False, 0
@@ -474,9 +478,9 @@ def param_sources(argv: list[str]) -> list[tuple[str, dict[str, dict[str, Any]]]
             i += 1
             path = argv[i]
             try:
-                with open(path, encoding="utf-8") as f:
-                    doc = yaml.safe_load(f)
-            except (OSError, yaml.YAMLError):
+                with open(path, "rb") as f:
+                    doc = rcl_yaml.load(f.read())
+            except (OSError, ValueError, yaml.YAMLError):
                 doc = None  # rcl read it; if we cannot, there is nothing to compare
             out.append((path, _node_sections(doc)))
         elif in_ros and a in ("-p", "--param") and i + 1 < len(argv):
@@ -484,8 +488,8 @@ def param_sources(argv: list[str]) -> list[tuple[str, dict[str, dict[str, Any]]]
             name, sep, text = argv[i].partition(":=")
             if sep:
                 try:
-                    value = yaml.safe_load(text)
-                except yaml.YAMLError:
+                    value = rcl_yaml.load(text)
+                except (ValueError, yaml.YAMLError):
                     value = text
                 out.append((f"-p {argv[i]}", {"/**": {name: value}}))
         elif in_ros and a in _VALUE_FLAGS:

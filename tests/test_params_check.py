@@ -255,3 +255,26 @@ def test_motor_default_follows_blimp_yaml(monkeypatch):
         assert h.add(MotorNode).seq.servo_reversal_time_s == 0.7
     finally:
         h.close()
+
+
+@pytest.mark.parametrize("value", ["1e-1", "5E-1", "2.5e0"])
+def test_a_double_in_exponent_form_is_accepted(tmp_path, controller, value):
+    """rcl types 1e-1 as a double (PyYAML, whose floats need a dot, read it as a string,
+    and the check refused a valid value as 'a string')."""
+    f = write(tmp_path / "e.yaml", {})
+    f_text = f"controller:\n  ros__parameters:\n    stale_timeout_s: {value}\n"
+    Path(f).write_text(f_text)
+    check_param_args(controller, ["controller", "--ros-args", "-p", f"stale_timeout_s:={value}",
+                                  "--params-file", f])  # fmt: skip
+
+
+def test_a_utf16_params_file_is_checked_not_crashed_on(tmp_path, controller):
+    """libyaml (rcl) reads UTF-16 with a byte order mark; the check read it as UTF-8 and
+    raised UnicodeDecodeError (a traceback at every node's start)."""
+    bad = tmp_path / "u16.yaml"
+    bad.write_bytes("controller:\n  ros__parameters:\n    stale_timeout_s: fast\n".encode("utf-16"))
+    with pytest.raises(ConfigError, match="'fast' is a string"):
+        check_param_args(controller, ["controller", "--ros-args", "--params-file", str(bad)])
+    good = tmp_path / "g16.yaml"
+    good.write_bytes("controller:\n  ros__parameters:\n    mode: pd\n".encode("utf-16"))
+    check_param_args(controller, ["controller", "--ros-args", "--params-file", str(good)])
