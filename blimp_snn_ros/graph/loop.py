@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import math
 import os
 import signal
 import sys
@@ -90,6 +91,7 @@ def exe(name: str) -> str:
 def node_commands(
     *, mode: str, pd_file: str, i_file: str, levels: list[float], hold_s: float, speed: float,
     buoyancy: str, seed: int, h0: float, mcap: Path | None, lockstep: bool = False,
+    params_file: str = "",
 ) -> dict[str, list[str]]:  # fmt: skip
     """The command line of each node: its params file, then this run's overrides."""
 
@@ -107,7 +109,8 @@ def node_commands(
         "sim": cmd(
             "sim", f"real_time_factor:={speed}", "paused:=true", f"buoyancy:={buoyancy}",
             f"seed:={seed}", f"initial_altitude_m:={h0}",
-            *(["lockstep:=true"] if lockstep else []), sim_time=False,
+            *(["lockstep:=true"] if lockstep else []),
+            *([f"params_file:={params_file}"] if params_file else []), sim_time=False,
         ),
         "setpoint": cmd(
             "setpoint", "schedule:=steps",
@@ -128,6 +131,33 @@ def node_commands(
 
 
 
+MAX_H0_M = 100.0
+"""The sim node's highest ``initial_altitude_m``."""
+MAX_DOMAIN_ID = 232
+"""The largest ROS_DOMAIN_ID Fast DDS maps to valid UDP ports (7400 + 250 x id + ...)."""
+
+
+def check_loop_args(*, levels: list[float], hold_s: float, speed: float, lockstep: bool,
+                    seed: int, domain_id: int | None) -> None:  # fmt: skip
+    """Refuse what a node would refuse only after the graph started, naming the flag."""
+    from blimp_snn_core.gate import MAX_RANGE_M, MIN_RANGE_M
+
+    if not (math.isfinite(hold_s) and hold_s >= DT_S):
+        raise ConfigError("--hold", None, f"{hold_s:g}: need a finite hold >= {DT_S:g} s")
+    if not (0.01 <= speed <= 100 or (lockstep and speed == 0)):
+        raise ConfigError("--speed", None, f"{speed:g}: need 0.01 <= speed <= 100 "
+                          "(0 = as fast as possible, with --lockstep)")  # fmt: skip
+    bad = [x for x in levels if not (math.isfinite(x) and MIN_RANGE_M <= x <= MAX_RANGE_M)]
+    if not levels or bad:
+        raise ConfigError("--steps", None, f"{bad[0] if bad else 'none'}: setpoints are "
+                          f"heights in [{MIN_RANGE_M:g}, {MAX_RANGE_M:g}] m")  # fmt: skip
+    if not 0 <= seed < 2**31:
+        raise ConfigError("--seed", None, f"{seed}: need 0 <= seed < 2^31")
+    if domain_id is not None and not 0 <= domain_id <= MAX_DOMAIN_ID:
+        raise ConfigError("--domain-id", None, f"{domain_id}: need 0 <= id <= "
+                          f"{MAX_DOMAIN_ID} (Fast DDS's port range)")  # fmt: skip
+
+
 def run_loop(
     *,
     mode: str = "snn_full",
@@ -143,6 +173,8 @@ def run_loop(
     record: bool = True,
     plot: bool = True,
     lockstep: bool = False,
+    h0: float | None = None,
+    params_file: str = "",
 ) -> int:
     """Fly the schedule over ROS 2; score the recording; return the exit code.
 
@@ -152,27 +184,38 @@ def run_loop(
     import time
 
     levels = list(levels) if levels else [0.5, 1.0, 1.5, 1.0, 0.5]
-    if hold_s < DT_S or not (0.01 <= speed <= 100 or (lockstep and speed == 0)):
-        raise ConfigError("--hold/--speed", None, "need hold >= 0.1 s and 0.01 <= speed <= 100"
-                          " (0 = as fast as possible, with --lockstep)")  # fmt: skip
+    check_loop_args(levels=levels, hold_s=hold_s, speed=speed, lockstep=lockstep, seed=seed,
+                    domain_id=domain_id)  # fmt: skip
+    h0 = levels[0] if h0 is None else h0
+    if not (math.isfinite(h0) and 0.0 <= h0 <= MAX_H0_M):
+        raise ConfigError("--h0", None, f"{h0:g}: need 0 <= h0 <= {MAX_H0_M:g} m")
+    if params_file and not Path(params_file).is_file():
+        raise ConfigError("--params", None, f"{params_file}: no such file")
     asked = mode
     mode, notice = resolve_mode(mode, pd_file, i_file)
     if notice:
         print(notice, flush=True)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError("--out", None, f"{out}: cannot use it as the run's folder "
+                          f"({exc.strerror or exc})") from None  # fmt: skip
     if record and importlib.util.find_spec("blimp_snn_ros.nodes.recorder") is None:
         print("warning: the recorder node is not installed; no MCAP this run", flush=True)
         record = False
-    mcap = (out / f"sim_{mode}.mcap").resolve() if record else None
+    final = (out / f"sim_{mode}.mcap").resolve() if record else None
+    # Record beside the last run's file and replace it once this run flies: a run refused
+    # at start (a bad net file, a node that exits) leaves the last recording as it was.
+    mcap = final.with_name(f"sim_{mode}.recording.mcap") if final is not None else None
     if mcap is not None and mcap.exists():
-        mcap.unlink()
+        mcap.unlink()  # (left by a run killed before it could rename it)
     domain = domain_id if domain_id is not None else 150 + os.getpid() % 80
     duration = hold_s * len(levels)
-    h0 = levels[0]
     cmds = node_commands(
         mode=mode, pd_file=pd_file, i_file=i_file, levels=levels, hold_s=hold_s, speed=speed,
         buoyancy=buoyancy, seed=seed, h0=h0, mcap=mcap, lockstep=lockstep,
+        params_file=str(Path(params_file).resolve()) if params_file else "",
     )  # fmt: skip
     pace = "as fast as possible" if speed == 0 else f"{speed:g}x real time"
     print(
@@ -191,24 +234,37 @@ def run_loop(
             report[0] += duration / 5
 
     wall0 = time.monotonic()
-    with Conductor("sim_monitor", domain_id=domain) as graph:
-        try:
-            graph.start(cmds, child_env(domain), out)
-            graph.wait_ready(cmds, timeout_s=START_TIMEOUT_S, settle_s=SETTLE_S)
-            graph.unpause()
-            print(f"all nodes up after {time.monotonic() - wall0:.1f} s; flying", flush=True)
-            t_fly = time.monotonic()
-            allowed = 3 * duration / (speed or 10.0) + 60  # unpaced: at least 10x
-            graph.fly(duration + TAIL_S, timeout_s=allowed, progress=progress)
-            wall_fly = time.monotonic() - t_fly
-        except Interrupted:
-            interrupted = True
-            wall_fly = time.monotonic() - wall0
-            print(f"\ninterrupted at t = {graph.sim_time_s:.1f} s; stopping the nodes", flush=True)
-        t_sim = graph.sim_time_s
-        graph.stop()
-        codes = {name: p.returncode for name, p in graph.children.items()}
-
+    flying = False
+    try:
+        with Conductor("sim_monitor", domain_id=domain) as graph:
+            try:
+                graph.start(cmds, child_env(domain), out)
+                graph.wait_ready(cmds, timeout_s=START_TIMEOUT_S, settle_s=SETTLE_S)
+                graph.unpause()
+                flying = True
+                print(f"all nodes up after {time.monotonic() - wall0:.1f} s; flying", flush=True)
+                t_fly = time.monotonic()
+                allowed = 3 * duration / (speed or 10.0) + 60  # unpaced: at least 10x
+                graph.fly(duration + TAIL_S, timeout_s=allowed, progress=progress)
+                wall_fly = time.monotonic() - t_fly
+            except Interrupted:
+                interrupted = True
+                wall_fly = time.monotonic() - wall0
+                print(f"\ninterrupted at t = {graph.sim_time_s:.1f} s; stopping the nodes",
+                      flush=True)  # fmt: skip
+            t_sim = graph.sim_time_s
+            graph.stop()
+            codes = {name: p.returncode for name, p in graph.children.items()}
+    finally:
+        if mcap is not None and mcap.exists():
+            if flying:
+                os.replace(mcap, final)
+            else:
+                mcap.unlink()
+    if not flying:  # (interrupted during the start: nothing flew)
+        print("stopped before the flight; no recording (the last one is kept)")
+        return 130
+    mcap = final
     for name, code in codes.items():
         if code not in (0, -signal.SIGINT):  # SIGINT before the node installed its handler
             print(f"warning: {name} exited with {code}; see {out / name}.log")
@@ -257,7 +313,8 @@ def score(mcap: Path, *, duration: float, h0: float, png: Path | None) -> int:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The core loop's arguments (with ``--mode`` widened to every mode), then the ROS ones.
 
-    ``--params``, ``--h0`` and ``--signal`` apply to ``--core`` only.
+    ``--params`` and ``--h0`` go to the sim node; ``--signal measured`` is ``--core``'s
+    only (the ROS loop scores the recorded true altitude, ``sim/altitude``).
     """
     from blimp_snn_core.commands import add_sim
 
@@ -300,11 +357,14 @@ def run(args: argparse.Namespace) -> int:
         if args.mode not in ("pid", "pd"):
             raise ConfigError("--mode", None, f"--core flies pid or pd, not {args.mode!r}")
         return run_sim(args)
+    if args.signal != "altitude":
+        raise ConfigError("--signal", None, f"{args.signal!r} is for --core; the ROS loop "
+                          "scores the recorded true altitude (sim/altitude)")  # fmt: skip
     return run_loop(
         mode=args.mode, pd_file=args.pd_file, i_file=args.i_file, levels=args.steps,
         hold_s=args.hold, speed=args.speed, buoyancy=args.buoyancy, seed=args.seed,
         out_dir=args.out, domain_id=args.domain_id, record=not args.no_record,
-        lockstep=args.lockstep,
+        lockstep=args.lockstep, h0=args.h0, params_file=args.params or "",
     )  # fmt: skip
 
 

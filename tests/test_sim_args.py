@@ -1,0 +1,81 @@
+"""``blimp-snn sim`` over ROS: bad arguments are refused before any node starts, naming
+the flag, and a run refused at start keeps the last recording."""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+
+import pytest
+
+pytest.importorskip("rclpy")
+
+from blimp_snn_core.errors import ConfigError
+from blimp_snn_ros.graph import loop
+
+BAD = [
+    ({"hold": math.nan}, "--hold"),
+    ({"hold": 0.01}, "--hold"),
+    ({"hold": math.inf}, "--hold"),
+    ({"steps": [50.0]}, "--steps"),
+    ({"steps": [0.5, math.nan]}, "--steps"),
+    ({"steps": [-1.0]}, "--steps"),
+    ({"seed": -1}, "--seed"),
+    ({"domain_id": -1}, "--domain-id"),
+    ({"domain_id": 999}, "--domain-id"),
+    ({"h0": -1.0}, "--h0"),
+    ({"h0": math.nan}, "--h0"),
+    ({"speed": math.nan}, "--speed"),
+    ({"signal": "measured"}, "--signal"),
+    ({"params": "/nonexistent/blimp.yaml"}, "--params"),
+]
+
+
+def _args(tmp_path, **over):
+    import argparse
+
+    p = argparse.ArgumentParser()
+    loop.add_arguments(p)
+    args = p.parse_args(["--out", str(tmp_path / "out"), "--hold", "1"])
+    for k, v in over.items():
+        setattr(args, k, v)
+    return args
+
+
+@pytest.mark.parametrize("over, flag", BAD)
+def test_a_bad_argument_is_refused_before_any_node_starts(tmp_path, over, flag):
+    t0 = time.monotonic()
+    with pytest.raises(ConfigError) as err:
+        loop.run(_args(tmp_path, **over))
+    assert str(err.value).startswith(flag), str(err.value)
+    assert time.monotonic() - t0 < 5.0  # (no graph was started)
+    assert not (tmp_path / "out" / "sim.log").exists()
+
+
+def test_an_out_that_is_a_file_is_refused_naming_it(tmp_path):
+    f = tmp_path / "a_file"
+    f.write_text("x")
+    args = _args(tmp_path)
+    args.out = str(f)
+    with pytest.raises(ConfigError, match=r"^--out: .*a_file: cannot use it"):
+        loop.run(args)
+    assert f.read_text() == "x"
+
+
+@pytest.mark.slow
+def test_a_run_refused_at_start_keeps_the_last_recording(tmp_path):
+    """A net file the controller refuses (it starts, then exits 2): the last run's
+    sim_pid.mcap stays as it was and no half recording is left (it was deleted first)."""
+    out = tmp_path / "out"
+    out.mkdir()
+    last = out / "sim_pid.mcap"
+    last.write_bytes(b"the last run's recording")
+    bad = tmp_path / "empty.json"
+    bad.write_text("")
+    args = _args(tmp_path, mode="pid", pd_file=str(bad),
+                 domain_id=100 + (os.getpid() + 11) % 100)  # fmt: skip
+    with pytest.raises(ConfigError, match="controller"):
+        loop.run(args)
+    assert last.read_bytes() == b"the last run's recording"
+    assert not (out / "sim_pid.recording.mcap").exists()
