@@ -301,3 +301,33 @@ def test_a_malformed_period_in_the_diagnostics_is_ignored(tmp_path, bad):
     spec = replace(pid_flight(6, 30.0), period_s=bad)
     f = load_flight(write_flight(tmp_path / "bad_pid.mcap", spec))
     assert f.dt == 0.1 and f.t.size > 250
+
+
+@pytest.mark.parametrize(
+    "topic, wrong", [("range", "Float64"), ("sim/altitude", "Float64"),
+                     ("altitude_setpoint", "Range")],
+)  # fmt: skip
+def test_a_contract_topic_of_another_type_is_refused_naming_it(tmp_path, capsys, topic, wrong):
+    """A file whose range (or setpoint, or sim/altitude) holds another message type: one
+    line naming the topic and both types, exit 2 (was an AttributeError traceback)."""
+    from geometry_msgs.msg import PointStamped
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import Range
+    from std_msgs.msg import Float64
+
+    from blimp_snn_core.records.bag import BagWriter
+    from blimp_snn_core.records.flights import FlightError
+
+    good = {"range": Range(range=1.0), "sim/altitude": PointStamped(),
+            "altitude_setpoint": Float64(data=1.0)}  # fmt: skip
+    bad = {"Float64": Float64(data=1.0), "Range": Range(range=1.0)}[wrong]
+    path = tmp_path / "wrongtype_pid.mcap"
+    with BagWriter(path, serialize=serialize_message) as bag:
+        for k in range(30):
+            for name, msg in good.items():
+                bag.write_message("/" + name, bad if name == topic else msg, k * 100_000_000)
+    with pytest.raises(FlightError, match=rf"/{topic} holds .*{wrong} messages, not "):
+        load_flight(path)
+    assert main(["analyze", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert f"/{topic} holds" in err and "Traceback" not in err

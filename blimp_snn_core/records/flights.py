@@ -265,7 +265,10 @@ def read_topics(
     report = bag.ReadReport(path)
     try:
         for topic, msg, log_ns in bag.read_messages(path, list(lookup), report=report):
-            out.setdefault(lookup[topic], []).append((log_ns, msg))
+            name = lookup[topic]
+            if name not in out:
+                _check_type(path, topic, name, msg)
+            out.setdefault(name, []).append((log_ns, msg))
     except McapError as exc:
         raise FlightError(f"{path}: unreadable MCAP ({type(exc).__name__}: {exc})") from None
     except (ValueError, IndexError, TypeError) as exc:
@@ -274,6 +277,21 @@ def read_topics(
             "is damaged or its schemas do not match its messages"
         ) from None
     return out, report.recovered, report.describe()
+
+
+_TYPES = {t.key: t.type for t in contract.TOPICS}
+
+
+def _check_type(path: Path, topic: str, name: str, msg: Any) -> None:
+    """A contract topic recorded with another message type (another robot's ``range`` as a
+    Float64, say) cannot be read as ours: say so rather than fail on a missing field."""
+    want = _TYPES.get(name)
+    got = getattr(msg, "_type", None)  # (mcap-ros2's decoded classes: "pkg/Type")
+    if want is None or not isinstance(got, str):
+        return
+    if got.replace("/msg/", "/") != want.replace("/msg/", "/"):
+        raise FlightError(f"{path}: {topic} holds {got} messages, not {want} (the topic "
+                          "contract, docs/ros.md); record our nodes' topics, or remap")  # fmt: skip
 
 
 # ---------------------------------------------------------------------------------------------
