@@ -398,7 +398,7 @@ def run(
         rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # RCLError, RCLInvalidROSArgsError, ... (rclpy has no base)
         stop.restore()
-        print(f"error: ROS arguments ({_ros_args(args)}): {_rcl_message(exc)}", file=sys.stderr)
+        print(f"error: ROS arguments ({_ros_args(args)}): {rcl_message(exc)}", file=sys.stderr)
         return 2
     node = None
     executor = None
@@ -646,7 +646,7 @@ def _ros_args(args: list[str] | None) -> str:
     return " ".join(argv) or "(none)"
 
 
-def _rcl_message(exc: BaseException) -> str:
+def rcl_message(exc: BaseException) -> str:
     """rcl's error as one line, without its source locations (``, at /path/file.c:352``)."""
     text = " ".join(str(exc).split())
     text = re.sub(r",? at \S+\.c:\d+", "", text).replace("failed to initialize rcl: ", "")

@@ -67,6 +67,17 @@ def test_a_run_within_every_threshold_passes(tmp_path, capsys):
     assert verdict["passed"] is True and verdict["failures"] == []
 
 
+@pytest.mark.parametrize("where", ["a_folder", "a_file/x.json"])
+def test_an_unusable_json_path_exits_2_naming_it(tmp_path, capsys, where):
+    """--json at a folder, or under a file: one line naming the path (was a traceback)."""
+    run = scenario_run(tmp_path / "good.mcap")
+    (tmp_path / "a_folder").mkdir()
+    (tmp_path / "a_file").write_text("x")
+    assert check(run, "--json", tmp_path / where) == 2
+    err = capsys.readouterr().err
+    assert str(tmp_path / where) in err and "Traceback" not in err
+
+
 def test_an_overshoot_past_the_limit_fails_naming_the_threshold_and_segment(tmp_path, capsys):
     limit = SHIPPED.thresholds["max_overshoot_m"]
     run = scenario_run(tmp_path / "over.mcap", overshoot_up=limit + 0.1)

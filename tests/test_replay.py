@@ -149,3 +149,13 @@ def test_replay_errors_name_the_file_and_topic(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "/nope not in the recording" in err and str(path) in err
     assert main(["replay", str(path), "--rate", "0"]) == 2
+    for flag, bad in (("--delay", "nan"), ("--delay", "-5"), ("--delay", "1e400"),
+                      ("--clock-period", "inf"), ("--clock-period", "nan")):  # fmt: skip
+        capsys.readouterr()
+        assert main(["replay", str(path), flag, bad]) == 2, (flag, bad)
+        assert flag in capsys.readouterr().err
+    capsys.readouterr()
+    for ros_args in (["-r", "__ns:=bad//ns"], ["--log-level", "nonsense"]):
+        assert main(["replay", str(path), "--ros-args", *ros_args]) == 2, ros_args
+        err = capsys.readouterr().err
+        assert "error: ROS arguments: --ros-args " in err and "Traceback" not in err, err

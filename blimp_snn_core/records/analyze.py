@@ -442,7 +442,7 @@ def _cannot_write(flag: str, path: Path, exc: OSError) -> ConfigError:
     return ConfigError(f"{flag} {path}", None, f"cannot write{where}: {exc.strerror or exc}")
 
 
-def _write_json(path: Path, doc: Any) -> None:
+def write_json(path: Path, doc: Any) -> None:
     """Write the ``--json`` report, making its folder; an OSError names the path."""
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -484,7 +484,7 @@ def run(args: argparse.Namespace) -> int:
             print(format_group(mode, members, group_stats(members)))
             print()
     if args.json is not None:
-        _write_json(args.json, report(runs, groups))
+        write_json(args.json, report(runs, groups))
     if args.plot is not None:
         _write_plot("--plot", args.plot, plot_runs, groups)
     return 0
@@ -506,7 +506,7 @@ def _run_evaluate(args: argparse.Namespace, flights: list) -> int:
             png = f.path.with_name(f"{f.path.stem}_eval_{mode}.png")
         _write_plot("--plot" if args.plot is not None else "plot", png, plot_evaluation, ev)
     if args.json is not None:
-        _write_json(args.json, _jsonable([
+        write_json(args.json, _jsonable([
             {"path": ev.flight.path, "mode": ev.mode, "error_source": ev.error_source,
              "ticks": int(ev.t.size), "resets": ev.resets, "figures": ev.figures}
             for ev in evals

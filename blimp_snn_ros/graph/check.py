@@ -19,7 +19,6 @@ missing, simulated time stuck), 130 when interrupted.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
@@ -68,7 +67,7 @@ def run_live(scenario: Any, mcap: Path, *, log: Any = print) -> Any:
 
 def run(args: argparse.Namespace) -> int:
     from blimp_snn_core.metrics import format_table
-    from blimp_snn_core.records.analyze import describe, report
+    from blimp_snn_core.records.analyze import describe, report, write_json
     from blimp_snn_core.records.flights import load_flight
     from blimp_snn_core.records.scenario import evaluate, load_scenario
     from blimp_snn_ros.graph.conductor import Interrupted
@@ -94,8 +93,7 @@ def run(args: argparse.Namespace) -> int:
         out["check"] = {"scenario": str(scenario.path), "passed": not failures,
                         "failures": failures, "thresholds": scenario.thresholds,
                         "band_m": scenario.band_m}  # fmt: skip
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(out, indent=1) + "\n")
+        write_json(args.json, out)  # (an unusable path: one line naming it, exit 2)
         print(f"json: {args.json}")
     if failures:
         print(f"check FAILED ({len(failures)}):")

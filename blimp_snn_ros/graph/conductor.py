@@ -108,6 +108,12 @@ class Conductor:
         try:
             rclpy.init(args=self.args, context=self.context, domain_id=self.domain_id,
                        signal_handler_options=SignalHandlerOptions.NO)  # fmt: skip
+        except Exception as exc:  # RCLError, RCLInvalidROSArgsError, ... (a bad --ros-args)
+            from blimp_snn_ros.common import rcl_message
+
+            self._restore()
+            args = " ".join((self.args or [])[1:]) or "(none)"
+            raise self._error("ROS arguments", f"{args}: {rcl_message(exc)}") from None
         except BaseException:
             self._restore()
             raise

@@ -41,6 +41,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 
+MAX_DELAY_S = 3600.0
+"""The longest wait for subscribers a replay accepts (an hour: more is a typo)."""
+
+
 def run(args: argparse.Namespace) -> int:
     from blimp_snn_core.records.replay import (
         CLOCK,
@@ -55,8 +59,10 @@ def run(args: argparse.Namespace) -> int:
 
     if not (args.rate > 0 and math.isfinite(args.rate)):
         raise ReplayError(f"--rate {args.rate}: must be a positive number")
-    if not args.clock_period > 0:
-        raise ReplayError(f"--clock-period {args.clock_period}: must be > 0 s")
+    if not (args.clock_period > 0 and math.isfinite(args.clock_period)):
+        raise ReplayError(f"--clock-period {args.clock_period}: must be a finite number > 0 s")
+    if not 0.0 <= args.delay <= MAX_DELAY_S:  # (also refuses nan)
+        raise ReplayError(f"--delay {args.delay}: must be 0-{MAX_DELAY_S:g} s")
     rec = load_recording(args.recording, args.topics)
     if rec.damage:
         print(f"{rec.path}: WARNING: {rec.damage}", flush=True)
