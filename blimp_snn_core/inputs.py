@@ -43,9 +43,21 @@ def read_yaml(path: Path, error: type[ConfigError] = ConfigError, what: str = "f
     try:
         return yaml.safe_load(text)
     except (yaml.YAMLError, ValueError) as exc:  # ValueError: an integer of > 4300 digits
-        raise error(src, None, f"not valid YAML ({exc})") from None
+        raise error(src, None, f"not valid YAML ({yaml_problem(exc)})") from None
     except RecursionError:
         raise error(src, None, "not valid YAML (nested too deeply)") from None
+
+
+def yaml_problem(exc: BaseException) -> str:
+    """PyYAML's error on one line: its problem and where (its own text spans several lines,
+    with the offending line quoted and a caret under it)."""
+    mark = getattr(exc, "problem_mark", None)
+    problem = getattr(exc, "problem", None)
+    if problem and mark is not None:
+        context = getattr(exc, "context", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}"
+        return f"{context + ': ' if context else ''}{problem} at {where}"
+    return " ".join(str(exc).split())
 
 
 def check_plot_path(flag: str, path: Path | str | None, *, make_folder: bool = False) -> None:

@@ -73,6 +73,17 @@ def test_yaml_too_long_an_integer_or_too_deep_is_not_valid_yaml(tmp_path, text):
         load_pid_gains(path)
 
 
+def test_a_yaml_syntax_error_is_one_line_with_where(tmp_path):
+    """PyYAML's message spans lines (the quoted line and a caret); a node's error is one."""
+    path = tmp_path / "pid.yaml"
+    path.write_text("kp: [1, 2\nki: 3\n")
+    with pytest.raises(ConfigError) as err:
+        load_pid_gains(path)
+    msg = str(err.value)
+    assert "\n" not in msg and msg.startswith(f"{path}: not valid YAML (")
+    assert "at line 2, column" in msg
+
+
 def test_blimp_yaml_preset_name_that_is_a_list_is_refused(tmp_path):
     path = shipped(tmp_path, "blimp.yaml")
     path.write_text(re.sub(r"default: \w+", "default: [1]", path.read_text(), count=1))

@@ -39,6 +39,7 @@ from std_msgs.msg import Float64
 
 from blimp_snn_core.errors import BlimpSnnError, ConfigError
 from blimp_snn_core.gate import MAX_RANGE_M, MIN_RANGE_M
+from blimp_snn_core.inputs import yaml_problem
 from blimp_snn_core.schedule import (
     PAPER_HOLD_S,
     Schedule,
@@ -106,7 +107,7 @@ def load_schedule_file(path: str | Path, dt: float = DT_S) -> Schedule:
     except UnicodeDecodeError as exc:
         raise ConfigError(src, None, f"not UTF-8 text ({exc.reason} at byte {exc.start})") from exc
     except yaml.YAMLError as exc:
-        raise ConfigError(src, None, f"not valid YAML ({' '.join(str(exc).split())})") from exc
+        raise ConfigError(src, None, f"not valid YAML ({yaml_problem(exc)})") from exc
     if not isinstance(data, dict) or not isinstance(data.get("steps"), list) or not data["steps"]:
         raise ConfigError(src, "steps", "expected a non-empty list of {altitude_m, hold_s}")
     levels, holds = [], []
