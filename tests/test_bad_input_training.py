@@ -374,3 +374,19 @@ def test_dataset_save_onto_a_file_is_refused_naming_it(tmp_path, capsys):
 def test_infinite_penalty_is_refused():
     with pytest.raises(ConfigError, match="penalty"):
         TrainConfig(penalty=float("inf"))
+
+
+@pytest.mark.parametrize(
+    "flag, value",
+    [("--ridge", "-1"), ("--ridge", "nan"), ("--d-scale", "nan"), ("--d-scale", "inf"),
+     ("--p-top", "0"), ("--e-sat", "nan"), ("--p-levels", "0.1,nan"), ("--d-levels", "inf")],
+)  # fmt: skip
+def test_design_numbers_are_checked_at_the_flag(tmp_path, capsys, flag, value):
+    """nan and inf (and a negative ridge) were taken, then refused as a broken output file
+    (or, for the ridge, used): argparse now names the flag, exit 2, nothing written."""
+    out = tmp_path / "d.json"
+    with pytest.raises(SystemExit) as exc:
+        main(["design", "--out", str(out), f"{flag}={value}"])
+    assert exc.value.code == 2
+    assert f"argument {flag}: " in capsys.readouterr().err
+    assert not out.exists()

@@ -7,6 +7,7 @@ evotorch, ray) happen inside the ``run_*`` functions only.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -304,7 +305,7 @@ def add_design(p: argparse.ArgumentParser) -> None:
     p.add_argument("--net", choices=("pd", "i"), default="pd",
                    help="pd: the PD-LIF/pair start (a P and a D path); i: the IWTA-LIF/pair "
                    "integral start (a count of e read out by a staircase)")  # fmt: skip
-    p.add_argument("--d-scale", type=float, default=D_SCALE,
+    p.add_argument("--d-scale", type=_finite(0.0), default=D_SCALE,
                    help="pd: derivative gain, x Kd per pulse-second")
     p.add_argument("--p-levels", type=_levels, default=P_LEVELS_M,
                    help="pd: the proportional levels, m, comma-separated (P + 2 x D levels "
@@ -312,16 +313,16 @@ def add_design(p: argparse.ArgumentParser) -> None:
     p.add_argument("--d-levels", type=_levels, default=D_LEVELS_M,
                    help="pd: the derivative levels, m, comma-separated (default "
                    + ",".join(f"{c:g}" for c in D_LEVELS_M) + ")")  # fmt: skip
-    p.add_argument("--p-top", type=float, default=None,
+    p.add_argument("--p-top", type=_finite(0.0, strict=True), default=None,
                    help="pd: the error the last P level stands for up to, m (default: as "
                    "far above it as the midpoint below; 1.5 holds Kp x 1.5 m beyond it, "
                    "more than the integral's clamp; at most ~1.6, the decoder weight's "
                    "bound: training/design.py)")  # fmt: skip
-    p.add_argument("--ridge", type=float, default=None,
+    p.add_argument("--ridge", type=_finite(0.0), default=None,
                    help=f"i: ridge on the decoder fit (default {I_RIDGE:g}; training/design.py)")
     p.add_argument("--no-limit", action="store_true",
                    help="i: no limiter neurons (IWTA-LIF; winds up past the clamp)")
-    p.add_argument("--e-sat", type=float, default=None,
+    p.add_argument("--e-sat", type=_finite(0.0, strict=True), default=None,
                    help="i: conditional integration, the net integrates Ki x clip(e, "
                    "+-E_SAT) m (a level code, R-LIF/full; training/design.py E_SAT_M); "
                    "default: a rate code, linear to 1 m (R-LIF/pair)")  # fmt: skip
@@ -332,9 +333,29 @@ def add_design(p: argparse.ArgumentParser) -> None:
 
 def _levels(text: str) -> tuple[float, ...]:
     try:
-        return tuple(float(c) for c in text.split(","))
+        levels = tuple(float(c) for c in text.split(","))
     except ValueError as exc:
         raise argparse.ArgumentTypeError(f"not a comma-separated list of metres: {text!r}") from exc
+    if not all(math.isfinite(x) for x in levels):
+        raise argparse.ArgumentTypeError(f"not finite: {text!r}")
+    return levels
+
+
+def _finite(low: float, *, strict: bool = False):
+    """An argparse type: a finite number >= ``low`` (> with ``strict``); nan, inf and a
+    negative ridge were taken, and refused only later as a broken output file."""
+
+    def parse(text: str) -> float:
+        try:
+            x = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        if not math.isfinite(x) or x < low or (strict and x == low):
+            raise argparse.ArgumentTypeError(
+                f"{text}: need a finite number {'>' if strict else '>='} {low:g}")
+        return x
+
+    return parse
 
 
 def _check_out_file(path: Path) -> None:
