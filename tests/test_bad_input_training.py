@@ -385,8 +385,6 @@ def test_design_numbers_are_checked_at_the_flag(tmp_path, capsys, flag, value):
     """nan and inf (and a negative ridge) were taken, then refused as a broken output file
     (or, for the ridge, used): argparse now names the flag, exit 2, nothing written."""
     out = tmp_path / "d.json"
-    with pytest.raises(SystemExit) as exc:
-        main(["design", "--out", str(out), f"{flag}={value}"])
-    assert exc.value.code == 2
+    assert main(["design", "--out", str(out), f"{flag}={value}"]) == 2
     assert f"argument {flag}: " in capsys.readouterr().err
     assert not out.exists()
