@@ -34,6 +34,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from blimp_snn_core.errors import BlimpSnnError, ConfigError
 from blimp_snn_core.records import bag, contract
 from blimp_snn_ros import startup, timers
+from blimp_snn_ros.domain import domain_id_problem
 from blimp_snn_ros.timers import Ticker
 
 RANGE_TOPIC = contract.RANGE
@@ -390,6 +391,10 @@ def run(
         kind = executor_name()
     except BlimpSnnError as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 2
+    problem = domain_id_problem(os.environ.get("ROS_DOMAIN_ID", ""))
+    if problem:
+        print(f"error: ROS_DOMAIN_ID {problem}", file=sys.stderr)
         return 2
     stop = _StopFlag()
     stop.install()

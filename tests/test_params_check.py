@@ -278,3 +278,17 @@ def test_a_utf16_params_file_is_checked_not_crashed_on(tmp_path, controller):
     good = tmp_path / "g16.yaml"
     good.write_bytes("controller:\n  ros__parameters:\n    mode: pd\n".encode("utf-16"))
     check_param_args(controller, ["controller", "--ros-args", "--params-file", str(good)])
+
+
+@pytest.mark.parametrize("value", ["233", "999", "9" * 5000])
+def test_a_domain_id_beyond_fast_dds_ports_is_refused_in_one_line(value):
+    """Fast DDS printed its own coloured error and ended the node with exit 1, naming no
+    variable; now exit 2 and one line naming ROS_DOMAIN_ID."""
+    env = {**os.environ, "ROS_DOMAIN_ID": value}
+    p = subprocess.run([str(Path(sys.executable).parent / "motor")], env=env,
+                       capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert p.returncode == 2, p.stderr
+    assert p.stderr.strip().splitlines() == [
+        f"error: ROS_DOMAIN_ID {value}: need 0-232 (Fast DDS's port range; ROS recommends "
+        "0-101)"
+    ]

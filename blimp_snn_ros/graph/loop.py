@@ -39,6 +39,7 @@ from blimp_snn_core.controllers import MODES, build_controller
 from blimp_snn_core.errors import ConfigError, NoShippedNetError
 from blimp_snn_core.records.contract import RECORDED
 from blimp_snn_core.resources import param_file
+from blimp_snn_ros.domain import MAX_DOMAIN_ID
 from blimp_snn_ros.graph.conductor import Conductor, Interrupted, child_env
 
 DT_S = 0.1
@@ -133,10 +134,6 @@ def node_commands(
 
 MAX_H0_M = 100.0
 """The sim node's highest ``initial_altitude_m``."""
-MAX_DOMAIN_ID = 232
-"""The largest ROS_DOMAIN_ID Fast DDS maps to valid UDP ports (7400 + 250 x id + ...)."""
-
-
 def check_loop_args(*, levels: list[float], hold_s: float, speed: float, lockstep: bool,
                     seed: int, domain_id: int | None) -> None:  # fmt: skip
     """Refuse what a node would refuse only after the graph started, naming the flag."""
