@@ -568,7 +568,7 @@ def _value_type(v: Any) -> int | None:
     return _T.PARAMETER_STRING
 
 
-def check_param_args(node: Node, argv: list[str]) -> None:
+def check_param_args(node: Node, argv: list[str]) -> list[tuple[str, str]]:
     """Refuse a params file or ``-p`` value whose type differs from the declared one.
 
     rcl layers ``--params-file`` files and ``-p`` values per key, and rclpy refuses a
@@ -577,14 +577,22 @@ def check_param_args(node: Node, argv: list[str]) -> None:
     without a word, and the node runs with a value the user did not mean. So every value
     aimed at this node (its name or a wildcard) is compared with the declared type.
     Raises :class:`ConfigError` naming the file, the node and the parameter.
+
+    A parameter the node does not declare, given by ``-p`` or in the node's own section
+    (not a wildcard one, which other nodes share), is ignored by rclpy without a word: a
+    typo (``stale_timeout``) left the default in force. Each is logged as a warning, once
+    per node, and returned as ``(source, name)``; ROS's convention (ignore) is kept.
     """
     fqn = node.get_fully_qualified_name()
+    unknown: list[tuple[str, str]] = []
     for source, sections in param_sources(argv):
         for key, params in sections.items():
             if not _matches(key, fqn):
                 continue
             for name, value in params.items():
                 if not node.has_parameter(name):
+                    if source.startswith("-p ") or "*" not in key:
+                        unknown.append((source, name))
                     continue
                 desc = node.describe_parameter(name)
                 want = desc.type or node.get_parameter(name).type_.value
@@ -604,6 +612,13 @@ def check_param_args(node: Node, argv: list[str]) -> None:
                     f"{fqn} declares {name} as {_TYPE_WORDS.get(want, 'another type')}"
                     f"{hint}; rcl would drop it silently",
                 )  # fmt: skip
+    warned = vars(node).setdefault("_blimp_snn_unknown_warned", set())
+    for source, name in unknown:
+        if (source, name) not in warned:
+            warned.add((source, name))
+            node.get_logger().warning(f"{source}: {name} is not a parameter of {fqn}; "
+                                      "ignored (a typo?)")  # fmt: skip
+    return unknown
 
 
 ARGV_ATTR = "_blimp_snn_argv"

@@ -292,3 +292,19 @@ def test_a_domain_id_beyond_fast_dds_ports_is_refused_in_one_line(value):
         f"error: ROS_DOMAIN_ID {value}: need 0-232 (Fast DDS's port range; ROS recommends "
         "0-101)"
     ]
+
+
+def test_a_parameter_the_node_does_not_declare_is_reported_not_refused(tmp_path, controller):
+    """A typo (-p stale_timeout, or in the node's own section) is ignored by rclpy without
+    a word: it is returned (and logged as a warning); a wildcard section's other keys,
+    shared with other nodes, are not reported."""
+    f = write(tmp_path / "t.yaml", {**section("controller", max_rang_m=5.0),
+                                    **section("/**", path="runs/x.mcap")})  # fmt: skip
+    argv = ["controller", "--ros-args", "-p", "stale_timeout:=1.0", "--params-file", f,
+            "-p", "stale_timeout_s:=0.3"]  # fmt: skip
+    assert check_param_args(controller, argv) == [
+        ("-p stale_timeout:=1.0", "stale_timeout"), (f, "max_rang_m"),
+    ]
+    shipped = ["controller", "--ros-args", "--params-file", CONTROLLER_YAML, "--params-file",
+               str(param_file("scenario.yaml"))]  # fmt: skip
+    assert check_param_args(controller, shipped) == []
