@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from typing import Any
 
 from blimp_snn_core.errors import ConfigError
 
@@ -51,6 +52,16 @@ def add_sim(p: argparse.ArgumentParser) -> None:
     )
 
 
+def check_start_altitude(h0: float, params: Any) -> None:
+    """Refuse an ``--h0`` outside the blimp's room: the plant would clamp it silently and
+    fly from somewhere else than asked (the core loop and the ROS loop both check)."""
+    floor, ceiling = params.dynamics.floor_m, params.dynamics.ceiling_m
+    if not (math.isfinite(h0) and floor <= h0 and (ceiling is None or h0 <= ceiling)):
+        top = "no ceiling" if ceiling is None else f"the ceiling {ceiling:g} m"
+        raise ConfigError("--h0", None, f"{h0:g} m is outside the room: floor {floor:g} m "
+                          f"to {top}")  # fmt: skip
+
+
 def run_sim(args: argparse.Namespace) -> int:
     """Fly the reference PID (or PD) on the simulated blimp; print the step metrics."""
     from blimp_snn_core.closed_loop import run_closed_loop
@@ -69,14 +80,8 @@ def run_sim(args: argparse.Namespace) -> int:
     gains = load_pid_gains()
     controller = PID(gains) if args.mode == "pid" else PD(gains)
     params = load_blimp_params(args.params, buoyancy=args.buoyancy)
-    floor, ceiling = params.dynamics.floor_m, params.dynamics.ceiling_m
-    if args.h0 is not None and not (
-        floor <= args.h0 and (ceiling is None or args.h0 <= ceiling)
-    ):  # the plant would clamp it silently and fly from somewhere else than asked
-        top = "no ceiling" if ceiling is None else f"the ceiling {ceiling:g} m"
-        raise ConfigError(
-            "--h0", None, f"{args.h0:g} m is outside the room: floor {floor:g} m to {top}"
-        )
+    if args.h0 is not None:
+        check_start_altitude(args.h0, params)
     plant = Blimp(params, dt=gains.dt, seed=args.seed)
     levels = args.steps if args.steps is not None else list(PAPER_LEVELS_M)
     schedule = step_schedule(levels, args.hold, dt=gains.dt)

@@ -26,6 +26,8 @@ BAD = [
     ({"domain_id": 999}, "--domain-id"),
     ({"h0": -1.0}, "--h0"),
     ({"h0": math.nan}, "--h0"),
+    ({"h0": 50.0}, "--h0"),  # (above the room's ceiling: the sim node clamped it silently)
+    ({"hold": 1e9}, "--hold"),
     ({"speed": math.nan}, "--speed"),
     ({"signal": "measured"}, "--signal"),
     ({"params": "/nonexistent/blimp.yaml"}, "--params"),
@@ -78,4 +80,4 @@ def test_a_run_refused_at_start_keeps_the_last_recording(tmp_path):
     with pytest.raises(ConfigError, match="controller"):
         loop.run(args)
     assert last.read_bytes() == b"the last run's recording"
-    assert not (out / "sim_pid.recording.mcap").exists()
+    assert not (out / ".sim_pid.recording.mcap").exists()

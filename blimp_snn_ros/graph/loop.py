@@ -131,16 +131,15 @@ def node_commands(
     return cmds
 
 
-
-MAX_H0_M = 100.0
-"""The sim node's highest ``initial_altitude_m``."""
 def check_loop_args(*, levels: list[float], hold_s: float, speed: float, lockstep: bool,
                     seed: int, domain_id: int | None) -> None:  # fmt: skip
     """Refuse what a node would refuse only after the graph started, naming the flag."""
     from blimp_snn_core.gate import MAX_RANGE_M, MIN_RANGE_M
+    from blimp_snn_core.schedule import MAX_HOLD_S
 
-    if not (math.isfinite(hold_s) and hold_s >= DT_S):
-        raise ConfigError("--hold", None, f"{hold_s:g}: need a finite hold >= {DT_S:g} s")
+    if not (math.isfinite(hold_s) and DT_S <= hold_s <= MAX_HOLD_S):
+        raise ConfigError("--hold", None, f"{hold_s:g}: need {DT_S:g} <= hold <= "
+                          f"{MAX_HOLD_S:g} s")  # fmt: skip
     if not (0.01 <= speed <= 100 or (lockstep and speed == 0)):
         raise ConfigError("--speed", None, f"{speed:g}: need 0.01 <= speed <= 100 "
                           "(0 = as fast as possible, with --lockstep)")  # fmt: skip
@@ -183,11 +182,14 @@ def run_loop(
     levels = list(levels) if levels else [0.5, 1.0, 1.5, 1.0, 0.5]
     check_loop_args(levels=levels, hold_s=hold_s, speed=speed, lockstep=lockstep, seed=seed,
                     domain_id=domain_id)  # fmt: skip
-    h0 = levels[0] if h0 is None else h0
-    if not (math.isfinite(h0) and 0.0 <= h0 <= MAX_H0_M):
-        raise ConfigError("--h0", None, f"{h0:g}: need 0 <= h0 <= {MAX_H0_M:g} m")
     if params_file and not Path(params_file).is_file():
         raise ConfigError("--params", None, f"{params_file}: no such file")
+    if h0 is not None:  # (the blimp file as the sim node will read it: a bad one is refused)
+        from blimp_snn_core.commands import check_start_altitude
+        from blimp_snn_core.plants import load_blimp_params
+
+        check_start_altitude(h0, load_blimp_params(params_file or None, buoyancy=buoyancy))
+    h0 = levels[0] if h0 is None else h0
     asked = mode
     mode, notice = resolve_mode(mode, pd_file, i_file)
     if notice:
@@ -202,9 +204,10 @@ def run_loop(
         print("warning: the recorder node is not installed; no MCAP this run", flush=True)
         record = False
     final = (out / f"sim_{mode}.mcap").resolve() if record else None
-    # Record beside the last run's file and replace it once this run flies: a run refused
-    # at start (a bad net file, a node that exits) leaves the last recording as it was.
-    mcap = final.with_name(f"sim_{mode}.recording.mcap") if final is not None else None
+    # Record beside the last run's file (hidden: no runs/*.mcap glob takes it) and replace
+    # it once this run flies: a run refused at start (a bad net file, a node that exits)
+    # leaves the last recording as it was.
+    mcap = final.with_name(f".sim_{mode}.recording.mcap") if final is not None else None
     if mcap is not None and mcap.exists():
         mcap.unlink()  # (left by a run killed before it could rename it)
     domain = domain_id if domain_id is not None else 150 + os.getpid() % 80
