@@ -467,7 +467,6 @@ def param_sources(argv: list[str]) -> list[tuple[str, dict[str, dict[str, Any]]]
     values are typed as rcl types them (:mod:`blimp_snn_ros.rcl_yaml`: ``1e-1`` is a
     double), and a file is read as libyaml reads it (UTF-8, or UTF-16 with its mark).
     """
-    import yaml
 
     from blimp_snn_ros import rcl_yaml
 
@@ -485,18 +484,21 @@ def param_sources(argv: list[str]) -> list[tuple[str, dict[str, dict[str, Any]]]
             try:
                 with open(path, "rb") as f:
                     doc = rcl_yaml.load(f.read())
-            except (OSError, ValueError, yaml.YAMLError):
+            except file_errors():
                 doc = None  # rcl read it; if we cannot, there is nothing to compare
             out.append((path, _node_sections(doc)))
         elif in_ros and a in ("-p", "--param") and i + 1 < len(argv):
             i += 1
             name, sep, text = argv[i].partition(":=")
+            key = "/**"
+            if ":" in name:  # (rcl's -p node_name:param_name:=value: for that node only)
+                key, _, name = name.partition(":")
             if sep:
                 try:
                     value = rcl_yaml.load(text)
-                except (ValueError, yaml.YAMLError):
+                except file_errors():
                     value = text
-                out.append((f"-p {argv[i]}", {"/**": {name: value}}))
+                out.append((f"-p {argv[i]}", {key: {name: value}}))
         elif in_ros and a in _VALUE_FLAGS:
             i += 1
         i += 1

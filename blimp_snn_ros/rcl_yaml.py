@@ -16,8 +16,8 @@ scalar:
    ``0x1p3``; ``1e400`` overflows and stays a string);
 4. otherwise a string.
 
-A quoted or ``!!str``-tagged scalar is a string. Sequences and mappings are built as
-PyYAML builds them, with this typing of their scalars; mapping keys stay text.
+A quoted or ``!!str``-tagged scalar is a string; any other (a block scalar, another tag)
+goes through the rules as rcl does. Sequences and mappings hold them; keys stay text.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 import re
 import sys
+from fractions import Fraction
 from typing import Any
 
 import yaml
@@ -36,14 +37,17 @@ FALSE = frozenset("N n no No NO false False FALSE off Off OFF".split())
 DOT_NAN = frozenset(".nan .NaN .NAN".split())
 DOT_INF = frozenset(f"{s}{w}" for s in ("", "+", "-") for w in (".inf", ".Inf", ".INF"))
 INT64 = (-(2**63), 2**63 - 1)
-_PLAIN = "tag:blimp-snn,2026:rcl-plain"
-_STRTOLL = re.compile(r"\s*([+-]?)(?:0[xX]([0-9a-fA-F]+)|(0[0-7]*)|([1-9][0-9]*))")
+_PLAIN = "tag:blimp-snn,2026:rcl-untagged"
+_STR = "tag:yaml.org,2002:str"
+_WS = " \t\n\v\f\r"  # (C's isspace: strtoll and strtod skip these, not Unicode spaces)
+_STRTOLL = re.compile(r"[ \t\n\v\f\r]*([+-]?)(?:0[xX]([0-9a-fA-F]+)|(0[0-7]*)|([1-9][0-9]*))")
 _STRTOD_DEC = re.compile(
-    r"\s*[+-]?(?:(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|inf(?:inity)?|nan)",
+    r"[ \t\n\v\f\r]*[+-]?(?:(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?"
+    r"|inf(?:inity)?|nan(?:\([0-9A-Za-z_]*\))?)",
     re.IGNORECASE,
-)
-_STRTOD_HEX = re.compile(r"\s*[+-]?0[xX](?:[0-9a-fA-F]+\.?[0-9a-fA-F]*|\.[0-9a-fA-F]+)"
-                         r"(?:[pP][+-]?[0-9]+)?")  # fmt: skip
+)  # (each digit run read one way only: no backtracking over a long run)
+_STRTOD_HEX = re.compile(r"[ \t\n\v\f\r]*[+-]?0[xX](?:[0-9a-fA-F]+(?:\.[0-9a-fA-F]*)?"
+                         r"|\.[0-9a-fA-F]+)(?:[pP][+-]?[0-9]+)?")  # fmt: skip
 
 
 def _strtoll(text: str) -> int | None:
@@ -51,8 +55,8 @@ def _strtoll(text: str) -> int | None:
     if m is None:
         return None
     sign, hex_digits, octal, decimal = m.groups()
-    digits = hex_digits or octal or decimal
-    if len(digits) > 64:  # (far past int64 in any base: ERANGE, and no huge int() either)
+    digits = (hex_digits or octal or decimal).lstrip("0")
+    if len(digits) > 24:  # (past int64 in any base: ERANGE, and no huge int() either)
         return None
     value = int(hex_digits, 16) if hex_digits else int(octal, 8) if octal else int(decimal)
     value = -value if sign == "-" else value
@@ -60,23 +64,35 @@ def _strtoll(text: str) -> int | None:
 
 
 def _strtod(text: str) -> float | None:
-    body = text.strip()
+    body = text.strip(_WS)
+    sign = -1.0 if body.startswith("-") else 1.0
+    bare = body.lstrip("+-")
     if _STRTOD_DEC.fullmatch(text):
-        value = float(body)
-        mantissa = re.split("[eE]", body.lstrip("+-"))[0]
-        if math.isinf(value) and not mantissa.lower().startswith("inf"):
-            return None  # overflow: ERANGE
+        if bare[:3].lower() == "nan":
+            return math.nan
+        if bare[:3].lower() == "inf":
+            return sign * math.inf
+        mantissa, _, exp = bare.replace("E", "e").partition("e")
+        if abs(int(exp or "0")) > 100_000:  # (no 10**10**8 for Fraction to build)
+            return None if mantissa.strip("0.") else sign * 0.0
+        exact = Fraction(bare)
     elif _STRTOD_HEX.fullmatch(text):
-        value = float.fromhex(body if re.search("[pP]", body) else body + "p0")
-        mantissa = re.split("[pP]", body.lstrip("+-"))[0][2:]
-        if math.isinf(value):
-            return None  # overflow: ERANGE
+        mantissa, _, exp = bare[2:].replace("P", "p").partition("p")
+        whole, _, frac = mantissa.partition(".")
+        exact = Fraction(int(whole + frac or "0", 16), 16 ** len(frac))
+        shift = int(exp or "0")
+        if abs(shift) > 100_000:
+            return None if exact else sign * 0.0  # (far out of range either way)
+        exact *= Fraction(2) ** shift
     else:
         return None
-    if abs(value) < sys.float_info.min and re.search("[1-9a-fA-F]", mantissa) \
-            and not mantissa.lower().startswith(("inf", "nan")):  # fmt: skip
-        return None  # underflow (to a subnormal or to zero): ERANGE
-    return value
+    try:
+        value = float(exact)
+    except OverflowError:
+        return None  # overflow: ERANGE
+    if exact and abs(value) < sys.float_info.min and Fraction(value) != exact:
+        return None  # underflow, inexact (glibc's ERANGE: to a subnormal or to zero)
+    return sign * value
 
 
 def scalar(text: str) -> bool | int | float | str:
@@ -97,24 +113,28 @@ def scalar(text: str) -> bool | int | float | str:
 
 
 class _Loader(yaml.SafeLoader):
-    """Marks plain scalars instead of resolving them by YAML 1.1's rules."""
+    """Marks every scalar without an explicit tag, plain, quoted or block, for rcl's rules."""
 
     def resolve(self, kind: type, value: str, implicit: tuple[bool, bool]) -> str:
-        if kind is yaml.ScalarNode and implicit[0]:
+        if kind is yaml.ScalarNode:
             return _PLAIN
         return super().resolve(kind, value, implicit)
 
 
-def _build(loader: _Loader, node: yaml.Node) -> Any:
+def _build(node: yaml.Node) -> Any:
+    """rcl's reading: a quoted or ``!!str`` scalar is text; any other scalar (plain, block,
+    another tag) goes through its rules; sequences and mappings hold them; keys are text."""
     if isinstance(node, yaml.ScalarNode):
-        if node.tag == _PLAIN:
-            return None if node.value == "" else scalar(node.value)
-        return loader.construct_object(node, deep=True)
+        if node.style in ("'", '"') or node.tag == _STR:
+            return node.value
+        if node.value == "" and node.style is None:
+            return None  # (rcl: "No value": it refuses the file before we read it)
+        return scalar(node.value)
     if isinstance(node, yaml.SequenceNode):
-        return [_build(loader, n) for n in node.value]
+        return [_build(n) for n in node.value]
     if isinstance(node, yaml.MappingNode):
-        return {str(k.value): _build(loader, v) for k, v in node.value}
-    return loader.construct_object(node, deep=True)
+        return {str(k.value): _build(v) for k, v in node.value}
+    raise yaml.YAMLError(f"unexpected YAML node {type(node).__name__}")
 
 
 def load(source: str | bytes) -> Any:
@@ -123,6 +143,6 @@ def load(source: str | bytes) -> Any:
     loader = _Loader(source)
     try:
         node = loader.get_single_node()
-        return None if node is None else _build(loader, node)
+        return None if node is None else _build(node)
     finally:
         loader.dispose()

@@ -280,7 +280,7 @@ def test_a_utf16_params_file_is_checked_not_crashed_on(tmp_path, controller):
     check_param_args(controller, ["controller", "--ros-args", "--params-file", str(good)])
 
 
-@pytest.mark.parametrize("value", ["233", "999", "9" * 5000])
+@pytest.mark.parametrize("value", ["233", "999", "9" * 5000, "0x1F4", "0400", "-1"])
 def test_a_domain_id_beyond_fast_dds_ports_is_refused_in_one_line(value):
     """Fast DDS printed its own coloured error and ended the node with exit 1, naming no
     variable; now exit 2 and one line naming ROS_DOMAIN_ID."""
@@ -288,10 +288,17 @@ def test_a_domain_id_beyond_fast_dds_ports_is_refused_in_one_line(value):
     p = subprocess.run([str(Path(sys.executable).parent / "motor")], env=env,
                        capture_output=True, text=True, timeout=60)  # fmt: skip
     assert p.returncode == 2, p.stderr
-    assert p.stderr.strip().splitlines() == [
-        f"error: ROS_DOMAIN_ID {value}: need 0-232 (Fast DDS's port range; ROS recommends "
-        "0-101)"
-    ]
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: ROS_DOMAIN_ID {value[:40]}")
+    assert "need 0-232 (Fast DDS's port range" in lines[0]
+
+
+@pytest.mark.parametrize("value", ["0100", "0000", "77"])
+def test_a_domain_id_rcl_reads_in_range_is_not_refused(value):
+    """0100 is octal 64 to rcl (strtoul base 0): a valid domain."""
+    from blimp_snn_ros.domain import domain_id_problem
+
+    assert domain_id_problem(value) is None
 
 
 def test_a_parameter_the_node_does_not_declare_is_reported_not_refused(tmp_path, controller):
@@ -308,3 +315,16 @@ def test_a_parameter_the_node_does_not_declare_is_reported_not_refused(tmp_path,
     shipped = ["controller", "--ros-args", "--params-file", CONTROLLER_YAML, "--params-file",
                str(param_file("scenario.yaml"))]  # fmt: skip
     assert check_param_args(controller, shipped) == []
+
+
+def test_a_p_value_with_a_node_prefix_is_checked_for_that_node_only(controller):
+    """rcl's -p node:param:=value: checked (and reported if undeclared) for that node, and
+    no warning on other nodes (it was read as a parameter named 'other:foo')."""
+    base = ["controller", "--ros-args"]
+    with pytest.raises(ConfigError, match="'fast' is a string"):
+        check_param_args(controller, [*base, "-p", "controller:stale_timeout_s:=fast"])
+    assert check_param_args(controller, [*base, "-p", "other:stale_timeout_s:=fast",
+                                         "-p", "other:foo:=1"]) == []  # fmt: skip
+    assert check_param_args(controller, [*base, "-p", "controller:foo:=1"]) == [
+        ("-p controller:foo:=1", "foo")
+    ]

@@ -16,7 +16,9 @@ TRICKY = [
     "0x1p3", "0x1.8p1", "0x1F", "017", "08", "0", "-5", "+7", "9223372036854775807",
     "9223372036854775808", "-9223372036854775809", "1" * 400, "1_000", "y", "Y", "yes",
     "on", "On", "ON", "true", "False", "off", "n", "NO", "null", "~", "fast", "0.5.1",
-    "1e", "e3", "0x", "+", "-.", "1,5",
+    "1e", "e3", "0x", "+", "-.", "1,5", "-0", "-0.0", "0x1p-1074", "0x0.8p-1022",
+    "0x1.0000000000001p-1074", "0x1p2000", "nan(123)", "0x" + "0" * 70 + "1", "0" * 70 + "7",
+    "\u00a05", "1e-100000000", "1e100000000", "0777", "+0x1A", "1" * 8000 + "x",
 ]  # fmt: skip
 
 
@@ -59,3 +61,29 @@ def test_load_reads_utf16_with_its_byte_order_mark():
     assert rcl_yaml.load("x:\n  ros__parameters:\n    v: 2\n".encode("utf-16")) == {
         "x": {"ros__parameters": {"v": 2}}
     }
+
+
+def test_a_long_digit_run_is_typed_in_linear_time():
+    """The float pattern reads each digit run one way: 100 kB of digits and a letter took
+    minutes with a pattern that could split the run many ways."""
+    import time
+
+    t0 = time.perf_counter()
+    assert rcl_yaml.scalar("1" * 100_000 + "x") == "1" * 100_000 + "x"
+    assert time.perf_counter() - t0 < 1.0
+
+
+@pytest.mark.parametrize("text", ["!!bool 1", "!!timestamp x", "!!float 1", "|-\n  5\n"])
+def test_tags_and_block_scalars_follow_rcl(text):
+    """rcl types everything but a quoted or !!str scalar by its rules; PyYAML's own tag
+    constructors raised KeyError / AttributeError on some."""
+    assert rcl_yaml.load(f"x: {text}") == {"x": _rcl_value(text.split()[-1])}
+
+
+def test_deep_nesting_raises_a_loader_error_not_a_crash():
+    from blimp_snn_ros.common import param_sources
+
+    deep = "[" * 600 + "]" * 600
+    assert param_sources(["n", "--ros-args", "-p", f"a:={deep}"]) == [
+        (f"-p a:={deep}", {"/**": {"a": deep}})
+    ]
