@@ -150,11 +150,24 @@ def test_replay_errors_name_the_file_and_topic(tmp_path, capsys):
     assert "/nope not in the recording" in err and str(path) in err
     assert main(["replay", str(path), "--rate", "0"]) == 2
     for flag, bad in (("--delay", "nan"), ("--delay", "-5"), ("--delay", "1e400"),
-                      ("--clock-period", "inf"), ("--clock-period", "nan")):  # fmt: skip
+                      ("--clock-period", "inf"), ("--clock-period", "nan"),
+                      ("--clock-period", "1e-300")):  # fmt: skip
         capsys.readouterr()
         assert main(["replay", str(path), flag, bad]) == 2, (flag, bad)
         assert flag in capsys.readouterr().err
     capsys.readouterr()
+    import os
+
+    old_domain = os.environ.get("ROS_DOMAIN_ID")
+    os.environ["ROS_DOMAIN_ID"] = "999"
+    try:  # (Fast DDS ended the process with exit 1 at the first node)
+        assert main(["replay", str(path)]) == 2
+        assert "ROS_DOMAIN_ID: 999: need 0-232" in capsys.readouterr().err
+    finally:
+        if old_domain is None:
+            del os.environ["ROS_DOMAIN_ID"]
+        else:
+            os.environ["ROS_DOMAIN_ID"] = old_domain
     for ros_args in (["-r", "__ns:=bad//ns"], ["--log-level", "nonsense"]):
         assert main(["replay", str(path), "--ros-args", *ros_args]) == 2, ros_args
         err = capsys.readouterr().err

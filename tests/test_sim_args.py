@@ -3,6 +3,7 @@ the flag, and a run refused at start keeps the last recording."""
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import time
@@ -81,3 +82,22 @@ def test_a_run_refused_at_start_keeps_the_last_recording(tmp_path):
         loop.run(args)
     assert last.read_bytes() == b"the last run's recording"
     assert not (out / ".sim_pid.recording.mcap").exists()
+
+
+def test_paths_reach_the_nodes_whole_whatever_they_hold(tmp_path):
+    """rcl parses a -p value as YAML: a plain 'a #b' or 'a: b' in a path was cut or broke;
+    the values are double-quoted, and read back as the path."""
+    from blimp_snn_ros import rcl_yaml
+
+    odd = str(tmp_path / "a #b: c.json")
+    cmds = loop.node_commands(mode="pid", pd_file=odd, i_file=odd, levels=[0.5], hold_s=1.0,
+                              speed=1.0, buoyancy="negative", seed=0, h0=0.5,
+                              mcap=tmp_path / "x #y.mcap", params_file=odd)  # fmt: skip
+    values = {}
+    for argv in cmds.values():
+        for a, b in itertools.pairwise(argv):
+            if a == "-p" and b.split(":=")[0] in ("pd_file", "i_file", "path", "params_file"):
+                name, _, text = b.partition(":=")
+                values[name] = rcl_yaml.load(text)
+    assert values == {"pd_file": odd, "i_file": odd, "params_file": odd,
+                      "path": str(tmp_path / "x #y.mcap")}  # fmt: skip

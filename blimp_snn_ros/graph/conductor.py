@@ -102,6 +102,13 @@ class Conductor:
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.signals import SignalHandlerOptions
 
+        from blimp_snn_ros.domain import domain_id_problem
+
+        env_domain = "" if self.domain_id is not None else os.environ.get("ROS_DOMAIN_ID", "")
+        problem = domain_id_problem(str(self.domain_id) if self.domain_id is not None
+                                    else env_domain)  # fmt: skip
+        if problem:  # (Fast DDS would end this process with exit 1 at the first node)
+            raise self._error("ROS_DOMAIN_ID", problem)
         for s in (signal.SIGINT, signal.SIGTERM):
             self._old[s] = signal.signal(s, self._on_signal)
         self.context = rclpy.Context()

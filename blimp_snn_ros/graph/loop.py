@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import json
 import math
 import os
 import signal
@@ -111,7 +112,7 @@ def node_commands(
             "sim", f"real_time_factor:={speed}", "paused:=true", f"buoyancy:={buoyancy}",
             f"seed:={seed}", f"initial_altitude_m:={h0}",
             *(["lockstep:=true"] if lockstep else []),
-            *([f"params_file:={params_file}"] if params_file else []), sim_time=False,
+            *([f"params_file:={_quoted(params_file)}"] if params_file else []), sim_time=False,
         ),
         "setpoint": cmd(
             "setpoint", "schedule:=steps",
@@ -119,16 +120,22 @@ def node_commands(
         ),
         "controller": cmd(
             "controller", f"mode:={mode}",
-            *([f"pd_file:={pd_file}"] if pd_file else []),
-            *([f"i_file:={i_file}"] if i_file else []),
+            *([f"pd_file:={_quoted(pd_file)}"] if pd_file else []),
+            *([f"i_file:={_quoted(i_file)}"] if i_file else []),
         ),
         "motor": cmd("motor", "backend:=sim"),
     }  # fmt: skip
     if mcap is not None:
         cmds["recorder"] = cmd(
-            "recorder", f"path:={mcap}", "topics:=[" + ",".join(RECORDED) + "]"
+            "recorder", f"path:={_quoted(mcap)}", "topics:=[" + ",".join(RECORDED) + "]"
         )
     return cmds
+
+
+def _quoted(path: str | Path) -> str:
+    """A path as a YAML double-quoted string for ``-p name:=value``: rcl parses the value as
+    YAML, so a plain ``a #b`` or ``a: b`` in a path was cut or broke the value."""
+    return json.dumps(str(path))
 
 
 def check_loop_args(*, levels: list[float], hold_s: float, speed: float, lockstep: bool,

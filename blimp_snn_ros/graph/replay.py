@@ -41,6 +41,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 
+MIN_CLOCK_PERIOD_S = 1e-4
+"""The shortest /clock interval a replay accepts (10 kHz of recording time; 1e-300 sent
+clocks without end)."""
 MAX_DELAY_S = 3600.0
 """The longest wait for subscribers a replay accepts (an hour: more is a typo)."""
 
@@ -59,8 +62,9 @@ def run(args: argparse.Namespace) -> int:
 
     if not (args.rate > 0 and math.isfinite(args.rate)):
         raise ReplayError(f"--rate {args.rate}: must be a positive number")
-    if not (args.clock_period > 0 and math.isfinite(args.clock_period)):
-        raise ReplayError(f"--clock-period {args.clock_period}: must be a finite number > 0 s")
+    if not MIN_CLOCK_PERIOD_S <= args.clock_period <= MAX_DELAY_S:  # (also refuses nan)
+        raise ReplayError(f"--clock-period {args.clock_period}: must be "
+                          f"{MIN_CLOCK_PERIOD_S:g}-{MAX_DELAY_S:g} s")  # fmt: skip
     if not 0.0 <= args.delay <= MAX_DELAY_S:  # (also refuses nan)
         raise ReplayError(f"--delay {args.delay}: must be 0-{MAX_DELAY_S:g} s")
     rec = load_recording(args.recording, args.topics)
