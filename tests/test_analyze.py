@@ -331,3 +331,23 @@ def test_a_contract_topic_of_another_type_is_refused_naming_it(tmp_path, capsys,
     assert main(["analyze", str(path)]) == 2
     err = capsys.readouterr().err
     assert f"/{topic} holds" in err and "Traceback" not in err
+
+
+def test_non_finite_setpoints_are_dropped_with_a_note(tmp_path):
+    """Another publisher's inf / nan on altitude_setpoint (our controller refuses them):
+    dropped and counted, the figures from the finite ones (were inf rows and numpy
+    warnings); none finite: one line, no traceback."""
+    from dataclasses import replace
+
+    from blimp_snn_core.records.flights import FlightError
+
+    spec = pid_flight(8, 40.0)
+    good = load_flight(write_flight(tmp_path / "good_pid.mcap", spec))
+    extra = sorted([*spec.setpoints, (5.0, float("inf")), (12.0, float("nan"))])
+    bad = load_flight(write_flight(tmp_path / "bad_pid.mcap", replace(spec, setpoints=extra)))
+    assert [n for n in bad.notes if "2 non-finite values dropped" in n], bad.notes
+    assert np.isfinite(bad.reference).all()
+    np.testing.assert_array_equal(bad.reference, good.reference)
+    none = [(t, float("inf")) for t, _ in spec.setpoints]
+    with pytest.raises(FlightError, match="altitude_setpoint has no finite value"):
+        load_flight(write_flight(tmp_path / "none_pid.mcap", replace(spec, setpoints=none)))

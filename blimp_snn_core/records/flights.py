@@ -425,6 +425,13 @@ def load_flight(path: str | os.PathLike[str], *, namespace: str = "") -> Flight:
     for name in (SETPOINT, COMMAND, ERROR, *(f"controller/{t}" for t in TERMS)):
         if raw.get(name):
             signals[name] = _signal(raw[name], to_s, lambda m: m.data)
+    ref = signals[SETPOINT]
+    finite = np.isfinite(ref.v)
+    if not finite.all():  # (another publisher's: our controller refuses them, so drop them)
+        notes.append(f"{SETPOINT}: {int((~finite).sum())} non-finite values dropped")
+        signals[SETPOINT] = Signal(ref.t[finite], ref.v[finite])
+        if not finite.any():
+            raise FlightError(f"{path}: {SETPOINT} has no finite value")
     if raw.get(ALTITUDE):
         signals[ALTITUDE] = _signal(raw[ALTITUDE], to_s, lambda m: m.point.z)
     if raw.get(RANGE):
