@@ -351,3 +351,17 @@ def test_non_finite_setpoints_are_dropped_with_a_note(tmp_path):
     none = [(t, float("inf")) for t, _ in spec.setpoints]
     with pytest.raises(FlightError, match="altitude_setpoint has no finite value"):
         load_flight(write_flight(tmp_path / "none_pid.mcap", replace(spec, setpoints=none)))
+
+
+def test_a_plot_of_a_run_without_motor_command_says_so_without_a_warning(tmp_path, capsys):
+    """No command recorded: the command panel says so (matplotlib warned 'No artists with
+    labels found to put in legend' on stderr)."""
+    import warnings
+    from dataclasses import replace
+
+    path = write_flight(tmp_path / "nocmd_pid.mcap", replace(pid_flight(9, 30.0), command=None))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        rc, _, err = analyze(capsys, path, "--plot", tmp_path / "p.png")
+    assert rc == 0 and (tmp_path / "p.png").stat().st_size > 0
+    assert "No artists" not in err

@@ -271,7 +271,11 @@ def plot_runs(path: Path, groups: dict[str, list[RunAnalysis]]) -> Path:
     n = sum(len(rs) for rs in groups.values())
     a_alt.set_title(f"step responses, {n} run{'s' * (n > 1)}: each run thin, mean thick")
     a_cmd.set_ylabel("command, V")
-    a_cmd.legend(loc="upper left", fontsize=8)
+    if a_cmd.get_legend_handles_labels()[0]:
+        a_cmd.legend(loc="upper left", fontsize=8)
+    else:  # (no motor_command recorded: say so on the panel, not with matplotlib's warning)
+        a_cmd.text(0.5, 0.5, "motor_command not recorded", transform=a_cmd.transAxes,
+                   ha="center", va="center", color="0.4")  # fmt: skip
     if has_terms:
         vals = np.concatenate(
             [v for rs in groups.values() for r in rs for v in r.flight.terms.values()]
