@@ -98,12 +98,22 @@ def test_each_contract_type_round_trips_through_mcap_ros2(tmp_path: Path) -> Non
 
 
 def test_payload_is_the_bytes_ros_puts_on_the_wire(tmp_path: Path) -> None:
+    """rclpy's CDR as is: the same length and the same message back through rclpy's own
+    deserializer. Not byte for byte: the serializer leaves alignment padding (after a
+    string, say) unset, so two serializations of one message differ there now and then
+    (1 run in 30 failed when this compared bytes: JointState and DiagnosticArray, bytes
+    17-19 after the empty frame_id)."""
+    from rclpy.serialization import deserialize_message
+
     path = tmp_path / "run.mcap"
     _write_contract(path)
     with open(path, "rb") as f:
         records = list(make_reader(f).iter_messages(log_time_order=False))
     for _schema, channel, message in records:
-        assert message.data == serialize_message(CONTRACT_MESSAGES[channel.topic])
+        msg = CONTRACT_MESSAGES[channel.topic]
+        wire = serialize_message(msg)  # (float32 fields: compare after rclpy's own trip)
+        assert len(message.data) == len(wire)
+        assert deserialize_message(message.data, type(msg)) == deserialize_message(wire, type(msg))
         assert message.publish_time == message.log_time
 
 
