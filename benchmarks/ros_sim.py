@@ -36,11 +36,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from ros_latency import cpu_s
 
+from blimp_snn_core.controllers import MODES
+from blimp_snn_ros.graph.loop import DEFAULT_LEVELS as LEVELS
 from blimp_snn_ros.graph.loop import DT_S
 
 ROOT = Path(__file__).resolve().parent.parent
-LEVELS = (0.5, 1.0, 1.5, 1.0, 0.5)
-"""``blimp-snn sim``'s default setpoints (its ``--steps``), held ``--hold`` s each."""
 
 
 def _children(pid: int) -> dict[int, str]:
@@ -155,8 +155,7 @@ def report(runs: dict[str, list[dict]], hold_s: float) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--mode", default="pid", choices=("pid", "pd", "snn_pd", "pd_snn_i",
-                                                      "snn_full"))  # fmt: skip
+    ap.add_argument("--mode", default="pid", choices=MODES)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--hold", type=float, default=70.0, help="s each setpoint is held")
     ap.add_argument("--seed", type=int, default=0)

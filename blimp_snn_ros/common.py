@@ -403,7 +403,7 @@ def run(
         rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # RCLError, RCLInvalidROSArgsError, ... (rclpy has no base)
         stop.restore()
-        print(f"error: ROS arguments ({_ros_args(args)}): {rcl_message(exc)}", file=sys.stderr)
+        print(f"error: ROS arguments ({ros_args_text(args)}): {rcl_message(exc)}", file=sys.stderr)
         return 2
     node = None
     executor = None
@@ -650,7 +650,7 @@ def _refused_at_init(exc: InvalidParameterTypeException, argv: list[str]) -> str
     text = str(exc).rsplit(": ", 1)[0]
     m = _REFUSED.search(text)
     if m is None:
-        return f"ROS arguments ({_ros_args(argv)}): {text}"
+        return f"ROS arguments ({ros_args_text(argv)}): {text}"
     name, value = m["name"], m["value"]
     want = getattr(_T, f"PARAMETER_{m['want']}", None)
     fits = []
@@ -659,11 +659,11 @@ def _refused_at_init(exc: InvalidParameterTypeException, argv: list[str]) -> str
             if name in params and _value_type(params[name]) != want \
                     and str(params[name]) == value and src not in fits:  # fmt: skip
                 fits.append(src)
-    where = " or ".join(fits) if fits else f"ROS arguments ({_ros_args(argv)})"
+    where = " or ".join(fits) if fits else f"ROS arguments ({ros_args_text(argv)})"
     return f"{where}: {name}: {text}"
 
 
-def _ros_args(args: list[str] | None) -> str:
+def ros_args_text(args: list[str] | None) -> str:
     argv = sys.argv[1:] if args is None else list(args)[1:]
     return " ".join(argv) or "(none)"
 

@@ -40,7 +40,7 @@ INT64 = (-(2**63), 2**63 - 1)
 _PLAIN = "tag:blimp-snn,2026:rcl-untagged"
 _STR = "tag:yaml.org,2002:str"
 _WS = " \t\n\v\f\r"  # (C's isspace: strtoll and strtod skip these, not Unicode spaces)
-_STRTOLL = re.compile(r"[ \t\n\v\f\r]*([+-]?)(?:0[xX]([0-9a-fA-F]+)|(0[0-7]*)|([1-9][0-9]*))")
+_C_INT = re.compile(r"[ \t\n\v\f\r]*([+-]?)(?:0[xX]([0-9a-fA-F]+)|(0[0-7]*)|([1-9][0-9]*))")
 _STRTOD_DEC = re.compile(
     r"[ \t\n\v\f\r]*[+-]?(?:(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?"
     r"|inf(?:inity)?|nan(?:\([0-9A-Za-z_]*\))?)",
@@ -50,17 +50,26 @@ _STRTOD_HEX = re.compile(r"[ \t\n\v\f\r]*[+-]?0[xX](?:[0-9a-fA-F]+(?:\.[0-9a-fA-
                          r"|\.[0-9a-fA-F]+)(?:[pP][+-]?[0-9]+)?")  # fmt: skip
 
 
-def _strtoll(text: str) -> int | None:
-    m = _STRTOLL.fullmatch(text)
+def c_integer(text: str) -> tuple[int | None, int] | None:
+    """The integer C's ``strtoll`` / ``strtoul`` with base 0 read at the start of ``text``
+    (C's whitespace, a sign, then ``0x`` hex, ``0`` octal or decimal): ``(value, chars
+    read)``; the value is None past 24 significant digits (beyond any 64-bit integer, and
+    no huge ``int()``); None when no number starts the text."""
+    m = _C_INT.match(text)
     if m is None:
         return None
     sign, hex_digits, octal, decimal = m.groups()
-    digits = (hex_digits or octal or decimal).lstrip("0")
-    if len(digits) > 24:  # (past int64 in any base: ERANGE, and no huge int() either)
-        return None
+    if len((hex_digits or octal or decimal).lstrip("0")) > 24:
+        return None, m.end()
     value = int(hex_digits, 16) if hex_digits else int(octal, 8) if octal else int(decimal)
-    value = -value if sign == "-" else value
-    return value if INT64[0] <= value <= INT64[1] else None
+    return (-value if sign == "-" else value), m.end()
+
+
+def _strtoll(text: str) -> int | None:
+    read = c_integer(text)
+    if read is None or read[1] != len(text) or read[0] is None:
+        return None  # (not the whole text, or ERANGE)
+    return read[0] if INT64[0] <= read[0] <= INT64[1] else None
 
 
 def _strtod(text: str) -> float | None:

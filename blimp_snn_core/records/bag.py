@@ -394,15 +394,13 @@ class BagWriter:
             return
         if not any(self.message_counts.values()):
             try:
-                mine = os.path.samestat(os.fstat(self._file.fileno()), os.lstat(self.path))
-                if mine:
+                if os.path.samestat(os.fstat(self._file.fileno()), os.lstat(self.path)):
                     self.path.unlink()
+                    self.closed = True
+                    self._file.close()
+                    return
             except OSError:
-                mine = False
-            if mine:
-                self.closed = True
-                self._file.close()
-                return
+                pass
         self.close()
 
     def close(self) -> None:

@@ -104,9 +104,8 @@ class Conductor:
 
         from blimp_snn_ros.domain import domain_id_problem
 
-        env_domain = "" if self.domain_id is not None else os.environ.get("ROS_DOMAIN_ID", "")
         problem = domain_id_problem(str(self.domain_id) if self.domain_id is not None
-                                    else env_domain)  # fmt: skip
+                                    else os.environ.get("ROS_DOMAIN_ID", ""))  # fmt: skip
         if problem:  # (Fast DDS would end this process with exit 1 at the first node)
             raise self._error("ROS_DOMAIN_ID", problem)
         for s in (signal.SIGINT, signal.SIGTERM):
@@ -116,11 +115,11 @@ class Conductor:
             rclpy.init(args=self.args, context=self.context, domain_id=self.domain_id,
                        signal_handler_options=SignalHandlerOptions.NO)  # fmt: skip
         except Exception as exc:  # RCLError, RCLInvalidROSArgsError, ... (a bad --ros-args)
-            from blimp_snn_ros.common import rcl_message
+            from blimp_snn_ros.common import rcl_message, ros_args_text
 
             self._restore()
-            args = " ".join((self.args or [])[1:]) or "(none)"
-            raise self._error("ROS arguments", f"{args}: {rcl_message(exc)}") from None
+            raise self._error("ROS arguments", f"{ros_args_text(self.args or [])}: "
+                              f"{rcl_message(exc)}") from None  # fmt: skip
         except BaseException:
             self._restore()
             raise

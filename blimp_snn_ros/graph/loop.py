@@ -40,7 +40,7 @@ from blimp_snn_core.controllers import MODES, build_controller
 from blimp_snn_core.errors import ConfigError, NoShippedNetError
 from blimp_snn_core.records.contract import RECORDED
 from blimp_snn_core.resources import param_file
-from blimp_snn_ros.domain import MAX_DOMAIN_ID
+from blimp_snn_ros.domain import domain_id_problem
 from blimp_snn_ros.graph.conductor import Conductor, Interrupted, child_env
 
 DT_S = 0.1
@@ -132,6 +132,10 @@ def node_commands(
     return cmds
 
 
+DEFAULT_LEVELS = (0.5, 1.0, 1.5, 1.0, 0.5)
+"""The setpoints flown when ``--steps`` is not given, m (each held ``--hold`` s)."""
+
+
 def _quoted(path: str | Path) -> str:
     """A path as a YAML double-quoted string for ``-p name:=value``: rcl parses the value as
     YAML, so a plain ``a #b`` or ``a: b`` in a path was cut or broke the value."""
@@ -156,9 +160,9 @@ def check_loop_args(*, levels: list[float], hold_s: float, speed: float, lockste
                           f"heights in [{MIN_RANGE_M:g}, {MAX_RANGE_M:g}] m")  # fmt: skip
     if not 0 <= seed < 2**31:
         raise ConfigError("--seed", None, f"{seed}: need 0 <= seed < 2^31")
-    if domain_id is not None and not 0 <= domain_id <= MAX_DOMAIN_ID:
-        raise ConfigError("--domain-id", None, f"{domain_id}: need 0 <= id <= "
-                          f"{MAX_DOMAIN_ID} (Fast DDS's port range)")  # fmt: skip
+    problem = domain_id_problem(str(domain_id)) if domain_id is not None else None
+    if problem:
+        raise ConfigError("--domain-id", None, problem)
 
 
 def run_loop(
@@ -186,7 +190,7 @@ def run_loop(
     """
     import time
 
-    levels = list(levels) if levels else [0.5, 1.0, 1.5, 1.0, 0.5]
+    levels = list(levels) if levels else list(DEFAULT_LEVELS)
     check_loop_args(levels=levels, hold_s=hold_s, speed=speed, lockstep=lockstep, seed=seed,
                     domain_id=domain_id)  # fmt: skip
     if params_file and not Path(params_file).is_file():
