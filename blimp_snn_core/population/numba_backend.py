@@ -141,6 +141,34 @@ def _require_numba() -> None:
         )
 
 
+def _add_rows(dst, mat, idx, n, zero):  # pragma: no cover - numba-compiled, inlined
+    """``dst[i] = sum of mat[idx[q], i] for q < n``, added in q order from ``zero``, as the
+    row-by-row loop does (so bit for bit its result), but four rows a pass over ``dst``: a
+    quarter of its loads and stores. The recurrent types' W^r sum: 1.03-1.13x a step per
+    core (docs/benchmarks.md, fourteenth session); the feed-forward sums over the spiking
+    encoders, fewer rows, measured 0.87-1.0x with it and keep their loops."""
+    m = dst.shape[0]
+    q = 0
+    if n >= 4:
+        r0, r1, r2, r3 = idx[0], idx[1], idx[2], idx[3]
+        for i in range(m):
+            dst[i] = (((zero + mat[r0, i]) + mat[r1, i]) + mat[r2, i]) + mat[r3, i]
+        q = 4
+    else:
+        for i in range(m):
+            dst[i] = zero
+    while q + 3 < n:
+        r0, r1, r2, r3 = idx[q], idx[q + 1], idx[q + 2], idx[q + 3]
+        for i in range(m):
+            dst[i] = (((dst[i] + mat[r0, i]) + mat[r1, i]) + mat[r2, i]) + mat[r3, i]
+        q += 4
+    while q < n:
+        row = idx[q]
+        for i in range(m):
+            dst[i] += mat[row, i]
+        q += 1
+
+
 def _job(job, values, off, n_enc, n_hid, pair, th_floor, errors, out, rec_enc, rec_hid,
          record):  # pragma: no cover
     """One (individual, sequence) job of :func:`_kernel`: individual ``job // B``, sequence
@@ -222,12 +250,7 @@ def _job(job, values, off, n_enc, n_hid, pair, th_floor, errors, out, rec_enc, r
                 n_se += s_e[j] > zero
         # Recurrent input: the previous tick's hidden spikes, summed on its own.
         if has_rec:
-            for i in range(nh):
-                rec[i] = zero
-            for q in range(n_sh):
-                row = idx_h[q]
-                for i in range(nh):
-                    rec[i] += rec_t[row, i]
+            _add_rows(rec, rec_t, idx_h, n_sh, zero)
         # Feed-forward input, summed on its own.
         if pair:
             for k in range(nh // 2):
@@ -560,6 +583,8 @@ def _jit_jobs() -> None:
     g = globals()
     if not isinstance(g["_lane_body"], numba.core.dispatcher.Dispatcher):  # (before its caller)
         g["_lane_body"] = numba.njit(cache=True, nogil=True, inline="always")(g["_lane_body"])
+    if not isinstance(g["_add_rows"], numba.core.dispatcher.Dispatcher):  # (before _job)
+        g["_add_rows"] = numba.njit(cache=True, nogil=True, inline="always")(g["_add_rows"])
     for name in ("_job", "_lane_job", "_flush_on", "_flush_off"):
         if not isinstance(g[name], numba.core.dispatcher.Dispatcher):
             g[name] = numba.njit(cache=True, nogil=True)(g[name])
