@@ -397,3 +397,36 @@ def test_a_child_forked_during_a_crew_call_gets_a_crew_of_its_own():
         if child.is_alive():
             child.kill()
         busy.join(timeout=60)
+
+
+@pytest.mark.parametrize(("hidden", "connectivity"), [
+    ("iwta", "pair"), ("riwta", "pair"), ("rlif", "pair"), ("rlif", "full"), ("riwta", "full")])
+def test_sparse_sums_match_the_reference_at_every_spike_count(hidden, connectivity):
+    """The kernel's event-driven sums: the pair input of the W^th types from the spiking
+    encoders alone, and W^r four spiking rows a pass (docs/benchmarks.md, fourteenth
+    session), on nets made to hit every case: both encoders of a pair spiking in one step
+    and one alone, and 0-3, 4-7 and 8 or more hidden spikes in a step."""
+    rng = np.random.default_rng(11)
+    spec = NetSpec.for_net("pd", hidden, connectivity)
+    values = spec.random(rng, 6)
+    for name, lo, hi in (("enc_b", 0.3, 1.0), ("enc_theta", 0.05, 0.6)):  # busy encoders
+        b = spec.block(name)  # (in the first half; the rest keep random, sparser ones)
+        values[:3, b.start : b.stop] = rng.uniform(lo, hi, (3, b.size))
+    b = spec.block("hid_theta")  # from many hidden spikes a step (individual 0) to few (5)
+    for p, top in enumerate(np.geomspace(1.0, 10.0, len(values))):
+        values[p, b.start : b.stop] = rng.uniform(0.05, top, b.size)
+    errors = np.repeat(rng.uniform(-1, 1, (B, 5)), T // 5, axis=1) + rng.normal(0, 0.05, (B, T))
+    ref_out, ref_enc, ref_hid = reference(spec, values, errors)
+    both = ref_enc[..., 0::2] & ref_enc[..., 1::2]
+    one = ref_enc[..., 0::2] ^ ref_enc[..., 1::2]
+    assert both.any() and one.any(), "test needs pairs spiking together and alone"
+    counts = ref_hid.sum(-1)
+    assert (counts < 4).any() and ((counts >= 4) & (counts < 8)).any() and (counts >= 8).any()
+    for dtype in (np.float64, np.float32):
+        res = simulate(spec, values, errors, record=True, dtype=dtype)
+        if dtype == np.float64:
+            np.testing.assert_array_equal(res.enc_spikes, ref_enc)
+            np.testing.assert_array_equal(res.hid_spikes, ref_hid)
+            np.testing.assert_allclose(res.output, ref_out, rtol=0, atol=1e-9)
+        else:  # float32 may flip a near-threshold spike; most of the trains agree
+            assert np.mean(res.hid_spikes != ref_hid) < 0.05

@@ -208,10 +208,13 @@ def _job(job, values, off, n_enc, n_hid, pair, th_floor, errors, out, rec_enc, r
     # Full (and W^th, W^r): transposed, row j = the weights leaving neuron j.
     w0, w1 = np.empty(nh, dt), np.empty(nh, dt)
     ff_t = np.empty((ne if not pair else 1, nh), dt)
+    w01 = np.empty((2, nh), dt)  # (the same two, by encoder parity: the sparse pair input)
     if pair:
         for i in range(nh):
             w0[i] = x[off[4] + 2 * i]
             w1[i] = x[off[4] + 2 * i + 1]
+            w01[0, i] = w0[i]
+            w01[1, i] = w1[i]
     else:
         for i in range(nh):
             for j in range(ne):
@@ -251,8 +254,23 @@ def _job(job, values, off, n_enc, n_hid, pair, th_floor, errors, out, rec_enc, r
         # Recurrent input: the previous tick's hidden spikes, summed on its own.
         if has_rec:
             _add_rows(rec, rec_t, idx_h, n_sh, zero)
-        # Feed-forward input, summed on its own.
-        if pair:
+        # Feed-forward input, summed on its own. Pair: hidden 2k and 2k+1 read encoders 2k
+        # (w0) and 2k+1 (w1). Where the encoders' index list exists (W^th), only the
+        # spiking encoders' weights are added, from zero in encoder order: w0 s_a + w1 s_b
+        # is then 0 + w0 + w1 (exact, then the one rounding of the dense form), or one of
+        # them, or zero, the dense form's values but for the sign of a zero, which reaches
+        # no output (spike tests compare, the decoder sums d_w s). Measured 1.12-1.17x a
+        # step per core (IWTA/pair, R-IWTA/pair); building the list for the others costs
+        # more than it saves (0.82x LIF/pair, 0.94x R-LIF/pair).
+        if pair and has_th:
+            for i in range(nh):
+                ff[i] = zero
+            for q in range(n_se):
+                j = idx_e[q]
+                i0 = j - (j & 1)
+                ff[i0] += w01[j & 1, i0]
+                ff[i0 + 1] += w01[j & 1, i0 + 1]
+        elif pair:
             for k in range(nh // 2):
                 sa, sb = s_e[2 * k], s_e[2 * k + 1]
                 i0, i1 = 2 * k, 2 * k + 1
