@@ -10,7 +10,9 @@ Why it is fast: spikes are 0.0 / 1.0 floats, so every per-neuron loop (encoding,
 membrane, threshold, spike test) is branch-free and vectorises over neurons; the dense
 sums (W^r, W^th, full W^h) are event-driven: the indices of the neurons that spiked are
 gathered first (branch-free), then only their weight rows are added, and most neurons are
-silent. The pair feed-forward input is two terms per neuron.
+silent (W^r adds four spiking rows a pass, in the row-by-row loop's order). The pair
+feed-forward input is two terms per neuron, or, where the encoders' index list exists
+(W^th), the weights of the spiking encoders alone.
 
 Exactness: the operation order matches :class:`blimp_snn_core.snn.SNN` term for term.
 Each input (recurrent, feed-forward, threshold) is summed on its own before it is added to
