@@ -417,11 +417,13 @@ def test_sparse_sums_match_the_reference_at_every_spike_count(hidden, connectivi
         values[p, b.start : b.stop] = rng.uniform(0.05, top, b.size)
     errors = np.repeat(rng.uniform(-1, 1, (B, 5)), T // 5, axis=1) + rng.normal(0, 0.05, (B, T))
     ref_out, ref_enc, ref_hid = reference(spec, values, errors)
-    both = ref_enc[..., 0::2] & ref_enc[..., 1::2]
-    one = ref_enc[..., 0::2] ^ ref_enc[..., 1::2]
-    assert both.any() and one.any(), "test needs pairs spiking together and alone"
-    counts = ref_hid.sum(-1)
-    assert (counts < 4).any() and ((counts >= 4) & (counts < 8)).any() and (counts >= 8).any()
+    if connectivity == "pair" and spec.adaptive:  # the sparse pair input
+        a, b = ref_enc[..., 0::2], ref_enc[..., 1::2]
+        assert (a & b).any() and (a & ~b).any() and (~a & b).any(), "pairs together, alone"
+    if spec.recurrent:  # W^r four rows a pass: 1-3 rows after 0, 1 and 2 blocks
+        seen = np.bincount(ref_hid.sum(-1).ravel(), minlength=12)
+        for lo, hi in ((1, 4), (4, 5), (5, 8), (8, 9), (9, 12)):
+            assert seen[lo:hi].any(), f"test needs steps with {lo}-{hi - 1} hidden spikes"
     for dtype in (np.float64, np.float32):
         res = simulate(spec, values, errors, record=True, dtype=dtype)
         if dtype == np.float64:
@@ -430,3 +432,43 @@ def test_sparse_sums_match_the_reference_at_every_spike_count(hidden, connectivi
             np.testing.assert_allclose(res.output, ref_out, rtol=0, atol=1e-9)
         else:  # float32 may flip a near-threshold spike; most of the trains agree
             assert np.mean(res.hid_spikes != ref_hid) < 0.05
+
+
+def test_four_row_sum_is_the_row_by_row_loop_bit_for_bit():
+    """``_add_rows`` (W^r, four rows a pass) adds in the row-by-row loop's order: the same
+    bits for every count of rows, in float64 and float32, signed zeros, subnormals and
+    non-finite weights included (the reference above is BLAS's, compared to 1e-9 only)."""
+    numba = pytest.importorskip("numba")
+    from blimp_snn_core.population import numba_backend as nb
+
+    nb._jit_jobs()
+
+    @numba.njit
+    def row_by_row(dst, mat, idx, n, zero):
+        for i in range(dst.shape[0]):
+            dst[i] = zero
+        for q in range(n):
+            for i in range(dst.shape[0]):
+                dst[i] += mat[idx[q], i]
+
+    @numba.njit
+    def four_rows(dst, mat, idx, n, zero):  # (_add_rows is inlined where it is used)
+        nb._add_rows(dst, mat, idx, n, zero)
+
+    rng = np.random.default_rng(5)
+    for dtype, bits in ((np.float64, np.uint64), (np.float32, np.uint32)):
+        fi = np.finfo(dtype)
+        odd = np.array([0.0, -0.0, fi.tiny / 4, -fi.tiny / 4, fi.max, -fi.max, np.inf, np.nan],
+                       dtype)  # fmt: skip
+        zero = np.zeros(1, dtype)[0]
+        for n in range(14):
+            for trial in range(4):
+                mat = rng.uniform(-1, 1, (16, 40)).astype(dtype)
+                if trial % 2:
+                    mask = rng.random(mat.shape) < 0.2
+                    mat[mask] = rng.choice(odd, mask.sum())
+                idx = np.sort(rng.choice(16, n, replace=False)).astype(np.int64)
+                got, want = np.full(40, 7, dtype), np.full(40, 9, dtype)
+                four_rows(got, mat, idx, n, zero)
+                row_by_row(want, mat, idx, n, zero)
+                assert np.array_equal(got.view(bits), want.view(bits)), (dtype, n, trial)
