@@ -18,9 +18,9 @@ Exactness: the operation order matches :class:`blimp_snn_core.snn.SNN` term for 
 Each input (recurrent, feed-forward, threshold) is summed on its own before it is added to
 the decayed state, as the reference's ``np.dot`` does, so a pair-connectivity input (two
 terms, an order-free sum) is bit-identical to the reference (up to the sign of a zero,
-which reaches no output); only the order *inside* the
-dense sums and the decoder's sum differs from BLAS's, in the last bit. In float64 the
-spike trains are identical to the reference (tests/test_population.py).
+which reaches no output); only the order *inside* the dense sums and the decoder's sum
+differs from BLAS's, in the last bit. In float64 the spike trains are identical to the
+reference (tests/test_population.py).
 """
 
 from __future__ import annotations
@@ -262,13 +262,13 @@ def _job(job, values, off, n_enc, n_hid, pair, th_floor, errors, out, rec_enc, r
         # (w0) and 2k+1 (w1). Where the encoders' index list exists (W^th), only the
         # spiking encoders' weights are added, from zero in encoder order: w0 s_a + w1 s_b
         # is then 0 + w0 + w1 (exact, then the one rounding of the dense form), or one of
-        # them, or zero, the dense form's values for finite weights but for the sign of a
-        # zero, which reaches no output (spike tests compare, the decoder sums d_w s). (An
-        # infinite weight of a silent encoder gave NaN, inf * 0, and now adds nothing, as
+        # them, or zero: the dense form's values for finite weights but for the sign of a
+        # zero, which reaches no output (spike tests compare, the decoder sums d_w s). An
+        # infinite weight of a silent encoder gave NaN (inf * 0) and now adds nothing, as
         # the full types' sums always did; training clips, and net files are checked
-        # finite and in bounds.) Measured 1.12-1.17x a
-        # step per core (IWTA/pair, R-IWTA/pair); building the list for the others costs
-        # more than it saves (0.82x LIF/pair, 0.94x R-LIF/pair).
+        # finite and in bounds. Measured 1.12-1.17x a step per core (IWTA/pair,
+        # R-IWTA/pair); building the list for the others costs more than it saves (0.82x
+        # LIF/pair, 0.94x R-LIF/pair).
         if pair and has_th:
             for i in range(nh):
                 ff[i] = zero
