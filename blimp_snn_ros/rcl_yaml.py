@@ -30,7 +30,7 @@ from typing import Any
 
 import yaml
 
-__all__ = ["load", "scalar"]
+__all__ = ["c_integer", "load", "scalar"]
 
 TRUE = frozenset("Y y yes Yes YES true True TRUE on On ON".split())
 FALSE = frozenset("N n no No NO false False FALSE off Off OFF".split())

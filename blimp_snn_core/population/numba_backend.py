@@ -210,15 +210,13 @@ def _job(job, values, off, n_enc, n_hid, pair, th_floor, errors, out, rec_enc, r
     d_tau = x[off[12]]
     # Pair: hidden i reads encoders 2(i//2) (weight w0) and 2(i//2)+1 (weight w1).
     # Full (and W^th, W^r): transposed, row j = the weights leaving neuron j.
-    w0, w1 = np.empty(nh, dt), np.empty(nh, dt)
+    w01 = np.empty((2, nh), dt)  # (rows by encoder parity, for the sparse pair input)
+    w0, w1 = w01[0], w01[1]
     ff_t = np.empty((ne if not pair else 1, nh), dt)
-    w01 = np.empty((2, nh), dt)  # (the same two, by encoder parity: the sparse pair input)
     if pair:
         for i in range(nh):
             w0[i] = x[off[4] + 2 * i]
             w1[i] = x[off[4] + 2 * i + 1]
-            w01[0, i] = w0[i]
-            w01[1, i] = w1[i]
     else:
         for i in range(nh):
             for j in range(ne):

@@ -39,7 +39,7 @@ from std_msgs.msg import Float64
 
 from blimp_snn_core.errors import BlimpSnnError, ConfigError
 from blimp_snn_core.gate import MAX_RANGE_M, MIN_RANGE_M
-from blimp_snn_core.inputs import yaml_problem
+from blimp_snn_core.inputs import read_yaml
 from blimp_snn_core.schedule import (
     PAPER_HOLD_S,
     Schedule,
@@ -97,17 +97,8 @@ def check_heights(levels: list[Any], src: str, field: str, start: int = 0) -> li
 
 def load_schedule_file(path: str | Path, dt: float = DT_S) -> Schedule:
     """Read a ``steps: [{altitude_m, hold_s}, ...]`` YAML file; errors name file and field."""
-    import yaml
-
     src = str(path)
-    try:
-        data: Any = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError(src, None, f"cannot read file ({exc.strerror})") from exc
-    except UnicodeDecodeError as exc:
-        raise ConfigError(src, None, f"not UTF-8 text ({exc.reason} at byte {exc.start})") from exc
-    except yaml.YAMLError as exc:
-        raise ConfigError(src, None, f"not valid YAML ({yaml_problem(exc)})") from exc
+    data: Any = read_yaml(Path(path))
     if not isinstance(data, dict) or not isinstance(data.get("steps"), list) or not data["steps"]:
         raise ConfigError(src, "steps", "expected a non-empty list of {altitude_m, hold_s}")
     levels, holds = [], []
