@@ -396,6 +396,10 @@ def run(
     if problem:
         print(f"error: ROS_DOMAIN_ID {problem}", file=sys.stderr)
         return 2
+    stray = stray_args(sys.argv if args is None else list(args))
+    if stray:
+        print(f"error: {stray}", file=sys.stderr)
+        return 2
     stop = _StopFlag()
     stop.install()
     context = rclpy.Context()
@@ -450,6 +454,48 @@ def run(
                 rclpy.try_shutdown(context=context)
                 stop.restore()
     return code
+
+
+def stray_args(argv: list[str]) -> str:
+    """Why ``argv`` cannot run a node of ours ("" when it can): an argument outside the
+    ``--ros-args`` sections.
+
+    Why refuse: our nodes take no arguments of their own, and rcl reads nothing outside
+    those sections except the ROS 1 remap syntax. ``controller -p mode:=pd`` (the
+    ``--ros-args`` forgotten) became a deprecated remap rule ``mode:=pd`` and a stray
+    ``-p``, and the node flew its default mode, ``pid``, with one rcl warning about remap
+    syntax. On a blimp that is the wrong controller without a word, so the node says
+    what it got and how to write it, and exits 2 before anything starts. A remap in the
+    old syntax (``range:=/lidar/range``) is refused the same way: rcl marks it
+    deprecated, and ``--ros-args -r`` says the same thing.
+    """
+    stray, in_ros = [], False
+    for a in argv[1:]:
+        if a == "--ros-args":
+            in_ros = True
+        elif a == "--" and in_ros:
+            in_ros = False
+        elif not in_ros:
+            stray.append(a)
+    if not stray:
+        return ""
+    name = os.path.basename(argv[0]) if argv else "node"
+    hint = []
+    for i, a in enumerate(stray):
+        if ":=" in a and not a.startswith("-"):
+            after = stray[i - 1] if i else ""
+            flag = after if after in ("-p", "--param", "-r", "--remap") else None
+            if flag in ("-r", "--remap"):
+                hint.append(f"{name} --ros-args -r {a}")
+            elif flag:
+                hint.append(f"{name} --ros-args -p {a}")
+            else:
+                hint.append(f"{name} --ros-args -p {a} (a parameter) or -r {a} (a remap)")
+    words = " ".join(repr(a) if not a or " " in a else a for a in stray)
+    text = f"{name} takes no arguments outside --ros-args; got: {words}"
+    if hint:
+        text += ". ROS arguments go after --ros-args, e.g. " + "; ".join(dict.fromkeys(hint))
+    return text
 
 
 _VALUE_FLAGS = frozenset(

@@ -25,7 +25,7 @@ from test_onboard import write_net  # noqa: E402
 from blimp_snn_core.errors import ConfigError, ControllerFileError  # noqa: E402
 from blimp_snn_core.plants import default_blimp_params  # noqa: E402
 from blimp_snn_core.resources import param_file  # noqa: E402
-from blimp_snn_ros.common import check_param_args, param_sources  # noqa: E402
+from blimp_snn_ros.common import check_param_args, param_sources, stray_args  # noqa: E402
 from blimp_snn_ros.nodes.controller import ControllerNode  # noqa: E402
 from blimp_snn_ros.nodes.motor import MotorNode  # noqa: E402
 
@@ -328,3 +328,54 @@ def test_a_p_value_with_a_node_prefix_is_checked_for_that_node_only(controller):
     assert check_param_args(controller, [*base, "-p", "controller:foo:=1"]) == [
         ("-p controller:foo:=1", "foo")
     ]
+
+
+@pytest.mark.parametrize(
+    "argv, stray, hint",
+    [
+        (["controller", "-p", "mode:=pd"], "-p mode:=pd", "controller --ros-args -p mode:=pd"),
+        (["controller", "mode:=pd"], "mode:=pd", "-p mode:=pd (a parameter) or -r mode:=pd"),
+        (["sim", "-r", "range:=/x"], "-r range:=/x", "sim --ros-args -r range:=/x"),
+        (["motor", "--ros-args", "-p", "a:=1", "--", "extra"], "extra", None),
+        (["/opt/bin/lidar", "--port", "/dev/ttyS0", "--ros-args"], "--port /dev/ttyS0", None),
+    ],
+)  # fmt: skip
+def test_an_argument_outside_ros_args_is_named_with_how_to_write_it(argv, stray, hint):
+    text = stray_args(argv)
+    name = os.path.basename(argv[0])
+    assert text.startswith(f"{name} takes no arguments outside --ros-args; got: {stray}"), text
+    assert (hint in text) if hint else "e.g." not in text, text
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [["controller"], ["controller", "--ros-args", "-p", "mode:=pd"],
+     ["c", "--ros-args", "-p", "a:=1", "--", "--ros-args", "-r", "__ns:=/x"],
+     ["c", "--ros-args", "--params-file", "f.yaml", "-p", "controller:mode:=pd", "--"]],
+)  # fmt: skip
+def test_arguments_inside_ros_args_are_not_stray(argv):
+    assert stray_args(argv) == ""
+
+
+def test_every_node_refuses_a_parameter_given_without_ros_args():
+    """``controller -p mode:=pd`` (``--ros-args`` forgotten) used to fly ``pid``, the
+    default, with only rcl's warning about remap syntax: now every node's script exits 2
+    with one line that names the arguments and the right way to write them."""
+    env = {**os.environ, "ROS_DOMAIN_ID": str(DOMAIN_ID)}
+    procs = {node: subprocess.Popen(
+        [str(Path(sys.executable).parent / node), "-p", "use_sim_time:=true"], env=env,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for node in NODES}
+    try:
+        for node, p in procs.items():
+            out, err = p.communicate(timeout=60)
+            assert p.returncode == 2, (node, out + err)
+            ours = [ln for ln in err.splitlines() if ln.startswith("error:")]
+            assert ours == [f"error: {node} takes no arguments outside --ros-args; got: -p "
+                            f"use_sim_time:=true. ROS arguments go after --ros-args, e.g. "
+                            f"{node} --ros-args -p use_sim_time:=true"], (node, err)
+            assert "Traceback" not in err and "[rcl]" not in err, err
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+                p.communicate()
