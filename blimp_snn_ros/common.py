@@ -529,10 +529,14 @@ def param_sources(argv: list[str]) -> list[tuple[str, dict[str, dict[str, Any]]]
             path = argv[i]
             try:
                 with open(path, "rb") as f:
-                    doc = rcl_yaml.load(f.read())
+                    docs = rcl_yaml.load_all(f.read())
             except file_errors():
-                doc = None  # rcl read it; if we cannot, there is nothing to compare
-            out.append((path, _node_sections(doc)))
+                docs = []  # rcl read it; if we cannot, there is nothing to compare
+            if len(docs) > 1:  # (rcl reads them all, in order: each checked as a source)
+                out.extend((f"{path} (document {k})", _node_sections(doc))
+                           for k, doc in enumerate(docs, 1))  # fmt: skip
+            else:
+                out.append((path, _node_sections(docs[0] if docs else None)))
         elif in_ros and a in ("-p", "--param") and i + 1 < len(argv):
             i += 1
             name, sep, text = argv[i].partition(":=")

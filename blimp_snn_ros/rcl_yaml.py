@@ -30,7 +30,7 @@ from typing import Any
 
 import yaml
 
-__all__ = ["c_integer", "load", "scalar"]
+__all__ = ["c_integer", "load", "load_all", "scalar"]
 
 TRUE = frozenset("Y y yes Yes YES true True TRUE on On ON".split())
 FALSE = frozenset("N n no No NO false False FALSE off Off OFF".split())
@@ -153,5 +153,21 @@ def load(source: str | bytes) -> Any:
     try:
         node = loader.get_single_node()
         return None if node is None else _build(node)
+    finally:
+        loader.dispose()
+
+
+def load_all(source: str | bytes) -> list[Any]:
+    """Every document of a YAML stream, in order, typed as :func:`load` types one.
+
+    Why: rcl reads every document of a params file (``---`` between them), a later
+    document's value over an earlier one's, so a check of the values must see them all."""
+    loader = _Loader(source)
+    try:
+        docs = []
+        while loader.check_node():
+            node = loader.get_node()
+            docs.append(None if node is None else _build(node))
+        return docs
     finally:
         loader.dispose()

@@ -379,3 +379,25 @@ def test_every_node_refuses_a_parameter_given_without_ros_args():
             if p.poll() is None:
                 p.kill()
                 p.communicate()
+
+
+@pytest.mark.parametrize("bad_doc", [1, 2])
+def test_every_document_of_a_params_file_is_checked(tmp_path, controller, bad_doc):
+    """rcl reads every document of a params file (``---`` between them), a later one's
+    value over an earlier one's. The check read one document: a multi-document file raised
+    in its parser, was skipped, and ``stale_timeout_s: fast`` shadowed by a later document
+    flew with 0.5 without a word (seen: the node ran)."""
+    docs = [section("controller", stale_timeout_s=0.5, mode="pd") for _ in range(2)]
+    docs[bad_doc - 1] = section("controller", stale_timeout_s="fast")
+    f = tmp_path / "multi.yaml"
+    f.write_text(yaml.safe_dump_all(docs))
+    with pytest.raises(ConfigError) as err:
+        check_param_args(controller, ["controller", "--ros-args", "--params-file", str(f)])
+    assert str(err.value).startswith(f"{f} (document {bad_doc}): controller stale_timeout_s: "
+                                     "'fast' is a string"), err.value  # fmt: skip
+    good = tmp_path / "good.yaml"
+    good.write_text(yaml.safe_dump_all([section("controller", mode="pd"),
+                                        section("controller", stale_timeout_s=0.3)]))
+    assert [s for s, _ in param_sources(["c", "--ros-args", "--params-file", str(good)])] == [
+        f"{good} (document 1)", f"{good} (document 2)"]
+    check_param_args(controller, ["controller", "--ros-args", "--params-file", str(good)])

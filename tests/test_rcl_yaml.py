@@ -63,6 +63,15 @@ def test_load_reads_utf16_with_its_byte_order_mark():
     }
 
 
+def test_load_all_reads_every_document_in_order_with_rcl_typing():
+    text = "a:\n  ros__parameters:\n    v: 1e-1\n---\na:\n  ros__parameters:\n    v: on\n---\n"
+    assert rcl_yaml.load_all(text) == [{"a": {"ros__parameters": {"v": 0.1}}},
+                                       {"a": {"ros__parameters": {"v": True}}},
+                                       None]  # (the empty document after the last ---)  # fmt: skip
+    assert rcl_yaml.load_all("x: 2\n") == [{"x": 2}]
+    assert rcl_yaml.load_all("") == []
+
+
 def test_a_long_digit_run_is_typed_in_linear_time():
     """The float pattern reads each digit run one way: 100 kB of digits and a letter took
     minutes with a pattern that could split the run many ways."""
