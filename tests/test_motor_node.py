@@ -103,6 +103,24 @@ def test_watchdog_zeroes_thrust_when_commands_stop(rig):
     assert rig.motor_v == pytest.approx(2.0)  # commands resume thrust
 
 
+@pytest.mark.parametrize("timeout_s", [0.2, 1.5])
+def test_watchdog_timeout_set_at_run_time_takes_effect(rig, timeout_s):
+    """``watchdog_timeout_s`` is writable: a set used to be accepted and ignored (the
+    node kept the start-up 0.5 s), both when shortened for safety and when lengthened."""
+    from rclpy.parameter import Parameter
+
+    res = rig.node.set_parameters([Parameter("watchdog_timeout_s", value=timeout_s)])[0]
+    assert res.successful, res.reason
+    rig.hold(2.0, 0.3)
+    below, above = timeout_s - 0.1, timeout_s + 0.1  # (the last command came 0.1 s back)
+    rig.h.advance(below - 0.1, step=0.02)
+    assert rig.motor_v == pytest.approx(2.0) and rig.node.counts["watchdog_trips"] == 0
+    rig.h.advance(above - below, step=0.02)
+    assert rig.motor_v == 0.0 and rig.node.counts["watchdog_trips"] == 1
+    bad = rig.node.set_parameters([Parameter("watchdog_timeout_s", value=0.0)])[0]
+    assert not bad.successful and rig.node.watchdog_timeout_s == timeout_s  # (range 0.05-10)
+
+
 def test_non_finite_command_is_taken_as_zero(rig):
     rig.hold(2.0, 0.2)
     rig.command(math.nan)

@@ -123,3 +123,19 @@ def test_thrust_from_the_actuator_state_lifts_and_a_bad_message_is_ignored(rig):
     rig.spin(0.4)
     assert rig.node.bad_actuator_msgs == 2
     assert rig.alt[-1] > 1.0  # full up thrust
+
+
+@pytest.mark.parametrize(
+    "rig", [{"lockstep": True, "real_time_factor": 0.0, "lockstep_timeout_s": 5.0}],
+    indirect=True,
+)  # fmt: skip
+def test_lockstep_timeout_set_at_run_time_takes_effect(rig):
+    """``lockstep_timeout_s`` is a run-time parameter (docs/ros.md): a set used to be
+    accepted while the tick kept waiting the start-up timeout. No controller answers
+    here, so every tick is released by the timeout alone."""
+    rig.spin(0.5)
+    assert rig.node.lockstep_timeouts == 0  # (5 s: nothing released yet)
+    res = rig.node.set_parameters([Parameter("lockstep_timeout_s", value=0.05)])[0]
+    assert res.successful, res.reason
+    rig.spin(1.0)
+    assert rig.node.lockstep_timeout_s == 0.05 and rig.node.lockstep_timeouts >= 5

@@ -45,6 +45,8 @@ from blimp_snn_ros.common import (
     SERVO_JOINT,
     WARN,
     Diagnostics,
+    accept,
+    add_parameter_callbacks,
     declare,
     now_s,
     run,
@@ -118,7 +120,19 @@ class MotorNode(Node):
         self.timer = Ticker(self, 1.0 / self.output_rate_hz, self.on_timer)
         self.diagnostics = Diagnostics(self, self.status, hardware_id=f"motor {self.backend_name}",
                                        timer=False)  # published by on_timer  # fmt: skip
+        add_parameter_callbacks(self, lambda params: accept(), self.apply)
         self._output()
+
+    def apply(self, params: list) -> None:
+        """Post-set: ``watchdog_timeout_s``, the one run-time parameter (its range is the
+        descriptor's, checked by rclpy), takes effect at the next output tick. Why it is
+        writable: lengthening or shortening the safety timeout in flight (a slow link, a
+        bench test) must not need a restart; an accepted value that stayed unused (as it
+        did until 2026-12-17) told the caller a change was made that was not."""
+        for p in params:
+            if p.name == "watchdog_timeout_s":
+                self.watchdog_timeout_s = float(p.value)
+                self.get_logger().info(f"watchdog_timeout_s {self.watchdog_timeout_s:g} s")
 
     def _declare(self) -> None:
         def ro(name, default, text, **kw):

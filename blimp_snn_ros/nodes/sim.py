@@ -446,7 +446,7 @@ class SimNode(Node):
         names = {p.name for p in params}
         for p in params:
             if p.name in ("buoyancy", "buoyancy_trim_n", "disturbance_n", "real_time_factor",
-                          "paused"):  # fmt: skip
+                          "paused", "lockstep_timeout_s"):  # fmt: skip
                 setattr(self, p.name, p.value)
         if "buoyancy" in names and self._pending_preset_n is not None:
             self._preset_n, self._pending_preset_n = self._pending_preset_n, None
