@@ -92,3 +92,29 @@ def test_bad_file_at_start_and_at_run_time(tmp_path):
         assert node.values["schedule"] == "steps"
     finally:
         h.close()
+
+
+@pytest.mark.parametrize("back_to", [0.0, 3.0])
+def test_the_schedule_restarts_when_the_clock_goes_back(back_to):
+    """A restarted simulation sets /clock back. The schedule kept its old start and held
+    the first height until the new clock passed it (3.2 s of hold at 0.5 m, here, where
+    the run asked for 1.0 m after 1 s)."""
+    h, node, got = start(levels=[0.5, 1.0, 1.5], hold_s=1.0, repeat=False)
+    try:
+        h.set_time(10.0)  # the schedule starts at t0 = 10
+        h.advance(2.5, step=0.1)
+        assert [v for _, v in got] == [0.5, 1.0, 1.5]
+        h.t = back_to
+        msg_t = round(back_to * 1e9)
+        from rosgraph_msgs.msg import Clock
+
+        m = Clock()
+        m.clock.sec, m.clock.nanosec = divmod(msg_t, 1_000_000_000)
+        h.clock_pub.publish(m)
+        h.spin_until(lambda: node.get_clock().now().nanoseconds == msg_t, "the clock set back")
+        h.advance(1.5, step=0.1)
+        values = [v for _, v in got]
+        assert values[3:] == [0.5, 1.0], values  # from the first height again, 1 s apart
+        assert not node.finished
+    finally:
+        h.close()

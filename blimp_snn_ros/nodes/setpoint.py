@@ -15,6 +15,8 @@ that is the first tick of simulated time, however late the node started) and is 
 every ``dt`` (0.1 s); a value is published when it changes (SETPOINT_QOS is transient
 local, so late joiners get the current one). The first height is also published at start.
 After the end the last height holds, or the schedule restarts when ``repeat`` is true.
+When the node clock goes back (a restarted simulation, a looped bag) the schedule
+restarts from the first height at the next tick.
 Changing any schedule parameter at run time rebuilds the schedule (a bad value or file is
 refused with the reason, as is any unforeseen failure: the old schedule keeps running) and
 restarts it from the next tick.
@@ -154,6 +156,7 @@ class SetpointNode(Node):
         self.schedule = build_schedule(self.values)
         self._pending: Schedule | None = None
         self.t0: float | None = None
+        self._last_now = -float("inf")
         self.current: float | None = None
         self.finished = False
         self.pub = self.create_publisher(Float64, SETPOINT_TOPIC, SETPOINT_QOS)
@@ -174,6 +177,15 @@ class SetpointNode(Node):
 
     def tick(self) -> None:
         now = now_s(self)
+        if self.t0 is not None and now < self._last_now:
+            # The clock went back: a restarted simulation, a looped bag. Restart the
+            # schedule, as the diagnostics and the ticker do; kept, it held the first
+            # height until the new clock passed the old run's start (2026-12-17).
+            self.get_logger().info(
+                f"clock went back ({self._last_now:.2f} -> {now:.2f} s); schedule restarting"
+            )
+            self.t0, self.finished = None, False
+        self._last_now = now
         if self.t0 is None:
             self.t0 = now
         t = now - self.t0
