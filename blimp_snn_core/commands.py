@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import argparse
 import math
-from typing import Any
 
 from blimp_snn_core.errors import ConfigError
+from blimp_snn_core.plants.params import START_FROM_STEPS, check_start_altitude
 
 
 def float_list(text: str) -> list[float]:
@@ -52,16 +52,6 @@ def add_sim(p: argparse.ArgumentParser) -> None:
     )
 
 
-def check_start_altitude(h0: float, params: Any) -> None:
-    """Refuse an ``--h0`` outside the blimp's room: the plant would clamp it silently and
-    fly from somewhere else than asked (the core loop and the ROS loop both check)."""
-    floor, ceiling = params.dynamics.floor_m, params.dynamics.ceiling_m
-    if not (math.isfinite(h0) and floor <= h0 and (ceiling is None or h0 <= ceiling)):
-        top = "no ceiling" if ceiling is None else f"the ceiling {ceiling:g} m"
-        raise ConfigError("--h0", None, f"{h0:g} m is outside the room: floor {floor:g} m "
-                          f"to {top}")  # fmt: skip
-
-
 def run_sim(args: argparse.Namespace) -> int:
     """Fly the reference PID (or PD) on the simulated blimp; print the step metrics."""
     from blimp_snn_core.closed_loop import run_closed_loop
@@ -80,10 +70,12 @@ def run_sim(args: argparse.Namespace) -> int:
     gains = load_pid_gains()
     controller = PID(gains) if args.mode == "pid" else PD(gains)
     params = load_blimp_params(args.params, buoyancy=args.buoyancy)
+    levels = args.steps if args.steps is not None else list(PAPER_LEVELS_M)
     if args.h0 is not None:
         check_start_altitude(args.h0, params)
+    else:
+        check_start_altitude(levels[0], params, START_FROM_STEPS)
     plant = Blimp(params, dt=gains.dt, seed=args.seed)
-    levels = args.steps if args.steps is not None else list(PAPER_LEVELS_M)
     schedule = step_schedule(levels, args.hold, dt=gains.dt)
     result = run_closed_loop(controller, plant, schedule, h0=args.h0)
     print(

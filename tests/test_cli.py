@@ -46,3 +46,28 @@ def test_subcommands_are_registered_in_one_table():
 def test_core_refuses_the_modes_only_the_ros_loop_flies(capsys):
     assert main(["sim", "--core", "--mode", "snn_pd"]) == 2
     assert "--core flies pid or pd" in capsys.readouterr().err
+
+
+def test_core_refuses_an_explicit_snn_mode_and_the_ros_loops_flags(capsys):
+    """``--core --mode snn_full --pd-file NET.json`` flew the PID and printed a PID table,
+    exit 0 (the core loop took snn_full, the default, for pid); the ROS-only flags were
+    dropped unread. Without --mode, --core still flies the PID."""
+    assert main(["sim", "--core", "--mode", "snn_full", "--hold", "5"]) == 2
+    assert "--core flies pid or pd, not 'snn_full'" in capsys.readouterr().err
+    for flags in (["--pd-file", "net.json"], ["--i-file", "i.json"], ["--lockstep"],
+                  ["--speed", "30"], ["--out", "runs"], ["--no-record"],
+                  ["--domain-id", "7"]):  # fmt: skip
+        assert main(["sim", "--core", "--hold", "5", *flags]) == 2, flags
+        err = capsys.readouterr().err
+        assert err.startswith(f"blimp-snn sim: error: {flags[0]}: for the ROS loop only"), err
+    assert main(["sim", "--core", "--hold", "5", "--steps", "0.5,1"]) == 0
+    assert "PID on the negative blimp" in capsys.readouterr().out
+
+
+def test_core_refuses_a_start_outside_the_room(capsys):
+    """Without --h0 the first level is the start: 4 m in the 3 m room was clamped to 3 m
+    while the table reported "hold 4.00->4.00"."""
+    assert main(["sim", "--core", "--steps", "4,1", "--hold", "5"]) == 2
+    err = capsys.readouterr().err
+    assert "--steps (its first level is the start without --h0): 4 m is outside the room" in err
+    assert main(["sim", "--core", "--steps", "1,4", "--hold", "5"]) == 0  # (a level, not the start)

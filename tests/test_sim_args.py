@@ -28,6 +28,7 @@ BAD = [
     ({"h0": -1.0}, "--h0"),
     ({"h0": math.nan}, "--h0"),
     ({"h0": 50.0}, "--h0"),  # (above the room's ceiling: the sim node clamped it silently)
+    ({"steps": [4.0, 1.0]}, "--steps"),  # (the start without --h0, above the 3 m ceiling)
     ({"hold": 1e9}, "--hold"),
     ({"speed": math.nan}, "--speed"),
     ({"signal": "measured"}, "--signal"),

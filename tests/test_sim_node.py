@@ -139,3 +139,18 @@ def test_lockstep_timeout_set_at_run_time_takes_effect(rig):
     assert res.successful, res.reason
     rig.spin(1.0)
     assert rig.node.lockstep_timeout_s == 0.05 and rig.node.lockstep_timeouts >= 5
+
+
+@pytest.mark.parametrize("h0", [5.0, 3.01])
+def test_an_initial_altitude_outside_the_room_is_refused(h0):
+    """The plant clamped it: a sim started at 5 m flew from the 3 m ceiling and its
+    diagnostics said 3.0, without a word."""
+    from blimp_snn_core.errors import ConfigError
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN_ID)
+    try:
+        with pytest.raises(ConfigError, match=r"^initial_altitude_m: .* outside the room"):
+            SimNode(context=ctx, parameter_overrides=[Parameter("initial_altitude_m", value=h0)])
+    finally:
+        rclpy.try_shutdown(context=ctx)

@@ -18,6 +18,7 @@ from blimp_snn_core.plants.params import (
     BlimpParams,
     DynamicsParams,
     LidarParams,
+    check_start_altitude,
     default_blimp_params,
     load_blimp_params,
 )
@@ -61,6 +62,7 @@ __all__ = [
     "Plant",
     "Rotor",
     "ServoSequencer",
+    "check_start_altitude",
     "default_blimp_params",
     "load_blimp_params",
 ]

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 import reprlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -220,3 +221,19 @@ def _build(cls: Any, sec: dict[str, Any], src: str, sec_name: str) -> Any:
         return cls(**{n: sec[n] for n in names})
     except ConfigError as exc:
         raise ConfigError(src, f"{sec_name}.{exc.field}", exc.problem) from exc
+
+
+START_FROM_STEPS = "--steps (its first level is the start without --h0)"
+"""How a refused start names its source when it came from the first setpoint."""
+
+
+def check_start_altitude(h0: float, params: BlimpParams, source: str = "--h0") -> None:
+    """Refuse a start altitude outside the blimp's room: the plant would clamp it silently
+    and fly from somewhere else than asked, while the step table reported the asked start
+    (the core loop, the ROS loop and the sim node all check; ``source`` names the input:
+    ``--h0``, the first ``--steps`` level, the sim's ``initial_altitude_m``)."""
+    floor, ceiling = params.dynamics.floor_m, params.dynamics.ceiling_m
+    if not (math.isfinite(h0) and floor <= h0 and (ceiling is None or h0 <= ceiling)):
+        top = "no ceiling" if ceiling is None else f"the ceiling {ceiling:g} m"
+        raise ConfigError(source, None, f"{h0:g} m is outside the room: floor {floor:g} m "
+                          f"to {top}")  # fmt: skip

@@ -195,11 +195,17 @@ def run_loop(
                     domain_id=domain_id)  # fmt: skip
     if params_file and not Path(params_file).is_file():
         raise ConfigError("--params", None, f"{params_file}: no such file")
-    if h0 is not None:  # (the blimp file as the sim node will read it: a bad one is refused)
-        from blimp_snn_core.commands import check_start_altitude
-        from blimp_snn_core.plants import load_blimp_params
+    # the start (--h0, else the first level) in the room, with the blimp file as the sim
+    # node will read it (a bad file is refused here too)
+    from blimp_snn_core.plants.params import (
+        START_FROM_STEPS,
+        check_start_altitude,
+        load_blimp_params,
+    )
 
-        check_start_altitude(h0, load_blimp_params(params_file or None, buoyancy=buoyancy))
+    room = load_blimp_params(params_file or None, buoyancy=buoyancy)
+    check_start_altitude(levels[0] if h0 is None else h0, room,
+                         START_FROM_STEPS if h0 is None else "--h0")  # fmt: skip
     h0 = levels[0] if h0 is None else h0
     asked = mode
     mode, notice = resolve_mode(mode, pd_file, i_file)
@@ -332,14 +338,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_sim(p)
     for action in p._actions:  # widen the core's --mode: the ROS loop flies every mode
         if action.dest == "mode":
-            action.choices, action.default = MODES, "snn_full"
-            action.help = "controller mode (default snn_full; PID while no SNN is shipped)"
+            action.choices, action.default = MODES, None  # (None: snn_full, --core pid)
+            action.help = "controller mode (default snn_full; with --core, pid)"
     p.add_argument(
         "--core", action="store_true",
         help="run the core closed loop in-process, without ROS (pid or pd only)",
     )  # fmt: skip
     p.add_argument(
-        "--speed", type=float, default=DEFAULT_SPEED,
+        "--speed", type=float, default=None,
         help=f"simulated seconds per wall second (default {DEFAULT_SPEED:g}); with "
         "--lockstep, 0 = as fast as the loop answers",
     )  # fmt: skip
@@ -348,7 +354,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="hold each control tick until the controller's command (and the motor's state) "
         "is in, so the figures do not depend on --speed",
     )  # fmt: skip
-    p.add_argument("--out", default="runs", help="folder for the MCAP, PNG and node logs")
+    p.add_argument("--out", default=None,
+                   help="folder for the MCAP, PNG and node logs (default runs)")  # fmt: skip
     p.add_argument("--pd-file", default="", help="PD net file (default: shipped)")
     p.add_argument("--i-file", default="", help="integral net file (default: shipped)")
     p.add_argument(
@@ -358,16 +365,34 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-record", action="store_true", help="do not start the recorder")
 
 
+ROS_ONLY = {"--speed": "speed", "--lockstep": "lockstep", "--out": "out",
+            "--pd-file": "pd_file", "--i-file": "i_file", "--domain-id": "domain_id",
+            "--no-record": "no_record"}  # fmt: skip
+"""The ROS loop's flags, each refused with ``--core`` (which has no nodes, files or speed)."""
+
+
 def run(args: argparse.Namespace) -> int:
-    """``--core``: the core loop (the default mode there is the PID); else the ROS loop."""
+    """``--core``: the core loop (the default mode there is the PID); else the ROS loop.
+
+    With ``--core`` an explicit SNN mode and every ROS-only flag are refused: the core loop
+    used to fly the PID for ``--core --mode snn_full --pd-file NET.json`` without a word,
+    its default mode and an explicit one being the same value, and to drop ``--out`` or
+    ``--lockstep`` unread."""
     if args.core:
         from blimp_snn_core.commands import run_sim
 
-        if args.mode == "snn_full":
-            args.mode = "pid"
+        args.mode = args.mode or "pid"
         if args.mode not in ("pid", "pd"):
             raise ConfigError("--mode", None, f"--core flies pid or pd, not {args.mode!r}")
+        given = [flag for flag, dest in ROS_ONLY.items()
+                 if getattr(args, dest, None) not in (None, False, "")]  # fmt: skip
+        if given:
+            raise ConfigError(given[0], None, f"for the ROS loop only; --core (in-process: no "
+                              f"nodes, no recording) does not take {', '.join(given)}")  # fmt: skip
         return run_sim(args)
+    args.mode = args.mode or "snn_full"
+    args.speed = DEFAULT_SPEED if args.speed is None else args.speed
+    args.out = "runs" if args.out is None else args.out
     if args.signal != "altitude":
         raise ConfigError("--signal", None, f"{args.signal!r} is for --core; the ROS loop "
                           "scores the recorded true altitude (sim/altitude)")  # fmt: skip

@@ -81,7 +81,7 @@ from std_msgs.msg import Float64
 from blimp_snn_core.drivers import tfmini
 from blimp_snn_core.errors import ConfigError
 from blimp_snn_core.pid import load_pid_gains
-from blimp_snn_core.plants import Blimp, load_blimp_params
+from blimp_snn_core.plants import Blimp, check_start_altitude, load_blimp_params
 from blimp_snn_ros.common import (
     ACTUATOR_TOPIC,
     CLOCK_TOPIC,
@@ -134,8 +134,9 @@ class SimNode(Node):
             self.params = load_blimp_params(self.params_file or None, buoyancy=self.buoyancy)
         self._preset_n = self.params.dynamics.net_buoyancy_n
         self._pending_preset_n: float | None = None
+        check_start_altitude(self.initial_altitude_m, self.params, "initial_altitude_m")
         self.blimp = Blimp(self.params, dt=self.step_s, seed=self.seed)
-        self.blimp.reset(self.initial_altitude_m)
+        self.blimp.reset(self.initial_altitude_m)  # (in the room: reset would clamp it)
         self._apply_forces(self.params.dynamics.net_buoyancy_n)
         self.range_every = max(1, round(1.0 / (self.range_rate_hz * self.step_s)))
         self.steps = 0
