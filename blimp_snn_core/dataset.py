@@ -487,6 +487,8 @@ def build(
         raise ConfigError("dataset", "kind", f"{kind!r} is not one of {KINDS}")
     if count < 1:
         raise ConfigError("dataset", "count", f"must be >= 1, got {count}")
+    if seed < 0:  # (numpy's SeedSequence: "expected non-negative integer", a traceback)
+        raise ConfigError("dataset", "seed", f"must be >= 0, got {seed}")
     if recipe not in RECIPES:
         raise ConfigError("dataset", "recipe", f"{recipe!r} is not one of {RECIPES}")
     children = np.random.SeedSequence(seed).spawn(2)

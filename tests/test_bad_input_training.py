@@ -388,3 +388,27 @@ def test_design_numbers_are_checked_at_the_flag(tmp_path, capsys, flag, value):
     assert main(["design", "--out", str(out), f"{flag}={value}"]) == 2
     assert f"argument {flag}: " in capsys.readouterr().err
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["dataset", "pd", "--seed", "-1"], "dataset: seed: must be >= 0, got -1"),
+        (["train", "--net", "pd", "--hidden", "lif", "--seed", "-1", "--generations", "1"],
+         "training config: seed: invalid value -1"),
+        (["train", "--net", "pd", "--hidden", "lif", "--data-seed", "-1", "--generations", "1"],
+         "dataset: seed: must be >= 0, got -1"),
+        (["evolve", "--seed", "-1", "--generations", "1", "--popsize", "4", "--blimps", "1",
+          "--test-flights", "1", "--flight-s", "20"], "evolution config: seed: invalid value -1"),
+        (["sweep", "--seeds", "0"], "--seeds: must be >= 1, got 0"),
+    ],
+)  # fmt: skip
+def test_a_negative_seed_or_an_empty_sweep_is_one_line_and_nothing_written(tmp_path, capsys,
+                                                                           argv, words):
+    """A negative seed reached numpy's SeedSequence: a traceback, exit 1, and for train an
+    empty output folder; ``sweep --seeds 0`` started Ray, ran nothing and exited 0."""
+    out = tmp_path / "out"
+    assert main([*argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and words in err and "Traceback" not in err, err
+    assert not out.exists()

@@ -195,6 +195,8 @@ def run_sweep(args: argparse.Namespace) -> int:
     from blimp_snn_core.training.sweep import run_sweep as sweep
 
     check_out_folder(args.out, "--out sweep folder")  # before any dataset is built
+    if args.seeds < 1:  # (a sweep of no runs started Ray, ran nothing and exited 0)
+        raise ConfigError("--seeds", None, f"must be >= 1, got {args.seeds}")
 
     configs = [  # first: a config refused (say, --cma-step compiled for a separable net)
         _config(args, net, hidden, seed)  # stops the sweep before any dataset is built

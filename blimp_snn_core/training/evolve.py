@@ -220,6 +220,7 @@ class EvolveConfig:
             "bounds": self.bounds in ("clip", "resample"),
             "generations": self.generations >= 1,
             "popsize": self.popsize >= 4,
+            "seed": self.seed >= 0,  # (numpy's SeedSequence: a traceback for a negative one)
             "blimps": self.blimps >= 1,
             "flight_s": math.isfinite(self.flight_s) and self.flight_s >= 10.0,
             "hold_s": len(self.hold_s) == 2 and all(map(math.isfinite, self.hold_s))

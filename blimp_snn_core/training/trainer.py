@@ -131,6 +131,7 @@ class TrainConfig:
             "cma_step": self.cma_step in CMA_STEPS,
             "generations": self.generations >= 1,
             "popsize": self.popsize >= 4,
+            "seed": self.seed >= 0,  # (numpy's SeedSequence: a traceback for a negative one)
             "test_every": self.test_every >= 1,
             "checkpoint_every": self.checkpoint_every >= 1,
             "penalty": math.isfinite(self.penalty) and self.penalty >= 0,
