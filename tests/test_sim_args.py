@@ -102,3 +102,18 @@ def test_paths_reach_the_nodes_whole_whatever_they_hold(tmp_path):
                 values[name] = rcl_yaml.load(text)
     assert values == {"pd_file": odd, "i_file": odd, "params_file": odd,
                       "path": str(tmp_path / "x #y.mcap")}  # fmt: skip
+
+
+def test_a_percent_sign_in_the_out_folder_reaches_the_recorder_literally(tmp_path):
+    """The recorder fills strftime fields in its path: --out 'runs/r%d' made it write
+    to runs/r17/..., never renamed, and the run reported no recording."""
+    import time
+
+    from blimp_snn_ros import rcl_yaml
+
+    mcap = tmp_path / "r%d 50%" / ".sim_pid.recording.mcap"
+    cmds = loop.node_commands(mode="pid", pd_file="", i_file="", levels=[0.5], hold_s=1.0,
+                              speed=1.0, buoyancy="negative", seed=0, h0=0.5, mcap=mcap)
+    (path,) = [b.partition(":=")[2] for a, b in itertools.pairwise(cmds["recorder"])
+               if a == "-p" and b.startswith("path:=")]  # fmt: skip
+    assert time.strftime(rcl_yaml.load(path)) == str(mcap)

@@ -126,8 +126,12 @@ def node_commands(
         "motor": cmd("motor", "backend:=sim"),
     }  # fmt: skip
     if mcap is not None:
+        # (the recorder fills strftime fields in its path: a literal % is written %%; a
+        # folder like runs/50%off made it record to another name, never renamed, and the
+        # scoring found no file)
         cmds["recorder"] = cmd(
-            "recorder", f"path:={_quoted(mcap)}", "topics:=[" + ",".join(RECORDED) + "]"
+            "recorder", f"path:={_quoted(str(mcap).replace('%', '%%'))}",
+            "topics:=[" + ",".join(RECORDED) + "]",
         )
     return cmds
 
