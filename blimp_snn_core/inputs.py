@@ -28,9 +28,38 @@ def is_finite_number(x: Any) -> bool:
         return False
 
 
+_FLOAT_WITH_EXPONENT = r"""^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"""
+"""A number with an exponent (``2e-3``, ``1E6``, ``1.5e3``): YAML 1.2 and rcl read it as a
+float; PyYAML's YAML 1.1 rules need a dot and a signed exponent, and read it as text."""
+_LOADER: Any = None
+
+
+def _loader() -> Any:
+    """PyYAML's safe loader, with ``2e-3`` read as a float (built on first use: yaml is
+    imported lazily). Why: the blimp, gains and schedule files refused ``2e-3`` as "not a
+    finite number, got '2e-3'", while a params file read by rcl takes it; one rule for
+    every file a user writes. Also ``1.5e3`` (PyYAML wants a sign: ``1.5e+3``). Nothing
+    else changes: ``1000`` stays an integer, ``1e`` and ``e5`` text."""
+    global _LOADER
+    if _LOADER is None:
+        import re
+
+        import yaml
+
+        class Loader(yaml.SafeLoader):
+            pass
+
+        first = list("-+0123456789.")
+        Loader.add_implicit_resolver("tag:yaml.org,2002:float", re.compile(_FLOAT_WITH_EXPONENT),
+                                     first)  # fmt: skip
+        _LOADER = Loader
+    return _LOADER
+
+
 def read_yaml(path: Path, error: type[ConfigError] = ConfigError, what: str = "file") -> Any:
     """The YAML document in ``path``; every way it cannot be read is ``error`` naming it
-    (``what``: the message's word for the file, "cannot read {what}")."""
+    (``what``: the message's word for the file, "cannot read {what}"). Numbers with an
+    exponent and no dot (``2e-3``) are floats, as rcl reads them (:func:`_loader`)."""
     import yaml
 
     src = str(path)
@@ -41,7 +70,7 @@ def read_yaml(path: Path, error: type[ConfigError] = ConfigError, what: str = "f
     except OSError as exc:
         raise error(src, None, f"cannot read {what} ({exc.strerror or exc})") from None
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=_loader())  # (a SafeLoader subclass)
     except (yaml.YAMLError, ValueError) as exc:  # ValueError: an integer of > 4300 digits
         raise error(src, None, f"not valid YAML ({yaml_problem(exc)})") from None
     except RecursionError:

@@ -376,3 +376,29 @@ def test_a_plot_path_without_an_extension_is_written_as_png(tmp_path):
     check_plot_path("--plot", tmp_path / "figure")  # matplotlib's savefig.format: png
     with pytest.raises(ConfigError, match="not a figure file"):
         check_plot_path("--plot", tmp_path / "figure.docx")
+
+
+# --- numbers with an exponent, as rcl reads them ------------------------------------------------
+
+
+@pytest.mark.parametrize("text, value", [("2e-3", 0.002), ("2E-3", 0.002), ("0.2e-2", 0.002),
+                                         ("20e-4", 0.002)])  # fmt: skip
+def test_a_number_with_an_exponent_is_a_number_in_every_yaml_file(tmp_path, text, value):
+    """``2e-3`` was refused as "must be a finite number, got '2e-3'" (PyYAML's YAML 1.1
+    rules want a dot and a signed exponent), while rcl reads it as a float in a params
+    file: the blimp, gains and schedule files now read it as rcl does."""
+    from blimp_snn_ros.nodes.setpoint import load_schedule_file
+
+    blimp = shipped(tmp_path, "blimp.yaml")
+    blimp.write_text(blimp.read_text().replace("air_current_sigma_n: 0.002 ",
+                                               f"air_current_sigma_n: {text} "))  # fmt: skip
+    assert f"air_current_sigma_n: {text} " in blimp.read_text()
+    assert load_blimp_params(blimp).dynamics.air_current_sigma_n == value
+    pid = shipped(tmp_path, "pid.yaml")
+    pid.write_text(pid.read_text().replace("dt_s: 0.1 ", "dt_s: 1e-1 "))
+    assert "dt_s: 1e-1 " in pid.read_text() and load_pid_gains(pid).dt == 0.1
+    sched = tmp_path / "s.yaml"
+    sched.write_text("steps:\n  - {altitude_m: 5e-1, hold_s: 3e1}\n"
+                     "  - {altitude_m: 1, hold_s: 2E1}\n")
+    schedule = load_schedule_file(str(sched))
+    assert list(schedule.levels) == [0.5, 1.0] and schedule.duration_s == pytest.approx(50.0)
