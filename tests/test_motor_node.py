@@ -200,6 +200,28 @@ def test_pwm_write_failure_zeroes_the_other_motor_and_reports_error(tmp_path):
         r.h.close()
 
 
+@pytest.mark.parametrize(
+    "over, words",
+    [({"servo_pwm_chip": 0, "servo_channel": 0}, "motor A and the servo are both on pwmchip0 "
+      "channel 0"),
+     ({"motor_channels": [1, 1]}, "motor A and motor B are both on pwmchip0 channel 1"),
+     ({"servo_pwm_chip": 0, "servo_channel": 1}, "motor B and the servo")],
+)  # fmt: skip
+def test_pwm_channels_shared_by_two_outputs_are_refused_before_any_write(tmp_path, over,
+                                                                         words):
+    """The servo on a motor's channel overwrote that motor's period (20 ms servo frames):
+    a 50 % command drove 0.125 % duty, without a word. Now refused at start, naming both
+    and the channel, with nothing written to sysfs."""
+    root = fake_sysfs(tmp_path, channels={0: [0, 1], 1: [0]})
+    h = Harness()
+    try:
+        with pytest.raises(ConfigError, match=words):
+            h.add(MotorNode, sysfs_root=str(root), **{**PWM, **over})
+        assert read(root, 0, 0, "period") == read(root, 0, 1, "period") == "0"
+    finally:
+        h.close()
+
+
 def test_pwm_missing_chip_names_the_path(tmp_path):
     root = fake_sysfs(tmp_path, channels={0: [0, 1]})
     h = Harness()

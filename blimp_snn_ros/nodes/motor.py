@@ -183,6 +183,17 @@ class MotorNode(Node):
         if len(self.motor_channels) != 2:
             got = self.motor_channels
             raise ConfigError("motor_channels", None, f"needs two channels, got {got}")
+        used = [("motor A", self.motor_pwm_chip, self.motor_channels[0]),
+                ("motor B", self.motor_pwm_chip, self.motor_channels[1]),
+                ("the servo", self.servo_pwm_chip, self.servo_channel)]  # fmt: skip
+        for k, (who, chip, ch) in enumerate(used):
+            for other, chip2, ch2 in used[k + 1:]:
+                if (chip, ch) == (chip2, ch2):  # (the later writer's period wins: 20 ms
+                    # servo frames on a motor gave 0.125 % thrust for 50 %)
+                    raise ConfigError(
+                        "motor_channels" if other != "the servo" else "servo_channel", None,
+                        f"{who} and {other} are both on pwmchip{chip} channel {ch}; each "
+                        "needs its own channel")  # fmt: skip
         return PwmBackend(
             self.sysfs_root,
             motor_chip=self.motor_pwm_chip,
