@@ -150,6 +150,11 @@ def _validate(doc: Any, src: str) -> ControllerFile:
     floor = _conventions(doc.get("conventions"), fail)
     if doc["net"] not in NET_KINDS:
         raise fail("net", f"{doc['net']!r} is not one of {NET_KINDS}")
+    unit = doc.get("output_unit", "V")  # (every file this package writes says "V")
+    if unit != "V":  # a net trained on another scale (the PID's +-10 "motor" units, mV)
+        # flew as volts: 3.3x or 1000x the thrust it was trained to ask for
+        raise fail("output_unit", f"expected 'V' (the controller's output is volts of motor "
+                   f"command), got {reprlib.repr(unit)}")  # fmt: skip
     dt = doc.get("dt", 0.1)
     if not is_finite_number(dt) or not dt > 0:
         raise fail("dt", f"must be a finite number of seconds > 0, got {reprlib.repr(dt)}")

@@ -64,6 +64,9 @@ BAD = {
     "newer version": (set_path(["version"], 99), "version"),
     "unknown net kind": (set_path(["net"], "pid"), "net"),
     "bad dt": (set_path(["dt"], -0.1), "dt"),
+    # (read as volts whatever it said: a net trained in the PID's +-10 motor units flew 3.3x)
+    "output in motor units": (set_path(["output_unit"], "motor"), "output_unit"),
+    "output in mV": (set_path(["output_unit"], "mV"), "output_unit"),
     "missing parameters": (delete(["parameters"]), "parameters"),
     "missing one parameter": (delete(["parameters", "hid_w_th"]), "parameters.hid_w_th"),
     "unknown parameter": (set_path(["parameters", "hid_w_rec"], [[0.0]]), "parameters.hid_w_rec"),
