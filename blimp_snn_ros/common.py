@@ -670,7 +670,33 @@ def check_param_args(node: Node, argv: list[str]) -> list[tuple[str, str]]:
             warned.add((source, name))
             node.get_logger().warning(f"{source}: {name} is not a parameter of {fqn}; "
                                       "ignored (a typo?)")  # fmt: skip
+    for source, key in missed_sections(node, argv):
+        if (source, key) not in warned:
+            warned.add((source, key))
+            node.get_logger().warning(
+                f"{source}: its section {key!r} does not match this node, {fqn} (a namespace "
+                f"or a renamed node?), so none of its values apply; name the section {fqn} "
+                f"or /**/{node.get_name()}")  # fmt: skip
     return unknown
+
+
+def missed_sections(node: Node, argv: list[str]) -> list[tuple[str, str]]:
+    """The params files' sections meant for this node that rcl will not apply to it.
+
+    Why: rcl matches a section by the node's full name, so ``params/motor.yaml``'s
+    ``motor:`` stops applying once the node runs under a namespace (``-r __ns:=/blimp``):
+    the motor then drove the default GPIO line, without a word. ROS's rule is kept (the
+    values are not applied), but the sections named after this node (their last name
+    part) of a file where none of those match it are reported as ``(file, section)``; a
+    wildcard section (``/**``) beside them does not make them apply.
+    """
+    fqn, name = node.get_fully_qualified_name(), node.get_name()
+    out: list[tuple[str, str]] = []
+    for source, sections in param_sources(argv):
+        mine = [k for k in sections if k.strip("/").rsplit("/", 1)[-1] == name]
+        if not source.startswith("-p ") and mine and not any(_matches(k, fqn) for k in mine):
+            out += [(source, k) for k in mine]
+    return out
 
 
 ARGV_ATTR = "_blimp_snn_argv"

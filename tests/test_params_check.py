@@ -25,7 +25,12 @@ from test_onboard import write_net  # noqa: E402
 from blimp_snn_core.errors import ConfigError, ControllerFileError  # noqa: E402
 from blimp_snn_core.plants import default_blimp_params  # noqa: E402
 from blimp_snn_core.resources import param_file  # noqa: E402
-from blimp_snn_ros.common import check_param_args, param_sources, stray_args  # noqa: E402
+from blimp_snn_ros.common import (  # noqa: E402
+    check_param_args,
+    missed_sections,
+    param_sources,
+    stray_args,
+)
 from blimp_snn_ros.nodes.controller import ControllerNode  # noqa: E402
 from blimp_snn_ros.nodes.motor import MotorNode  # noqa: E402
 
@@ -401,3 +406,26 @@ def test_every_document_of_a_params_file_is_checked(tmp_path, controller, bad_do
     assert [s for s, _ in param_sources(["c", "--ros-args", "--params-file", str(good)])] == [
         f"{good} (document 1)", f"{good} (document 2)"]
     check_param_args(controller, ["controller", "--ros-args", "--params-file", str(good)])
+
+
+def test_a_section_for_this_node_that_rcl_will_not_apply_is_named(tmp_path):
+    """Under a namespace ``params/motor.yaml``'s ``motor:`` section stops applying (rcl
+    matches full names): the motor drove the default GPIO line, without a word. The
+    section is now named in a warning (also beside a ``/**`` section that does apply);
+    a matching section, other nodes' sections and -p values are not."""
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN_ID)
+    node = ControllerNode(context=ctx, namespace="/blimp")
+    try:
+        plain = write(tmp_path / "plain.yaml", section("controller", mode="pd"))
+        other = write(tmp_path / "other.yaml", section("motor", backend="sim"))
+        both = write(tmp_path / "both.yaml", {**section("controller", mode="pd"),
+                                              **section("/**", use_sim_time=False)})  # fmt: skip
+        right = write(tmp_path / "right.yaml", section("/**/controller", mode="pd"))
+        argv = ["controller", "--ros-args", "--params-file", plain, "--params-file", other,
+                "--params-file", both, "--params-file", right, "-p", "mode:=pd"]  # fmt: skip
+        assert missed_sections(node, argv) == [(plain, "controller"), (both, "controller")]
+        check_param_args(node, argv)  # (a warning, not a refusal: ROS's rule is kept)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
