@@ -90,8 +90,12 @@ def write_flight(
     lidar: bool = True,
     chunk_size: int = 256 * 1024,
     flush_every: int | None = None,
+    then: FlightSpec | None = None,
 ) -> Path:
     """Write ``spec`` as an MCAP; ``rosbag2``: wall-clock log times, ``/clock``, QoS metadata.
+
+    ``then``: a second flight written after the first, its clock starting again at 0 (a
+    simulation restarted while the recorder ran).
 
     ``flush_every`` closes a chunk every that many messages (so a cut file keeps most chunks).
     """
@@ -105,45 +109,49 @@ def write_flight(
     from blimp_snn_core.records.bag import BagWriter
 
     pre = "/" if slash else ""
-    events: list[tuple[float, int, str, object]] = []
 
     def stamp(msg, t: float) -> None:
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(round(t * 1e9), 1_000_000_000)
 
-    for t, level in spec.setpoints:
-        events.append((t, 0, "altitude_setpoint", Float64(data=float(level))))
-    for t, z in zip(spec.t_alt.tolist(), spec.altitude.tolist(), strict=True):
-        if true_altitude:
-            m = PointStamped()
-            stamp(m, t)
-            m.point.z = z
-            events.append((t, 1, "sim/altitude", m))
-        if lidar:
-            r = Range(min_range=0.1, max_range=12.0, range=z)
-            stamp(r, t)
-            events.append((t, 2, "range", r))
-    for k, t in enumerate(spec.t_ctl.tolist()):
-        if spec.command is not None:
-            events.append((t, 3, "motor_command", Float64(data=float(spec.command[k]))))
-        if spec.error is not None:
-            events.append((t, 4, "controller/error", Float64(data=float(spec.error[k]))))
-        for name, v in spec.terms.items():
-            events.append((t, 5, f"controller/{name}", Float64(data=float(v[k]))))
-    if spec.mode is not None:
-        for t in np.arange(0.0, float(spec.t_ctl[-1]), 1.0).tolist():
-            kv = [KeyValue(key="mode", value=spec.mode)]
-            if spec.period_s is not None:
-                periods = spec.period_s if isinstance(spec.period_s, tuple) else (spec.period_s,)
-                period = periods[round(t) % len(periods)]  # (a tuple: controllers in turn)
-                kv.append(KeyValue(key="period_s", value=str(period)))
-            st = DiagnosticStatus(name="controller", message="flying", values=kv)
-            events.append((t, 6, "diagnostics", DiagnosticArray(status=[st])))
-    if rosbag2:
-        for t in np.arange(0.0, float(spec.t_ctl[-1]), 0.01).tolist():
-            c = Clock()
-            c.clock.sec, c.clock.nanosec = divmod(round(t * 1e9), 1_000_000_000)
-            events.append((t, -1, "clock", c))
-    events.sort(key=lambda e: (e[0], e[1]))
+    def events_of(spec: FlightSpec) -> list[tuple[float, int, str, object]]:
+        events: list[tuple[float, int, str, object]] = []
+        for t, level in spec.setpoints:
+            events.append((t, 0, "altitude_setpoint", Float64(data=float(level))))
+        for t, z in zip(spec.t_alt.tolist(), spec.altitude.tolist(), strict=True):
+            if true_altitude:
+                m = PointStamped()
+                stamp(m, t)
+                m.point.z = z
+                events.append((t, 1, "sim/altitude", m))
+            if lidar:
+                r = Range(min_range=0.1, max_range=12.0, range=z)
+                stamp(r, t)
+                events.append((t, 2, "range", r))
+        for k, t in enumerate(spec.t_ctl.tolist()):
+            if spec.command is not None:
+                events.append((t, 3, "motor_command", Float64(data=float(spec.command[k]))))
+            if spec.error is not None:
+                events.append((t, 4, "controller/error", Float64(data=float(spec.error[k]))))
+            for name, v in spec.terms.items():
+                events.append((t, 5, f"controller/{name}", Float64(data=float(v[k]))))
+        if spec.mode is not None:
+            for t in np.arange(0.0, float(spec.t_ctl[-1]), 1.0).tolist():
+                kv = [KeyValue(key="mode", value=spec.mode)]
+                if spec.period_s is not None:
+                    periods = (spec.period_s if isinstance(spec.period_s, tuple)
+                               else (spec.period_s,))  # fmt: skip
+                    period = periods[round(t) % len(periods)]  # (a tuple: controllers in turn)
+                    kv.append(KeyValue(key="period_s", value=str(period)))
+                st = DiagnosticStatus(name="controller", message="flying", values=kv)
+                events.append((t, 6, "diagnostics", DiagnosticArray(status=[st])))
+        if rosbag2:
+            for t in np.arange(0.0, float(spec.t_ctl[-1]), 0.01).tolist():
+                c = Clock()
+                c.clock.sec, c.clock.nanosec = divmod(round(t * 1e9), 1_000_000_000)
+                events.append((t, -1, "clock", c))
+        return sorted(events, key=lambda e: (e[0], e[1]))
+
+    events = events_of(spec) + (events_of(then) if then is not None else [])
     with BagWriter(path, chunk_size=chunk_size, serialize=serialize_message) as bag:
         for k, (t, _, topic, msg) in enumerate(events):
             name = "/" + topic if topic in ("clock", "diagnostics") else pre + topic

@@ -365,3 +365,37 @@ def test_a_plot_of_a_run_without_motor_command_says_so_without_a_warning(tmp_pat
         rc, _, err = analyze(capsys, path, "--plot", tmp_path / "p.png")
     assert rc == 0 and (tmp_path / "p.png").stat().st_size > 0
     assert "No artists" not in err
+
+
+def test_a_second_flight_in_the_same_file_is_left_out_with_a_note(tmp_path, capsys):
+    """A recorder left running while the simulation restarted wrote a second flight whose
+    clock starts again at 0: sorted by log time the two interleaved into one flight with
+    figures from neither. The first flight is analysed, as if recorded alone, and the
+    note says what was left out."""
+    first = step_response(overshoot=0.2, offset=0.03, duration=50.0)
+    alone = write_flight(tmp_path / "alone.mcap", first)
+    both = write_flight(tmp_path / "both.mcap", first,
+                        then=step_response(overshoot=0.6, offset=0.1, duration=30.0))  # fmt: skip
+    a, b = load_flight(alone), load_flight(both)
+    np.testing.assert_array_equal(a.t, b.t)
+    np.testing.assert_array_equal(a.altitude, b.altitude)
+    np.testing.assert_array_equal(a.reference, b.reference)
+    (note,) = [n for n in b.notes if "goes back" in n]
+    assert "goes back by 50.0 s at 50.0 s into the recording" in note, note
+    assert "only the first is read" in note and not [n for n in a.notes if "goes back" in n]
+    rc, out, _ = analyze(capsys, both, "--json", tmp_path / "r.json")
+    assert rc == 0 and "only the first is read" in out
+    up = step_figures(json.loads((tmp_path / "r.json").read_text()))
+    assert up["overshoot_m"] == pytest.approx(0.2, abs=0.006)  # (the second flew 0.6)
+
+
+def test_reordering_between_topics_is_not_a_second_flight(tmp_path):
+    """Receive order may lag log order a little across topics (rosbag2's threads): steps
+    back under RESTART_BACK_S keep every message."""
+    from blimp_snn_core.records.flights import RESTART_BACK_S, FirstFlight
+
+    ff = FirstFlight()
+    ns = [0, 10**9, int(2e9), int((2.0 - 0.9 * RESTART_BACK_S) * 1e9), int(3e9)]
+    assert [ff.keep(n) for n in ns] == [True] * 5 and ff.note() is None
+    assert not ff.keep(int((3.0 - 1.1 * RESTART_BACK_S) * 1e9)) and not ff.keep(int(9e9))
+    assert "the 2 messages after the jump" in ff.note()

@@ -76,3 +76,15 @@ def test_the_controllers_stop_command_still_pairs_commands_and_errors_in_order()
     f = _flight_with([0.01, 0.11, 0.21, 0.25], [1.0, 2.0, 3.0, 0.5], err_t)  # not a stop: 0.5 V
     v, how = f.command_at_ticks(np.asarray(err_t), "controller/error")
     assert how.startswith("nearest")
+
+
+def test_a_second_flight_in_a_recording_stays_out_of_the_dataset(tmp_path):
+    """Two flights in one file (the clock restarted while recording) interleaved into one
+    training sequence; the dataset now holds the first flight's errors exactly."""
+    alone = write_flight(tmp_path / "alone.mcap", pid_flight(5, 200.0))
+    both = write_flight(tmp_path / "both.mcap", pid_flight(5, 200.0), then=pid_flight(6, 80.0))
+    for run, out in ((alone, "a"), (both, "b")):
+        assert main(["dataset", "from-mcap", str(run), "--out", str(tmp_path / out)]) == 0
+    a, b = Dataset.load(tmp_path / "a"), Dataset.load(tmp_path / "b")
+    for x, y in zip([*a.train, *a.test], [*b.train, *b.test], strict=True):
+        np.testing.assert_array_equal(x.error, y.error)

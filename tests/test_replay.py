@@ -172,3 +172,16 @@ def test_replay_errors_name_the_file_and_topic(tmp_path, capsys):
         assert main(["replay", str(path), "--ros-args", *ros_args]) == 2, ros_args
         err = capsys.readouterr().err
         assert "error: ROS arguments: --ros-args " in err and "Traceback" not in err, err
+
+
+def test_a_second_flight_in_the_file_is_not_replayed_interleaved(tmp_path):
+    """Sorted by log time, two flights of one file (the clock restarted while recording)
+    were replayed interleaved; the first is replayed, the rest named in a note."""
+    from blimp_snn_core.records.replay import load_recording
+
+    alone = load_recording(write_flight(tmp_path / "a.mcap", pid_flight(0, 20.0)))
+    both = load_recording(write_flight(tmp_path / "b.mcap", pid_flight(0, 20.0),
+                                       then=pid_flight(1, 10.0)))  # fmt: skip
+    assert [(m.log_ns, m.topic, m.data) for m in both.items] == [
+        (m.log_ns, m.topic, m.data) for m in alone.items]
+    assert alone.notes == [] and len(both.notes) == 1 and "goes back" in both.notes[0]

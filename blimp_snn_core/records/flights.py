@@ -60,6 +60,9 @@ MAX_PERIOD_S = 10.0
 ANSWERED_SHARE = 0.98
 """Fewer commands than this share of the control ticks gets a note (:func:`load_flight`)."""
 CLOCK_MISMATCH_S = 0.5
+RESTART_BACK_S = 1.0
+"""Log time going back by more than this, in file (receive) order, starts another flight
+in the same file (:class:`FirstFlight`); smaller steps back are reordering between topics."""
 
 SETPOINT, RANGE, ALTITUDE = contract.SETPOINT, contract.RANGE, contract.SIM_ALTITUDE
 COMMAND, ERROR = contract.COMMAND, contract.ERROR
@@ -245,8 +248,52 @@ def _spellings(name: str, namespace: str) -> list[str]:
     return [base, "/" + base]
 
 
+class FirstFlight:
+    """Keeps a recording's first flight: the messages before log time first goes back.
+
+    Why: a recorder left running while the simulation restarts (or while a second
+    recording is replayed) writes a second flight whose clock starts again at 0. Sorted by
+    log time, as every reader here sorts, the two interleaved into one flight with
+    figures from neither (a 15.6 s settle read 50.6 s, 4.6 cm of hold error 20.8 cm), and
+    a training set built from it mixed both. The first flight is read and the rest named
+    in a note (:meth:`note`); messages are offered in file (= receive) order.
+    """
+
+    def __init__(self) -> None:
+        self.first: int | None = None
+        self.top: int | None = None
+        self.cut: tuple[int, int] | None = None
+        """(latest log ns before the cut, the first log ns after it)."""
+        self.left_out = 0
+
+    def keep(self, log_ns: int) -> bool:
+        """Whether a message at ``log_ns`` (the next in file order) belongs to the first flight."""
+        if self.cut is not None:
+            self.left_out += 1
+            return False
+        if self.top is not None and log_ns < self.top - RESTART_BACK_S * 1e9:
+            self.cut, self.left_out = (self.top, log_ns), 1
+            return False
+        if self.first is None:
+            self.first = log_ns
+        self.top = log_ns if self.top is None else max(self.top, log_ns)
+        return True
+
+    def note(self) -> str | None:
+        """What was left out, for the reader's notes (None: one flight)."""
+        if self.cut is None or self.first is None:
+            return None
+        top, back = self.cut
+        gone, at = (top - back) * 1e-9, (top - self.first) * 1e-9
+        return (f"log time goes back by {gone:.1f} s at {at:.1f} s into the recording (a "
+                "simulation restarted, or a second run replayed, "
+                "while it recorded): the file holds more than one flight; only the first is "
+                f"read, the {self.left_out} messages after the jump are left out")  # fmt: skip
+
+
 def read_topics(
-    path: str | os.PathLike[str], names: Iterable[str] = TOPICS, *, namespace: str = ""
+    path: str | os.PathLike[str], names: Iterable[str] = TOPICS, *, namespace: str = "",
+    notes: list[str] | None = None,
 ) -> tuple[dict[str, list[tuple[int, Any]]], int, str | None]:
     """Decoded messages of the wanted contract topics: ``{name: [(log_ns, msg), ...]}``.
 
@@ -254,7 +301,8 @@ def read_topics(
     the damage note counts them), and the damage note (None for an intact file): see
     :meth:`blimp_snn_core.records.bag.ReadReport.describe`. A channel that cannot be decoded
     raises :class:`~blimp_snn_core.records.bag.BagError` (a :class:`RecordError`, like
-    :class:`FlightError`).
+    :class:`FlightError`). Only the first flight of a file that holds several is returned
+    (:class:`FirstFlight`; its note goes to ``notes``).
     """
     from mcap.exceptions import McapError
 
@@ -263,8 +311,11 @@ def read_topics(
     lookup = {s: n for n in names for s in _spellings(n, namespace)}
     out: dict[str, list[tuple[int, Any]]] = {}
     report = bag.ReadReport(path)
+    first = FirstFlight()
     try:
         for topic, msg, log_ns in bag.read_messages(path, list(lookup), report=report):
+            if not first.keep(log_ns):
+                continue
             name = lookup[topic]
             if name not in out:
                 _check_type(path, topic, name, msg)
@@ -276,6 +327,8 @@ def read_topics(
             f"{path}: a message cannot be decoded ({type(exc).__name__}: {exc}); the file "
             "is damaged or its schemas do not match its messages"
         ) from None
+    if notes is not None and first.note():
+        notes.append(first.note())
     return out, report.recovered, report.describe()
 
 
@@ -407,8 +460,8 @@ def tick_period(t: np.ndarray) -> tuple[float, float]:
 def load_flight(path: str | os.PathLike[str], *, namespace: str = "") -> Flight:
     """Read a recording into a :class:`Flight` (see the module doc for the rules)."""
     path = Path(path)
-    raw, count, damage = read_topics(path, namespace=namespace)
     notes: list[str] = []
+    raw, count, damage = read_topics(path, namespace=namespace, notes=notes)
     missing = [n for n in (SETPOINT,) if not raw.get(n)]
     if not raw.get(ALTITUDE) and not raw.get(RANGE):
         missing.append(f"{ALTITUDE} or {RANGE}")

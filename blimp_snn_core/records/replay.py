@@ -35,14 +35,14 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from blimp_snn_core.errors import RecordError
 from blimp_snn_core.records import contract
 from blimp_snn_core.records.bag import ReadReport, read_records
-from blimp_snn_core.records.flights import check_header
+from blimp_snn_core.records.flights import FirstFlight, check_header
 
 CLOCK = contract.CLOCK
 DEFAULT_QOS = contract.RELIABLE.as_dict()
@@ -73,6 +73,8 @@ class Recording:
     types: dict[str, str]
     qos: dict[str, dict[str, Any]]
     damage: str | None = None
+    notes: list[str] = field(default_factory=list)
+    """What else the reader left out (a second flight in the file: :class:`FirstFlight`)."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -134,9 +136,12 @@ def load_recording(path: str | os.PathLike[str], topics: Iterable[str] | None = 
     types: dict[str, str] = {}
     qos: dict[str, dict[str, Any]] = {}
     report = ReadReport(path)
+    first = FirstFlight()
     for schema, channel, message in read_records(path, report=report):
         topic = "/" + channel.topic.lstrip("/")
         if wanted is not None and topic not in wanted:
+            continue
+        if not first.keep(int(message.log_time)):  # (sorted below: one flight's messages)
             continue
         if channel.message_encoding != "cdr" or schema is None:
             raise ReplayError(f"{path}: {topic} is not ROS 2 CDR; cannot republish it")
@@ -155,7 +160,7 @@ def load_recording(path: str | os.PathLike[str], topics: Iterable[str] | None = 
     if not items:
         raise ReplayError(f"{path}: no messages to replay")
     items.sort(key=lambda m: m.log_ns)
-    return Recording(path, items, types, qos, damage)
+    return Recording(path, items, types, qos, damage, [n for n in [first.note()] if n])
 
 
 # ---------------------------------------------------------------------------------------------

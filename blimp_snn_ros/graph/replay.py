@@ -70,6 +70,8 @@ def run(args: argparse.Namespace) -> int:
     rec = load_recording(args.recording, args.topics)
     if rec.damage:
         print(f"{rec.path}: WARNING: {rec.damage}", flush=True)
+    for note in rec.notes:
+        print(f"{rec.path}: WARNING: {note}", flush=True)
     items = rec.items
     if not args.no_clock:
         items = [m for m in items if m.topic != CLOCK]
