@@ -96,7 +96,8 @@ def step_metrics(
             direction = "up" if delta > 0 else "down"
             progress = (ys - previous) / delta
             rise = _first(progress >= 0.9, dt) - _first(progress >= 0.1, dt)
-            over = max(0.0, float(np.max((ys - target) * math.copysign(1.0, delta))))
+            over = float(np.max((ys - target) * math.copysign(1.0, delta)))
+            over = max(0.0, over) if not math.isnan(over) else math.nan  # (max(0, nan) is 0)
             frac = over / abs(delta)
             outside = np.flatnonzero(np.abs(ys - target) > band_m)
             if outside.size == 0:

@@ -399,3 +399,27 @@ def test_reordering_between_topics_is_not_a_second_flight(tmp_path):
     assert [ff.keep(n) for n in ns] == [True] * 5 and ff.note() is None
     assert not ff.keep(int((3.0 - 1.1 * RESTART_BACK_S) * 1e9)) and not ff.keep(int(9e9))
     assert "the 2 messages after the jump" in ff.note()
+
+
+def test_non_finite_errors_and_altitudes_are_dropped_with_a_note(tmp_path):
+    """Another publisher's NaN: on controller/error it made the re-evaluated PID NaN for the
+    rest of the flight and a dataset that train refused; on sim/altitude it turned an
+    8 cm overshoot into 0 (max(0, nan) is 0). Each is now dropped and counted."""
+    from dataclasses import replace
+
+    from blimp_snn_core.records.analyze import analyze_flight
+
+    spec = step_response(overshoot=0.2, offset=0.03)
+    spec.error = np.zeros(spec.t_ctl.size)
+    good = load_flight(write_flight(tmp_path / "good.mcap", spec))
+    alt, err = spec.altitude.copy(), spec.error.copy()
+    alt[(spec.t_alt > 30.0) & (spec.t_alt < 30.3)] = np.nan  # (after the peak, in the hold)
+    err[[40, 41, 200]] = [np.nan, np.inf, -np.inf]
+    bad = load_flight(write_flight(tmp_path / "bad.mcap", replace(spec, altitude=alt, error=err)))
+    assert [n for n in bad.notes if n.startswith("sim/altitude: 29 non-finite values dropped")]
+    assert [n for n in bad.notes if n.startswith("controller/error: 3 non-finite values")]
+    _t, e, _ = bad.error_signal()
+    assert np.isfinite(e).all() and e.size == good.error_signal()[1].size - 3
+    up = next(m for m in analyze_flight(bad).steps if m.direction == "up")
+    ref = next(m for m in analyze_flight(good).steps if m.direction == "up")
+    assert up.overshoot_m == pytest.approx(ref.overshoot_m) and up.overshoot_m > 0.19

@@ -131,3 +131,13 @@ def test_a_millimetre_lift_is_not_take_off_but_a_bounce_from_above_it_is_contact
     assert (b.takeoff_index, b.floor_ticks, b.first_contact_index) == (1, 2, 3)
     never = contact(np.array([0.0, 0.005, 0.0, 0.008, 0.0]), 0.0, 3.0)  # never cleared 1 cm
     assert never.takeoff_index == -1 and never.floor_ticks == 5
+
+
+def test_a_nan_altitude_makes_the_overshoot_unknown_not_zero():
+    """``max(0.0, nan)`` is 0.0: a NaN in the step read as no overshoot (and passed an
+    overshoot check); it is NaN, which the table prints as unknown."""
+    t, ref, y, u, b = synthetic_run()
+    y = y.copy()
+    y[230] = np.nan  # (inside the up step)
+    up = step_metrics(t, ref, y, u, b)[1]
+    assert math.isnan(up.overshoot_m)

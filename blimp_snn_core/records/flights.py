@@ -478,15 +478,18 @@ def load_flight(path: str | os.PathLike[str], *, namespace: str = "") -> Flight:
     for name in (SETPOINT, COMMAND, ERROR, *(f"controller/{t}" for t in TERMS)):
         if raw.get(name):
             signals[name] = _signal(raw[name], to_s, lambda m: m.data)
-    ref = signals[SETPOINT]
-    finite = np.isfinite(ref.v)
-    if not finite.all():  # (another publisher's: our controller refuses them, so drop them)
-        notes.append(f"{SETPOINT}: {int((~finite).sum())} non-finite values dropped")
-        signals[SETPOINT] = Signal(ref.t[finite], ref.v[finite])
-        if not finite.any():
-            raise FlightError(f"{path}: {SETPOINT} has no finite value")
     if raw.get(ALTITUDE):
         signals[ALTITUDE] = _signal(raw[ALTITUDE], to_s, lambda m: m.point.z)
+    # Non-finite values (another publisher's: our nodes publish none) are dropped and counted,
+    # on every signal: a NaN error made the re-evaluated PID NaN for the rest of the flight
+    # and a dataset train refused; a NaN altitude made an 8 cm overshoot read 0 (max(0, nan)).
+    for name, sig in list(signals.items()):
+        finite = np.isfinite(sig.v)
+        if not finite.all():
+            notes.append(f"{name}: {int((~finite).sum())} non-finite values dropped")
+            signals[name] = Signal(sig.t[finite], sig.v[finite])
+    if signals[SETPOINT].t.size == 0:
+        raise FlightError(f"{path}: {SETPOINT} has no finite value")
     if raw.get(RANGE):
         signals[RANGE] = _range_signal(raw[RANGE], to_s, notes)
     alt_name = ALTITUDE if ALTITUDE in signals else RANGE
