@@ -282,9 +282,11 @@ def _ticks(seconds: float, dt: float) -> int:
 
 
 def _window_mean(x: np.ndarray, end_s: float, dt: float, window_s: float = WINDOW_S) -> float:
-    """Mean over the window ending at ``end_s``; tick k's output is at t = (k + 1) dt."""
+    """Mean over the window ending at ``end_s``; tick k's output is at t = (k + 1) dt. At
+    least one tick: a window shorter than the net's dt (a 0.5 s read of a 1 s net) was an
+    empty mean, NaN and a numpy warning."""
     end = _ticks(end_s, dt)
-    return float(np.mean(x[max(0, end - _ticks(window_s, dt)) : end]))
+    return float(np.mean(x[max(0, end - max(1, _ticks(window_s, dt))) : end]))
 
 
 def _response(name: str, e: np.ndarray, u: np.ndarray, target: np.ndarray, dt: float) -> Response:

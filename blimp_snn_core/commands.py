@@ -96,18 +96,18 @@ def add_inspect(p: argparse.ArgumentParser) -> None:
 
 def run_inspect(args: argparse.Namespace) -> int:
     """Open-loop behaviour checks of one net; 0 when every required check passes, else 1."""
-    import json
     from pathlib import Path
 
     from blimp_snn_core.behaviour import format_report, inspect_file, plot_report
     from blimp_snn_core.inputs import check_plot_path
+    from blimp_snn_core.jsonable import dumps
 
     check_plot_path("--plot", args.plot)
     report = inspect_file(args.net)
     print(format_report(report))
     try:
         if args.json:
-            Path(args.json).write_text(json.dumps(report.to_dict(), indent=1) + "\n")
+            Path(args.json).write_text(dumps(report.to_dict(), indent=1) + "\n")
             print(f"report: {args.json}")
         if args.plot:
             print(f"plot: {plot_report(report, args.plot)}")

@@ -37,6 +37,7 @@ import numpy as np
 
 from blimp_snn_core.closed_loop import ClosedLoopResult, run_closed_loop
 from blimp_snn_core.control import Controller
+from blimp_snn_core.jsonable import jsonable
 from blimp_snn_core.metrics import (
     SCHEDULE_FIGURES,
     contact,
@@ -445,7 +446,7 @@ class Validation:
 
     def to_dict(self) -> dict[str, Any]:
         """Everything but the traces, JSON-ready (NaN as null)."""
-        return _jsonable({
+        return jsonable({
             "schedule": {"levels_m": self.levels, "hold_s": self.hold_s},
             "seeds": self.seeds,
             "signal": "true altitude",
@@ -469,20 +470,6 @@ class Validation:
     def plot(self, path: Path) -> Path:
         """Paper Figs. 9/10: each controller beside the PID, seed runs thin, their mean thick."""
         return plot_validation(self, path)
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, float | np.floating):
-        return None if math.isnan(x) else float(x)
-    return x
 
 
 def run_validation(

@@ -200,3 +200,22 @@ def test_missing_or_foreign_conventions_are_refused_naming_the_field(tmp_path, c
     path.write_text(json.dumps(edit(make().to_dict(), change)))
     with pytest.raises(ControllerFileError, match=field.replace(".", r"\.")):
         ControllerFile.load(path)
+
+
+def test_inspect_json_of_a_net_slower_than_its_pulse_reads_is_strict_json(tmp_path):
+    """A 1 s net: the pulse read 0.5 s after was an empty mean (NaN, a numpy warning) and
+    ``--json`` wrote a bare NaN that strict parsers refuse. Now every read covers at least
+    one tick and the file is strict JSON (a null where a figure is undefined)."""
+    import warnings
+
+    from blimp_snn_ros.cli import main
+
+    doc = make().to_dict()
+    doc["dt"] = 1.0
+    net, out = tmp_path / "dt1.json", tmp_path / "report.json"
+    net.write_text(json.dumps(doc))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        main(["inspect", str(net), "--json", str(out)])
+    text = out.read_text()
+    json.loads(text, parse_constant=lambda c: pytest.fail(f"{c} in the report"))

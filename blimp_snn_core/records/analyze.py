@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from blimp_snn_core.errors import ConfigError
+from blimp_snn_core.jsonable import jsonable
 
 FIG_LABELS = (  # (summary key, label, scale to the printed unit)
     ("rise_time_s", "rise time, s", 1.0),
@@ -172,23 +173,9 @@ def describe(flight: Any) -> str:
     return "\n".join([head, *extra])
 
 
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, float):
-        return None if math.isnan(x) or math.isinf(x) else x
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating, np.integer)):
-        return _jsonable(x.item())
-    if isinstance(x, Path):
-        return str(x)
-    return x
-
-
 def report(runs: list[RunAnalysis], groups: dict[str, list[RunAnalysis]]) -> dict[str, Any]:
     """Everything printed, as one JSON-ready dict (NaN as null)."""
-    return _jsonable({
+    return jsonable({
         "runs": [
             {
                 "path": r.flight.path, "controller": r.flight.controller,
@@ -510,7 +497,7 @@ def _run_evaluate(args: argparse.Namespace, flights: list) -> int:
             png = f.path.with_name(f"{f.path.stem}_eval_{mode}.png")
         _write_plot("--plot" if args.plot is not None else "plot", png, plot_evaluation, ev)
     if args.json is not None:
-        write_json(args.json, _jsonable([
+        write_json(args.json, jsonable([
             {"path": ev.flight.path, "mode": ev.mode, "error_source": ev.error_source,
              "ticks": int(ev.t.size), "resets": ev.resets, "figures": ev.figures}
             for ev in evals
