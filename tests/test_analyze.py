@@ -136,6 +136,7 @@ def test_corrupt_chunk_mid_file_is_skipped_and_the_rest_analysed(tmp_path, capsy
     assert f"{total - 500} of {total} messages recovered, 500 lost (all topics)" in run["damage"]
     assert run["messages"] == total - 500 and "truncated" not in out
     assert "WARNING: 1 corrupt chunk skipped (CRC mismatch)" in out
+    assert "missed ticks" not in out  # (the lost chunk's ticks were answered: not a stall)
 
 
 def test_missing_summary_with_every_message_says_all_recovered(tmp_path, capsys):

@@ -293,7 +293,7 @@ class FirstFlight:
 
 def read_topics(
     path: str | os.PathLike[str], names: Iterable[str] = TOPICS, *, namespace: str = "",
-    notes: list[str] | None = None,
+    notes: list[str] | None = None, report: bag.ReadReport | None = None,
 ) -> tuple[dict[str, list[tuple[int, Any]]], int, str | None]:
     """Decoded messages of the wanted contract topics: ``{name: [(log_ns, msg), ...]}``.
 
@@ -302,7 +302,8 @@ def read_topics(
     :meth:`blimp_snn_core.records.bag.ReadReport.describe`. A channel that cannot be decoded
     raises :class:`~blimp_snn_core.records.bag.BagError` (a :class:`RecordError`, like
     :class:`FlightError`). Only the first flight of a file that holds several is returned
-    (:class:`FirstFlight`; its note goes to ``notes``).
+    (:class:`FirstFlight`; its note goes to ``notes``). ``report``: the read's report,
+    filled in (its lost chunks, say), for a caller that needs more than the note.
     """
     from mcap.exceptions import McapError
 
@@ -310,7 +311,7 @@ def read_topics(
     check_header(path)
     lookup = {s: n for n in names for s in _spellings(n, namespace)}
     out: dict[str, list[tuple[int, Any]]] = {}
-    report = bag.ReadReport(path)
+    report = report if report is not None else bag.ReadReport(path)
     first = FirstFlight()
     try:
         for topic, msg, log_ns in bag.read_messages(path, list(lookup), report=report):
@@ -461,7 +462,8 @@ def load_flight(path: str | os.PathLike[str], *, namespace: str = "") -> Flight:
     """Read a recording into a :class:`Flight` (see the module doc for the rules)."""
     path = Path(path)
     notes: list[str] = []
-    raw, count, damage = read_topics(path, namespace=namespace, notes=notes)
+    report = bag.ReadReport(path)
+    raw, count, damage = read_topics(path, namespace=namespace, notes=notes, report=report)
     missing = [n for n in (SETPOINT,) if not raw.get(n)]
     if not raw.get(ALTITUDE) and not raw.get(RANGE):
         missing.append(f"{ALTITUDE} or {RANGE}")
@@ -520,7 +522,11 @@ def load_flight(path: str | os.PathLike[str], *, namespace: str = "") -> Flight:
     c = signals[COMMAND].t if COMMAND in signals else np.empty(0)
     c = c[c >= t0 - 0.5 * dt]
     if c.size >= 2:  # (over the controller's own span: it may start late or stop early)
-        ticks = math.floor((c[-1] - max(t0, c[0])) / dt + 0.5) + 1
+        start = max(t0, c[0])
+        ticks = math.floor((c[-1] - start) / dt + 0.5) + 1
+        for chunk in report.lost:  # (its ticks were answered, in a chunk the file lost)
+            a, b = (float(x) for x in to_s([chunk.start_ns, chunk.end_ns]))
+            ticks -= round(max(0.0, min(b, c[-1]) - max(a, start)) / dt)
         if c.size < ANSWERED_SHARE * ticks:
             notes.append(
                 f"motor_command at {c.size} of the {ticks} control ticks from its first to "
