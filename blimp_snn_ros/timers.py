@@ -30,6 +30,16 @@ ROS time switched on) plus whole periods; a jump over several periods runs one t
 skips the rest, as rcl's timers do. On wall time (``use_sim_time`` false, or switched off
 later) the Ticker runs a plain timer, which that bug does not touch; switched on again, it
 goes back to the clock's jumps.
+
+That plain timer runs on the steady clock, not on ROS time (the system clock there). Why:
+rcl fires no jump callback for a step of the system clock, so a ROS-time timer just waits
+for its old next call to come round: when the clock was set back 20 s (NTP, a Pi without a
+real-time clock), the controller's 10 Hz tick and the motor's output tick, whose watchdog
+zeroes thrust, both stopped for 20 s and the last command stayed on the motor (measured
+with a clock-shifting shim, 2026-12-17). On the steady clock they keep their period
+whatever the system clock does; the ages they compare (range, command) are on the node
+clock, so a step makes one reading look stale or from the future, and such a tick gives
+0 V (tests/test_timers.py).
 """
 
 from __future__ import annotations
@@ -88,7 +98,7 @@ class Ticker:
         # registration, which may outlast this object (a node dropped without cancel).
         _held_handles(self._clock).add(self._jump)
         if not self.sim:
-            self.timer = node.create_timer(period_s, callback)
+            self.timer = node.create_timer(period_s, callback, clock=_steady_clock())
         vars(node).setdefault(TICKERS_ATTR, []).append(self)
 
     @property
@@ -113,7 +123,8 @@ class Ticker:
         now = self._clock.now().nanoseconds
         if not self.sim:  # on wall time: the plain timer ticks
             if self.timer is None:
-                self.timer = self.node.create_timer(self.period_ns / 1e9, self.callback)
+                self.timer = self.node.create_timer(self.period_ns / 1e9, self.callback,
+                                                    clock=_steady_clock())  # fmt: skip
             return
         if self.timer is not None:  # back on simulated time: a new grid from now
             self.node.destroy_timer(self.timer)

@@ -255,3 +255,73 @@ def test_a_ticker_follows_use_sim_time_switched_off_and_on(loops, executor):
     base = lp.clock.now().nanoseconds
     lp.feed([[base + k * PERIOD_NS] for k in range(1, 5)])
     assert [c - base for c in lp.calls[n1:]] == [k * PERIOD_NS for k in range(1, 5)], lp.calls
+
+
+@pytest.mark.skipif(not __import__("shutil").which("gcc"), reason="builds a clock shim with gcc")
+def test_the_motor_watchdog_zeroes_thrust_when_the_system_clock_steps_back(tmp_path):
+    """On wall time the ticks ran on ROS time, the system clock, and rcl fires no jump for
+    a step of it: set back 30 s (NTP on a Pi without a real-time clock), the motor's output
+    tick, whose watchdog zeroes thrust, waited 30 s with the last command applied. On the
+    steady clock the ticks go on, and with no command coming the watchdog zeroes thrust
+    within its 0.5 s. The motor runs under tests/clockshift.c (LD_PRELOAD), which steps
+    its system clock while its timed waits keep their real length."""
+    import os
+    import struct
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+
+    from blimp_snn_ros.common import ACTUATOR_TOPIC, COMMAND_QOS, COMMAND_TOPIC
+
+    so, shift = tmp_path / "clockshift.so", tmp_path / "shift.bin"
+    subprocess.run(["gcc", "-shared", "-fPIC", "-O2", "-o", str(so),
+                    str(Path(__file__).with_name("clockshift.c")), "-ldl", "-lpthread"],
+                   check=True)  # fmt: skip
+    shift.write_bytes(struct.pack("q", 0))
+    domain = 100 + os.getpid() % 100
+    ns = f"/clockstep{os.getpid()}"
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "LD_PRELOAD": str(so),
+           "CLOCKSHIFT_FILE": str(shift)}  # fmt: skip
+    motor = subprocess.Popen(
+        [str(Path(sys.executable).parent / "motor"), "--ros-args", "-r", f"__ns:={ns}",
+         "-p", "backend:=sim", "-p", "servo_reversal_time_s:=0.0"],
+        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node("probe", namespace=ns, context=ctx)
+    efforts: list[tuple[float, float]] = []
+    node.create_subscription(JointState, ACTUATOR_TOPIC,
+                             lambda m: efforts.append((time.monotonic(), m.effort[1])),
+                             COMMAND_QOS)  # fmt: skip
+    pub = node.create_publisher(Float64, COMMAND_TOPIC, COMMAND_QOS)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+
+    def spin_until(done, timeout_s: float) -> bool:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end and not done():
+            ex.spin_once(timeout_sec=0.02)
+        return done()
+
+    try:
+        thrust = lambda: bool(efforts) and efforts[-1][1] == pytest.approx(2.0)  # noqa: E731
+        end = time.monotonic() + 30.0
+        while time.monotonic() < end and not thrust():
+            pub.publish(Float64(data=2.0))
+            spin_until(thrust, 0.1)
+        assert thrust(), "the motor never applied the command"
+        shift.write_bytes(struct.pack("q", -30 * 10**9))  # the system clock steps back 30 s
+        t_step = time.monotonic()
+        zeroed = lambda: bool(efforts) and efforts[-1][0] > t_step and efforts[-1][1] == 0.0  # noqa: E731
+        assert spin_until(zeroed, 5.0), f"thrust held after the clock step: {efforts[-3:]}"
+        assert efforts[-1][0] - t_step < 3.0
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        motor.kill()  # (the shim can crash a process's teardown: not what is tested)
+        motor.wait()
