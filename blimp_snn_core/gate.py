@@ -8,10 +8,14 @@ Rule (never a stale command): each tick looks at the newest range reading. It is
 arrived more than ``stale_timeout_s`` ago (receipt time on the node clock), or when it is
 not inside ``[min_range_m, max_range_m]`` (REP-117 ``-inf``/``+inf``/``NaN`` never are);
 likewise before the first valid setpoint. A non-finite or out-of-range setpoint is ignored
-(the previous one stays). While refused the controller is not stepped; if the fault lasted
-``reset_after_s`` or more it is reset before its next step: integral and network state
-from before a long gap describe a blimp that has since sunk, while a short dropout keeps
-the integral that holds the blimp up.
+(the previous one stays). While refused the controller is not stepped; if its last flown
+tick is ``reset_after_s`` or more before this one it is reset before its next step:
+integral and network state from before a long gap describe a blimp that has since sunk,
+while a short dropout keeps the integral that holds the blimp up. The gap is measured
+between flown ticks, as offline below, so it also counts time in which no tick ran at all
+(a stalled process, the clock jumping ahead); a clock set back (a restarted simulation)
+resets too. (Until 2026-12-17 it was measured from the first refused tick: a 1 h stall
+with one stale tick after it kept the integral, and so did a sim restarted at t = 0.)
 
 Offline, a recording shows the flown ticks only (``controller/error`` is published once per
 flown tick), so a reset is where consecutive flown ticks are ``reset_after_s`` or more apart
@@ -58,6 +62,8 @@ class InputGate:
     fault: str = "no range yet"
     fault_since: float | None = None
     """Time of the first refused tick of the current fault (None while flying)."""
+    last_flown_s: float | None = None
+    """Time of the last flown tick (None: none yet; the node starts it at its start time)."""
 
     def valid_height(self, x: float) -> bool:
         return math.isfinite(x) and self.min_range_m <= x <= self.max_range_m
@@ -98,8 +104,9 @@ class InputGate:
                 self.fault_since = now
             self.fault = fault
             return Tick(fault)
-        reset = self.fault_since is not None and now - self.fault_since >= self.reset_after_s
-        self.fault_since, self.fault = None, ""
+        last = self.last_flown_s
+        reset = last is not None and (now - last >= self.reset_after_s or now < last)
+        self.fault_since, self.fault, self.last_flown_s = None, "", now
         return Tick("", self.setpoint_m - self.range_m, reset)
 
 

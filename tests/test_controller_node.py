@@ -146,6 +146,34 @@ def test_short_dropout_keeps_the_integral_and_long_one_resets_it(rig):
     assert rig.node.counts["resets"] == 1
 
 
+@pytest.mark.parametrize("jump_s", [3600.0, -50.0])
+def test_a_gap_without_ticks_or_a_clock_set_back_resets_the_controller(rig, jump_s):
+    """The fault was timed from the first refused tick: an hour with no tick at all (a
+    stalled process, the clock jumping ahead) then one stale tick kept the integral, and a
+    simulation restarted at an earlier time carried the last flight's state into the
+    next (now - fault_since < 0). The gap is now timed between flown ticks."""
+    rig.setpoint(1.0)
+    rig.h.set_time(100.0)
+    for _ in range(20):
+        rig.tick(0.5)
+    assert rig.got["controller/i"][-1] > 0.05 and rig.node.counts["resets"] == 1
+    h = rig.h
+    h.t = round(h.t + jump_s, 6)
+    from rosgraph_msgs.msg import Clock
+
+    m = Clock()
+    m.clock.sec, m.clock.nanosec = divmod(round(h.t * 1e9), 1_000_000_000)
+    h.clock_pub.publish(m)
+    h.spin_until(lambda: abs(rig.node.get_clock().now().nanoseconds - round(h.t * 1e9)) < 1000,
+                 "the clock at the jump")  # fmt: skip
+    rig.tick()  # (stale: the last reading is from before the jump)
+    rig.tick(0.5)
+    first = PID()
+    first.step(0.5)
+    assert rig.got["controller/i"][-1] == pytest.approx(first.terms["i"])  # integral restarted
+    assert rig.node.counts["resets"] == 2
+
+
 def test_unknown_mode_at_start_names_the_value():
     h = Harness()
     try:

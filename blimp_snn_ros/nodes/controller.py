@@ -102,7 +102,7 @@ class ControllerNode(Node):
         self.controller = make_controller(self.mode, self.pd_file, self.i_file, self.gains_file)
         self._pending: Controller | None = None
         self.gate = InputGate(**{n: getattr(self, n) for n in GATE_PARAMS},
-                              fault_since=now_s(self))  # fmt: skip
+                              last_flown_s=now_s(self))  # fmt: skip
         self.command_v = 0.0
         self.counts = dict(ticks=0, refused_ticks=0, invalid_ranges=0, bad_setpoints=0, resets=0)
         self._window_faults: dict[str, str] = {}
