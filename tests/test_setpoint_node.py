@@ -118,3 +118,61 @@ def test_the_schedule_restarts_when_the_clock_goes_back(back_to):
         assert not node.finished
     finally:
         h.close()
+
+
+@pytest.mark.skipif(not __import__("clock_shift").HAVE_GCC, reason="builds a clock shim with gcc")
+def test_a_wall_time_schedule_ignores_steps_of_the_system_clock(tmp_path):
+    """On wall time the schedule ran on the system clock: stepped 1 h ahead (NTP on a Pi
+    without a real-time clock) it skipped to its last height at once; stepped back it held
+    (or, restarting on a clock set back, began again). On the steady clock it keeps time."""
+    import os
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    from clock_shift import ClockShift
+
+    shift = ClockShift(tmp_path)
+    domain = 100 + (os.getpid() + 37) % 100
+    ns = f"/spstep{os.getpid()}"
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain), **shift.env()}
+    node = subprocess.Popen(
+        [str(Path(sys.executable).parent / "setpoint"), "--ros-args", "-r", f"__ns:={ns}",
+         "-p", "levels:=[0.5,1.0,1.5]", "-p", "hold_s:=3.0"],
+        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    probe = rclpy.create_node("probe", namespace=ns, context=ctx)
+    got: list[tuple[float, float]] = []
+    probe.create_subscription(Float64, "altitude_setpoint",
+                              lambda m: got.append((time.monotonic(), m.data)),
+                              SETPOINT_QOS)  # fmt: skip
+    from rclpy.executors import SingleThreadedExecutor
+
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(probe)
+
+    def spin(seconds: float, until=lambda: False) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end and not until():
+            ex.spin_once(timeout_sec=0.02)
+
+    try:
+        spin(30.0, until=lambda: bool(got))
+        assert got and got[0][1] == 0.5, got
+        spin(1.0)  # (the first height is published at start; the schedule starts at a tick)
+        shift.step(3600.0)  # 1 h ahead
+        spin(1.0)
+        assert [v for _, v in got] == [0.5], got  # (the old schedule jumped to 1.5)
+        shift.step(-3600.0)  # and 2 h back
+        spin(8.0, until=lambda: got[-1][1] == 1.5)
+        assert [v for _, v in got] == [0.5, 1.0, 1.5], got  # in order, none again
+        assert 2.5 < got[1][0] - got[0][0] < 4.5, got  # (3 s holds, from the first message)
+    finally:
+        ex.shutdown()
+        probe.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        node.kill()
+        node.wait()

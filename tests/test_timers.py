@@ -12,6 +12,7 @@ import time
 
 import pytest
 import rclpy
+from clock_shift import HAVE_GCC, ClockShift
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
@@ -257,7 +258,7 @@ def test_a_ticker_follows_use_sim_time_switched_off_and_on(loops, executor):
     assert [c - base for c in lp.calls[n1:]] == [k * PERIOD_NS for k in range(1, 5)], lp.calls
 
 
-@pytest.mark.skipif(not __import__("shutil").which("gcc"), reason="builds a clock shim with gcc")
+@pytest.mark.skipif(not HAVE_GCC, reason="builds a clock shim with gcc")
 def test_the_motor_watchdog_zeroes_thrust_when_the_system_clock_steps_back(tmp_path):
     """On wall time the ticks ran on ROS time, the system clock, and rcl fires no jump for
     a step of it: set back 30 s (NTP on a Pi without a real-time clock), the motor's output
@@ -266,7 +267,6 @@ def test_the_motor_watchdog_zeroes_thrust_when_the_system_clock_steps_back(tmp_p
     within its 0.5 s. The motor runs under tests/clockshift.c (LD_PRELOAD), which steps
     its system clock while its timed waits keep their real length."""
     import os
-    import struct
     import subprocess
     import sys
     from pathlib import Path
@@ -276,15 +276,10 @@ def test_the_motor_watchdog_zeroes_thrust_when_the_system_clock_steps_back(tmp_p
 
     from blimp_snn_ros.common import ACTUATOR_TOPIC, COMMAND_QOS, COMMAND_TOPIC
 
-    so, shift = tmp_path / "clockshift.so", tmp_path / "shift.bin"
-    subprocess.run(["gcc", "-shared", "-fPIC", "-O2", "-o", str(so),
-                    str(Path(__file__).with_name("clockshift.c")), "-ldl", "-lpthread"],
-                   check=True)  # fmt: skip
-    shift.write_bytes(struct.pack("q", 0))
+    shift = ClockShift(tmp_path)
     domain = 100 + os.getpid() % 100
     ns = f"/clockstep{os.getpid()}"
-    env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "LD_PRELOAD": str(so),
-           "CLOCKSHIFT_FILE": str(shift)}  # fmt: skip
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain), **shift.env()}
     motor = subprocess.Popen(
         [str(Path(sys.executable).parent / "motor"), "--ros-args", "-r", f"__ns:={ns}",
          "-p", "backend:=sim", "-p", "servo_reversal_time_s:=0.0"],
@@ -314,7 +309,7 @@ def test_the_motor_watchdog_zeroes_thrust_when_the_system_clock_steps_back(tmp_p
             pub.publish(Float64(data=2.0))
             spin_until(thrust, 0.1)
         assert thrust(), "the motor never applied the command"
-        shift.write_bytes(struct.pack("q", -30 * 10**9))  # the system clock steps back 30 s
+        shift.step(-30.0)  # the system clock steps back 30 s
         t_step = time.monotonic()
         zeroed = lambda: bool(efforts) and efforts[-1][0] > t_step and efforts[-1][1] == 0.0  # noqa: E731
         assert spin_until(zeroed, 5.0), f"thrust held after the clock step: {efforts[-3:]}"

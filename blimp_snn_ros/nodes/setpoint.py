@@ -15,8 +15,9 @@ that is the first tick of simulated time, however late the node started) and is 
 every ``dt`` (0.1 s); a value is published when it changes (SETPOINT_QOS is transient
 local, so late joiners get the current one). The first height is also published at start.
 After the end the last height holds, or the schedule restarts when ``repeat`` is true.
-When the node clock goes back (a restarted simulation, a looped bag) the schedule
-restarts from the first height at the next tick.
+When simulated time goes back (a restarted simulation, a looped bag) the schedule
+restarts from the first height at the next tick. On wall time the schedule runs on the
+steady clock, so a step of the system clock neither restarts nor skips it.
 Changing any schedule parameter at run time rebuilds the schedule (a bad value or file is
 refused with the reason, as is any unforeseen failure: the old schedule keeps running) and
 restarts it from the next tick.
@@ -31,6 +32,7 @@ the controller's ``min_range_m`` / ``max_range_m`` defaults), each hold finite a
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
@@ -156,7 +158,8 @@ class SetpointNode(Node):
         self.schedule = build_schedule(self.values)
         self._pending: Schedule | None = None
         self.t0: float | None = None
-        self._last_now = -float("inf")
+        self._last_now, self._base = -float("inf"), ""
+        """The schedule clock's last reading and name (:meth:`_now`)."""
         self.current: float | None = None
         self.finished = False
         self.pub = self.create_publisher(Float64, SETPOINT_TOPIC, SETPOINT_QOS)
@@ -175,17 +178,27 @@ class SetpointNode(Node):
             self.current = value
             self.pub.publish(Float64(data=value))
 
+    def _now(self) -> tuple[str, float]:
+        """The schedule's clock: (name, seconds). Simulated time with ``use_sim_time``, else
+        the steady clock: a schedule is durations, and a step of the system clock (NTP on a
+        Pi without a real-time clock) skipped it to its end (forward) or held its first
+        height (back)."""
+        if getattr(self.get_clock(), "ros_time_is_active", False):
+            return "sim", now_s(self)
+        return "steady", time.monotonic()
+
     def tick(self) -> None:
-        now = now_s(self)
-        if self.t0 is not None and now < self._last_now:
-            # The clock went back: a restarted simulation, a looped bag. Restart the
-            # schedule, as the diagnostics and the ticker do; kept, it held the first
-            # height until the new clock passed the old run's start (2026-12-17).
+        base, now = self._now()
+        if self.t0 is not None and (now < self._last_now or base != self._base):
+            # Simulated time went back (a restarted simulation, a looped bag), or the clock
+            # switched: restart the schedule, as the diagnostics and the ticker do; kept, it
+            # held the first height until the new clock passed the old start (2026-12-17).
             self.get_logger().info(
-                f"clock went back ({self._last_now:.2f} -> {now:.2f} s); schedule restarting"
-            )
+                f"clock went back ({self._last_now:.2f} -> {now:.2f} s) or changed; "
+                "schedule restarting"
+            )  # fmt: skip
             self.t0, self.finished = None, False
-        self._last_now = now
+        self._last_now, self._base = now, base
         if self.t0 is None:
             self.t0 = now
         t = now - self.t0
@@ -226,7 +239,7 @@ class SetpointNode(Node):
             self.get_logger().info("schedule replaced; restarting")
 
     def status(self):
-        t = 0.0 if self.t0 is None else now_s(self) - self.t0
+        t = 0.0 if self.t0 is None else self._now()[1] - self.t0
         values = dict(
             schedule=self.values["schedule"],
             setpoint_m=self.current,
