@@ -14,6 +14,7 @@ import os
 import re
 import signal
 import sys
+import time
 import traceback
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -754,6 +755,17 @@ def rcl_message(exc: BaseException) -> str:
 def now_s(node: Node) -> float:
     """The node clock (ROS time: simulated when use_sim_time is on) in seconds."""
     return node.get_clock().now().nanoseconds * 1e-9
+
+
+def elapsed_s(node: Node) -> float:
+    """The node's time for ages and intervals, s: simulated time with ``use_sim_time``, else
+    the steady clock. Why not ROS time on wall time: that is the system clock, which NTP
+    steps (by days on a Pi without a real-time clock, when it first syncs): a reading then
+    looked hours old or from the future, the controller was reset, and the watchdog tripped.
+    Stamps in messages stay ROS time (:func:`now_s`)."""
+    if getattr(node.get_clock(), "ros_time_is_active", False):
+        return now_s(node)
+    return time.monotonic()
 
 
 def refuse(reason: str) -> Any:

@@ -55,8 +55,8 @@ from blimp_snn_ros.common import (
     accept,
     add_parameter_callbacks,
     declare,
+    elapsed_s,
     named_file,
-    now_s,
     refuse,
     refuse_unexpected,
     run,
@@ -102,7 +102,7 @@ class ControllerNode(Node):
         self.controller = make_controller(self.mode, self.pd_file, self.i_file, self.gains_file)
         self._pending: Controller | None = None
         self.gate = InputGate(**{n: getattr(self, n) for n in GATE_PARAMS},
-                              last_flown_s=now_s(self))  # fmt: skip
+                              last_flown_s=elapsed_s(self))  # fmt: skip
         self.command_v = 0.0
         self.counts = dict(ticks=0, refused_ticks=0, invalid_ranges=0, bad_setpoints=0, resets=0)
         self._window_faults: dict[str, str] = {}
@@ -158,7 +158,7 @@ class ControllerNode(Node):
         return self.gate.fault
 
     def on_range(self, msg: Range) -> None:
-        if not self.gate.on_range(msg.range, now_s(self)):
+        if not self.gate.on_range(msg.range, elapsed_s(self)):
             self.counts["invalid_ranges"] += 1
 
     def on_setpoint(self, msg: Float64) -> None:
@@ -177,7 +177,7 @@ class ControllerNode(Node):
             self.diagnostics.maybe_publish()
 
     def _control(self) -> None:
-        now = now_s(self)
+        now = elapsed_s(self)
         self.counts["ticks"] += 1
         verdict = self.gate.tick(now)
         if verdict.fault:

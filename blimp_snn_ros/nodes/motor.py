@@ -48,7 +48,7 @@ from blimp_snn_ros.common import (
     accept,
     add_parameter_callbacks,
     declare,
-    now_s,
+    elapsed_s,
     run,
 )
 from blimp_snn_ros.timers import Ticker
@@ -109,7 +109,7 @@ class MotorNode(Node):
         self.backend = SimBackend(self) if self.backend_name == "sim" else self._pwm()
         self.command_v = 0.0
         self.last_command_s: float | None = None
-        self.last_step_s = now_s(self)
+        self.last_step_s = elapsed_s(self)
         self.watchdog_tripped = False
         self.output_error = ""
         self.counts = dict(commands=0, bad_commands=0, watchdog_trips=0, output_errors=0)
@@ -208,7 +208,7 @@ class MotorNode(Node):
         )
 
     def on_command(self, msg: Float64) -> None:
-        now = now_s(self)
+        now = elapsed_s(self)
         self._advance(now)
         u = float(msg.data)
         self.counts["commands"] += 1
@@ -228,7 +228,7 @@ class MotorNode(Node):
         self._output()
 
     def on_timer(self) -> None:
-        self._advance(now_s(self))
+        self._advance(elapsed_s(self))
         self._output()
         self.diagnostics.maybe_publish()
 

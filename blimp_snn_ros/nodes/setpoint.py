@@ -32,7 +32,6 @@ the controller's ``min_range_m`` / ``max_range_m`` defaults), each hold finite a
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 from typing import Any
 
@@ -58,8 +57,8 @@ from blimp_snn_ros.common import (
     accept,
     add_parameter_callbacks,
     declare,
+    elapsed_s,
     named_file,
-    now_s,
     refuse,
     refuse_unexpected,
     run,
@@ -183,9 +182,8 @@ class SetpointNode(Node):
         the steady clock: a schedule is durations, and a step of the system clock (NTP on a
         Pi without a real-time clock) skipped it to its end (forward) or held its first
         height (back)."""
-        if getattr(self.get_clock(), "ros_time_is_active", False):
-            return "sim", now_s(self)
-        return "steady", time.monotonic()
+        sim = bool(getattr(self.get_clock(), "ros_time_is_active", False))
+        return ("sim" if sim else "steady"), elapsed_s(self)
 
     def tick(self) -> None:
         base, now = self._now()
