@@ -219,6 +219,45 @@ def test_run_time_mode_change_swaps_the_controller_or_is_refused(rig, tmp_path):
     assert len(rig.got["controller/snn_pd"]) > n
 
 
+def test_setting_the_values_it_has_keeps_the_controller_and_its_integral(rig, tmp_path):
+    """``ros2 param load`` re-sets every parameter: each build parameter set rebuilt the
+    controller and reset it, and the integral holding a heavy blimp up was gone. A set that
+    changes nothing keeps it; a net file changed on disk under the same name is reloaded."""
+    rig.setpoint(1.0)
+    for _ in range(20):
+        rig.tick(0.5)
+    i_before = rig.got["controller/i"][-1]
+    same = [Parameter(n, value=getattr(rig.node, n))
+            for n in ("mode", "pd_file", "i_file", "gains_file")]  # fmt: skip
+    assert all(r.successful for r in rig.node.set_parameters(same))
+    rig.tick(0.5)
+    assert rig.got["controller/i"][-1] > i_before  # (kept: one more step of it)
+    pd = write_net(tmp_path, "pd", "lif")
+    res = rig.node.set_parameters([Parameter("pd_file", value=str(pd))])[0]
+    assert res.successful and rig.node._pending is None
+    old = rig.node.controller
+    assert rig.node.set_parameters([Parameter("pd_file", value=str(pd))])[0].successful
+    assert rig.node.controller is old  # (the same file, unchanged: kept)
+    pd.write_text(pd.read_text() + "\n")  # (new bytes on disk: a retrained net, say)
+    assert rig.node.set_parameters([Parameter("pd_file", value=str(pd))])[0].successful
+    assert rig.node.controller is not old  # (changed on disk: reloaded)
+
+
+@pytest.mark.parametrize("change", [{"max_range_m": 1.2}, {"min_range_m": 1.6}])
+def test_a_range_window_that_excludes_the_setpoint_is_refused(rig, change):
+    """Narrowed under the setpoint (1.5 m, then max_range_m 1.2) the window was taken: the
+    controller drove to its edge, where every reading is refused, full thrust then 0 V in
+    turn. Refused now, naming the setpoint; a window that holds it is taken."""
+    rig.setpoint(1.5)
+    rig.tick(1.0)
+    (name, value), = change.items()
+    res = rig.node.set_parameters([Parameter(name, value=value)])[0]
+    assert not res.successful and "the setpoint 1.5 m is outside" in res.reason, res.reason
+    assert getattr(rig.node.gate, name) != value
+    ok = rig.node.set_parameters([Parameter("max_range_m", value=2.0)])[0]
+    assert ok.successful and rig.node.gate.max_range_m == 2.0
+
+
 @pytest.mark.skipif(not __import__("clock_shift").HAVE_GCC, reason="builds a clock shim with gcc")
 @pytest.mark.parametrize("step_s", [3600.0, -3600.0])
 def test_a_system_clock_step_neither_refuses_a_tick_nor_resets_the_controller(tmp_path, step_s):

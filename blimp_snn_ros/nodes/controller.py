@@ -27,6 +27,10 @@ subscribers have it, so the motor does not hold the last thrust until its watchd
 
 from __future__ import annotations
 
+import hashlib
+from pathlib import Path
+from typing import Any
+
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
@@ -90,6 +94,26 @@ def make_controller(mode: str, pd_file: str, i_file: str, gains_file: str) -> Co
     return build_controller(mode, gains=gains, pd_file=pd_file or None, i_file=i_file or None)
 
 
+def _fingerprint(mode: str, pd_file: str, i_file: str, gains_file: str) -> tuple:
+    """What the built controller depends on: the mode, each named file and its contents.
+
+    Why: ``ros2 param load`` (or a ``ros2 param set`` run twice) sets every parameter to
+    the value it has, and each build parameter set rebuilt the controller and reset it: the
+    integral that holds a heavy blimp up was gone in flight. A set that changes nothing
+    keeps the running controller and its state; a file changed on disk under the same name
+    is a change (reloading a retrained net by setting its path again still works). A file
+    that cannot be read gives a fingerprint of its own, so the build refuses it as usual.
+    """
+    out: list[Any] = [mode]
+    for path in (pd_file, i_file, gains_file):
+        try:
+            digest = hashlib.sha256(Path(path).read_bytes()).hexdigest() if path else ""
+        except OSError as exc:
+            digest = f"unreadable: {exc}"
+        out += [path, digest]
+    return tuple(out)
+
+
 class ControllerNode(Node):
     """Runs one core controller on a timer; see the module docstring for the input rule."""
 
@@ -100,6 +124,8 @@ class ControllerNode(Node):
         except ParameterException as exc:
             raise ConfigError("controller parameters", None, str(exc)) from exc
         self.controller = make_controller(self.mode, self.pd_file, self.i_file, self.gains_file)
+        self._built = self._pending_built = _fingerprint(self.mode, self.pd_file, self.i_file,
+                                                         self.gains_file)  # fmt: skip
         self._pending: Controller | None = None
         self.gate = InputGate(**{n: getattr(self, n) for n in GATE_PARAMS},
                               last_flown_s=elapsed_s(self))  # fmt: skip
@@ -217,9 +243,16 @@ class ControllerNode(Node):
         hi = new.get("max_range_m", self.max_range_m)
         if not lo < hi:
             return refuse(f"min_range_m ({lo}) must be below max_range_m ({hi})")
+        sp = self.gate.setpoint_m
+        if sp is not None and not lo <= sp <= hi:  # (kept, it drove the blimp to the window's
+            # edge, where every reading is refused: full thrust, then 0 V, in turn)
+            return refuse(f"the setpoint {sp} m is outside [{lo}, {hi}] m; send a setpoint "
+                          "inside the new range first")  # fmt: skip
         if not any(n in new for n in BUILD_PARAMS):
             return accept()
         values = [str(new.get(n, getattr(self, n))) for n in BUILD_PARAMS]
+        if _fingerprint(*values) == self._built:
+            return accept()  # the running controller, state and all (see _fingerprint)
         try:
             candidate = make_controller(*values)
         except BlimpSnnError as exc:
@@ -232,6 +265,7 @@ class ControllerNode(Node):
                 " restart the node to change the rate"
             )
         self._pending = candidate
+        self._pending_built = _fingerprint(*values)
         return accept()
 
     def apply(self, params: list[Parameter]) -> None:
@@ -243,6 +277,7 @@ class ControllerNode(Node):
                 setattr(self.gate, p.name, p.value)
         if self._pending is not None:
             self.controller, self._pending = self._pending, None
+            self._built = self._pending_built
             self.controller.reset()
             for name in self.controller.terms:
                 self._term_pub(name)
