@@ -36,3 +36,59 @@ class ClockShift:
                 f.write(data)
         else:
             self.file.write_bytes(data)
+
+
+class ShiftedNode:
+    """One of our nodes' console scripts under the shim, and a probe node in its namespace.
+
+    >>> with ShiftedNode(tmp_path, "motor", "-p", "backend:=sim") as run:  # doctest: +SKIP
+    ...     run.probe.create_subscription(...)
+    ...     run.shift.step(-30.0)
+    ...     run.spin(5.0, until=lambda: ...)
+    """
+
+    _count = 0
+
+    def __init__(self, folder: Path, script: str, *ros_args: str) -> None:
+        import os
+        import sys
+
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        ShiftedNode._count += 1
+        self.shift = ClockShift(folder)
+        domain = 100 + (os.getpid() + 7 * ShiftedNode._count) % 100
+        ns = f"/{script}_step{os.getpid()}_{ShiftedNode._count}"
+        self.proc = subprocess.Popen(
+            [str(Path(sys.executable).parent / script), "--ros-args", "-r", f"__ns:={ns}",
+             *ros_args],
+            env={**os.environ, "ROS_DOMAIN_ID": str(domain), **self.shift.env()},
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )  # fmt: skip
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.probe = rclpy.create_node("probe", namespace=ns, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.probe)
+
+    def spin(self, seconds: float, until=lambda: False) -> bool:
+        """Spin the probe for up to ``seconds`` (wall) or until ``until()``; its value."""
+        import time
+
+        end = time.monotonic() + seconds
+        while time.monotonic() < end and not until():
+            self.executor.spin_once(timeout_sec=0.02)
+        return bool(until())
+
+    def __enter__(self) -> ShiftedNode:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        import rclpy
+
+        self.executor.shutdown()
+        self.probe.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        self.proc.kill()  # (the shim can crash a process's teardown: not what is tested)
+        self.proc.wait()

@@ -264,57 +264,26 @@ def test_a_system_clock_step_neither_refuses_a_tick_nor_resets_the_controller(tm
     """On wall time the range's age was on the system clock: a step (NTP) made the reading
     an hour old or from the future, the tick gave 0 V, and the next flown tick reset the
     controller (the integral that holds the blimp up gone). Ages are on the steady clock."""
-    import os
-    import subprocess
-    import sys
-    import time
-    from pathlib import Path
+    from clock_shift import ShiftedNode
 
-    from clock_shift import ClockShift
-    from rclpy.executors import SingleThreadedExecutor
-
-    shift = ClockShift(tmp_path)
-    domain = 100 + (os.getpid() + 61) % 100
-    ns = f"/ctlstep{os.getpid()}"
-    node = subprocess.Popen(
-        [str(Path(sys.executable).parent / "controller"), "--ros-args", "-r", f"__ns:={ns}"],
-        env={**os.environ, "ROS_DOMAIN_ID": str(domain), **shift.env()},
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-    )  # fmt: skip
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    probe = rclpy.create_node("probe", namespace=ns, context=ctx)
-    cmds: list[float] = []
-    i_term: list[float] = []
-    probe.create_subscription(Float64, "motor_command", lambda m: cmds.append(m.data),
-                              COMMAND_QOS)  # fmt: skip
-    probe.create_subscription(Float64, "controller/i", lambda m: i_term.append(m.data),
-                              COMMAND_QOS)  # fmt: skip
-    range_pub = probe.create_publisher(Range, "range", SENSOR_QOS)
-    probe.create_publisher(Float64, "altitude_setpoint", SETPOINT_QOS).publish(Float64(data=1.5))
-    probe.create_timer(0.02, lambda: range_pub.publish(Range(range=1.0, min_range=0.1,
-                                                             max_range=12.0)))  # fmt: skip
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(probe)
-
-    def spin(seconds: float, until=lambda: False) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end and not until():
-            ex.spin_once(timeout_sec=0.02)
-
-    try:
-        spin(30.0, until=lambda: len(i_term) >= 10)
+    with ShiftedNode(tmp_path, "controller") as run:
+        cmds: list[float] = []
+        i_term: list[float] = []
+        run.probe.create_subscription(Float64, "motor_command", lambda m: cmds.append(m.data),
+                                      COMMAND_QOS)  # fmt: skip
+        run.probe.create_subscription(Float64, "controller/i", lambda m: i_term.append(m.data),
+                                      COMMAND_QOS)  # fmt: skip
+        range_pub = run.probe.create_publisher(Range, "range", SENSOR_QOS)
+        sp = run.probe.create_publisher(Float64, "altitude_setpoint", SETPOINT_QOS)
+        sp.publish(Float64(data=1.5))
+        run.probe.create_timer(0.02, lambda: range_pub.publish(
+            Range(range=1.0, min_range=0.1, max_range=12.0)))  # fmt: skip
+        run.spin(30.0, until=lambda: len(i_term) >= 10)
         assert len(i_term) >= 10, "the controller never flew"
         n_cmd, n_i = len(cmds), len(i_term)
-        shift.step(step_s)
-        spin(1.5)
+        run.shift.step(step_s)
+        run.spin(1.5)
         after = cmds[n_cmd:]
         assert after and 0.0 not in after, after  # (no refused tick: that is 0 V)
         i_after = i_term[n_i:]
         assert i_after and min(i_after) > i_term[n_i - 1], (i_term[n_i - 3:n_i], i_after[:3])
-    finally:
-        ex.shutdown()
-        probe.destroy_node()
-        rclpy.try_shutdown(context=ctx)
-        node.kill()
-        node.wait()

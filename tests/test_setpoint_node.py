@@ -125,54 +125,31 @@ def test_a_wall_time_schedule_ignores_steps_of_the_system_clock(tmp_path):
     """On wall time the schedule ran on the system clock: stepped 1 h ahead (NTP on a Pi
     without a real-time clock) it skipped to its last height at once; stepped back it held
     (or, restarting on a clock set back, began again). On the steady clock it keeps time."""
-    import os
-    import subprocess
-    import sys
     import time
-    from pathlib import Path
 
-    from clock_shift import ClockShift
+    from clock_shift import ShiftedNode
+    from diagnostic_msgs.msg import DiagnosticArray
 
-    shift = ClockShift(tmp_path)
-    domain = 100 + (os.getpid() + 37) % 100
-    ns = f"/spstep{os.getpid()}"
-    env = {**os.environ, "ROS_DOMAIN_ID": str(domain), **shift.env()}
-    node = subprocess.Popen(
-        [str(Path(sys.executable).parent / "setpoint"), "--ros-args", "-r", f"__ns:={ns}",
-         "-p", "levels:=[0.5,1.0,1.5]", "-p", "hold_s:=3.0"],
-        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-    )  # fmt: skip
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    probe = rclpy.create_node("probe", namespace=ns, context=ctx)
-    got: list[tuple[float, float]] = []
-    probe.create_subscription(Float64, "altitude_setpoint",
-                              lambda m: got.append((time.monotonic(), m.data)),
-                              SETPOINT_QOS)  # fmt: skip
-    from rclpy.executors import SingleThreadedExecutor
+    with ShiftedNode(tmp_path, "setpoint", "-p", "levels:=[0.5,1.0,1.5]",
+                     "-p", "hold_s:=20.0") as run:  # fmt: skip
+        got: list[float] = []
+        elapsed: list[tuple[float, float]] = []  # (probe's steady s, the node's elapsed_s)
 
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(probe)
+        def diag(msg: DiagnosticArray) -> None:
+            for st in msg.status:
+                for kv in st.values:
+                    if kv.key == "elapsed_s":
+                        elapsed.append((time.monotonic(), float(kv.value)))
 
-    def spin(seconds: float, until=lambda: False) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end and not until():
-            ex.spin_once(timeout_sec=0.02)
-
-    try:
-        spin(30.0, until=lambda: bool(got))
-        assert got and got[0][1] == 0.5, got
-        spin(1.0)  # (the first height is published at start; the schedule starts at a tick)
-        shift.step(3600.0)  # 1 h ahead
-        spin(1.0)
-        assert [v for _, v in got] == [0.5], got  # (the old schedule jumped to 1.5)
-        shift.step(-3600.0)  # and 2 h back
-        spin(8.0, until=lambda: got[-1][1] == 1.5)
-        assert [v for _, v in got] == [0.5, 1.0, 1.5], got  # in order, none again
-        assert 2.5 < got[1][0] - got[0][0] < 4.5, got  # (3 s holds, from the first message)
-    finally:
-        ex.shutdown()
-        probe.destroy_node()
-        rclpy.try_shutdown(context=ctx)
-        node.kill()
-        node.wait()
+        run.probe.create_subscription(Float64, "altitude_setpoint",
+                                      lambda m: got.append(m.data), SETPOINT_QOS)  # fmt: skip
+        run.probe.create_subscription(DiagnosticArray, "/diagnostics", diag, 10)
+        assert run.spin(30.0, until=lambda: bool(got) and len(elapsed) >= 2), (got, elapsed)
+        for step in (3600.0, -3600.0):  # 1 h ahead, then 2 h back
+            t0, e0 = elapsed[-1]
+            run.shift.step(step)
+            n = len(elapsed)
+            assert run.spin(10.0, until=lambda n=n: len(elapsed) >= n + 2), elapsed
+            t1, e1 = elapsed[-1]
+            assert abs((e1 - e0) - (t1 - t0)) < 1.5, (step, elapsed[-4:])  # (kept time)
+            assert got == [0.5], got  # (the old schedule jumped to 1.5 at the step ahead)

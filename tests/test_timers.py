@@ -12,7 +12,7 @@ import time
 
 import pytest
 import rclpy
-from clock_shift import HAVE_GCC, ClockShift
+from clock_shift import HAVE_GCC, ShiftedNode
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
@@ -266,57 +266,26 @@ def test_the_motor_watchdog_zeroes_thrust_when_the_system_clock_steps_back(tmp_p
     steady clock the ticks go on, and with no command coming the watchdog zeroes thrust
     within its 0.5 s. The motor runs under tests/clockshift.c (LD_PRELOAD), which steps
     its system clock while its timed waits keep their real length."""
-    import os
-    import subprocess
-    import sys
-    from pathlib import Path
-
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
 
     from blimp_snn_ros.common import ACTUATOR_TOPIC, COMMAND_QOS, COMMAND_TOPIC
 
-    shift = ClockShift(tmp_path)
-    domain = 100 + os.getpid() % 100
-    ns = f"/clockstep{os.getpid()}"
-    env = {**os.environ, "ROS_DOMAIN_ID": str(domain), **shift.env()}
-    motor = subprocess.Popen(
-        [str(Path(sys.executable).parent / "motor"), "--ros-args", "-r", f"__ns:={ns}",
-         "-p", "backend:=sim", "-p", "servo_reversal_time_s:=0.0"],
-        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-    )  # fmt: skip
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    node = rclpy.create_node("probe", namespace=ns, context=ctx)
-    efforts: list[tuple[float, float]] = []
-    node.create_subscription(JointState, ACTUATOR_TOPIC,
-                             lambda m: efforts.append((time.monotonic(), m.effort[1])),
-                             COMMAND_QOS)  # fmt: skip
-    pub = node.create_publisher(Float64, COMMAND_TOPIC, COMMAND_QOS)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-
-    def spin_until(done, timeout_s: float) -> bool:
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end and not done():
-            ex.spin_once(timeout_sec=0.02)
-        return done()
-
-    try:
+    with ShiftedNode(tmp_path, "motor", "-p", "backend:=sim",
+                     "-p", "servo_reversal_time_s:=0.0") as run:  # fmt: skip
+        efforts: list[tuple[float, float]] = []
+        run.probe.create_subscription(JointState, ACTUATOR_TOPIC,
+                                      lambda m: efforts.append((time.monotonic(), m.effort[1])),
+                                      COMMAND_QOS)  # fmt: skip
+        pub = run.probe.create_publisher(Float64, COMMAND_TOPIC, COMMAND_QOS)
         thrust = lambda: bool(efforts) and efforts[-1][1] == pytest.approx(2.0)  # noqa: E731
         end = time.monotonic() + 30.0
         while time.monotonic() < end and not thrust():
             pub.publish(Float64(data=2.0))
-            spin_until(thrust, 0.1)
+            run.spin(0.1, until=thrust)
         assert thrust(), "the motor never applied the command"
-        shift.step(-30.0)  # the system clock steps back 30 s
+        run.shift.step(-30.0)  # the system clock steps back 30 s
         t_step = time.monotonic()
         zeroed = lambda: bool(efforts) and efforts[-1][0] > t_step and efforts[-1][1] == 0.0  # noqa: E731
-        assert spin_until(zeroed, 5.0), f"thrust held after the clock step: {efforts[-3:]}"
+        assert run.spin(5.0, until=zeroed), f"thrust held after the clock step: {efforts[-3:]}"
         assert efforts[-1][0] - t_step < 3.0
-    finally:
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
-        motor.kill()  # (the shim can crash a process's teardown: not what is tested)
-        motor.wait()
