@@ -154,3 +154,17 @@ def test_an_initial_altitude_outside_the_room_is_refused(h0):
             SimNode(context=ctx, parameter_overrides=[Parameter("initial_altitude_m", value=h0)])
     finally:
         rclpy.try_shutdown(context=ctx)
+
+
+@pytest.mark.parametrize("factor", [1e-12, 1e-300, 5e-4])
+def test_a_real_time_factor_too_small_to_pace_is_refused_and_the_clock_runs_on(rig, factor):
+    """1e-12 (inside the declared 0-100) was taken: the step's wall period overflowed rcl's
+    nanoseconds, the old timer was already destroyed, and /clock stopped for good while
+    the diagnostics said OK. Refused now; the sim keeps running, and later changes work."""
+    res = rig.node.set_parameters([Parameter("real_time_factor", value=factor)])[0]
+    assert not res.successful and "below 0.001" in res.reason, res.reason
+    rig.spin(0.3)
+    n = len(rig.clock)
+    assert rig.node.set_parameters([Parameter("real_time_factor", value=2.0)])[0].successful
+    rig.spin(0.5)
+    assert len(rig.clock) > n + 5 and rig.node.real_time_factor == 2.0

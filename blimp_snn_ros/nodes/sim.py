@@ -119,6 +119,17 @@ SERVO_TOLERANCE_RAD = 1e-6
 """Round-off allowed on the servo position's bounds [0, pi] (0 up, pi down)."""
 
 
+MIN_REAL_TIME_FACTOR = 1e-3
+"""Slowest pacing, simulated s per wall s (0 itself is unpaced). Why a floor: below about
+1e-12 the step's wall period overflowed rcl's int64 nanoseconds, the timer was lost and
+/clock stopped for good while the diagnostics said OK; 1e-3 is already 10 s a step."""
+
+
+def _too_slow(factor: float) -> str:
+    return (f"{factor:g} is below {MIN_REAL_TIME_FACTOR:g} (one 0.01 s step every "
+            f"{0.01 / MIN_REAL_TIME_FACTOR:g} s of wall time); use 0 (lockstep) or more")
+
+
 class SimNode(Node):
     """The blimp plant on a paced clock; see the module docstring."""
 
@@ -224,6 +235,8 @@ class SimNode(Node):
         )  # fmt: skip
         if self.real_time_factor == 0.0 and not self.lockstep:
             raise ConfigError("real_time_factor", None, "0 (unpaced) needs lockstep:=true")
+        if 0.0 < self.real_time_factor < MIN_REAL_TIME_FACTOR:
+            raise ConfigError("real_time_factor", None, _too_slow(self.real_time_factor))
 
     @property
     def sim_time_s(self) -> float:
@@ -434,6 +447,8 @@ class SimNode(Node):
         for p in params:
             if p.name == "real_time_factor" and p.value == 0.0 and not self.lockstep:
                 return refuse("real_time_factor 0 (unpaced) needs lockstep:=true")
+            if p.name == "real_time_factor" and 0.0 < p.value < MIN_REAL_TIME_FACTOR:
+                return refuse(_too_slow(p.value))
             if p.name == "buoyancy":
                 try:
                     with named_file("params_file", self.params_file):
@@ -459,9 +474,10 @@ class SimNode(Node):
             )
         if names & {"real_time_factor", "paused"}:
             self._rebase()
-            self.timer.cancel()
-            self.destroy_timer(self.timer)
+            old = self.timer  # (the new one first: a failed create leaves the old one running)
             self.timer = self.create_timer(self._period(), self.on_timer, clock=self._wall)
+            old.cancel()
+            self.destroy_timer(old)
 
     def status(self):
         t, k = time.monotonic(), self.steps
