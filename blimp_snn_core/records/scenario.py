@@ -33,6 +33,8 @@ from blimp_snn_core.errors import ConfigError, RecordError
 from blimp_snn_core.inputs import read_yaml
 
 CHECK = "check"
+CHECK_KEYS = ("thresholds", "band_m", "start_timeout_s", "finish_timeout_s")
+"""What the ``check`` section may hold; anything else is refused, naming it."""
 THRESHOLDS: dict[str, tuple[str, str]] = {
     # threshold key: (StepMetrics field, unit)
     "max_rise_time_s": ("rise_time_s", "s"),
@@ -123,6 +125,10 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
     mode = sections["controller"].get("mode")
     if mode not in MODES:
         raise ScenarioError(src, "controller.mode", f"{mode!r} is not one of {', '.join(MODES)}")
+    stray = sorted(set(check) - set(CHECK_KEYS), key=str)  # (a typo fell back to a default:
+    if stray:  # band_mm: 0.10 checked a 0.05 m band, and the run failed on settling time)
+        raise ScenarioError(src, f"check.{stray[0]}",
+                            f"unknown key; known: {', '.join(CHECK_KEYS)}")  # fmt: skip
     limits = check.get("thresholds")
     if not isinstance(limits, dict) or not limits:
         raise ScenarioError(src, "check.thresholds", "expected a mapping of limits")
