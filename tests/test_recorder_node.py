@@ -156,6 +156,48 @@ def test_discover_records_new_topics_stamped_with_sim_time(context, tmp_path):
     assert [(m.message.data, m.log_time_ns) for m in found] == [("found", 1234 * 10**9)]
 
 
+@pytest.mark.parametrize("clock_comes", [True, False])
+def test_messages_before_the_first_clock_are_written_at_its_time(context, tmp_path,
+                                                                  clock_comes):
+    """On simulated time a message taken before the first /clock (a latched setpoint, for
+    a recorder started after the sim) was logged at 0: analyze read a 66 s flight whose
+    start was that setpoint and everything else a minute later. Held and written at the
+    first clock time; if no clock ever comes, written at 0 on close (nothing is lost)."""
+    path = tmp_path / "early.mcap"
+    talker = rclpy.create_node("talker", context=context)
+    sp = talker.create_publisher(Float64, "altitude_setpoint", SETPOINT_QOS)
+    clock_pub = talker.create_publisher(Clock, "/clock", 10)
+    sp.publish(Float64(data=0.5))  # (latched: the recorder gets it as it subscribes)
+    rec = Recorder(context=context, parameter_overrides=[
+        Parameter("path", value=str(path)), Parameter("use_sim_time", value=True)])
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(talker)
+    ex.add_node(rec)
+    try:
+        assert spin_until(ex, lambda: bool(vars(rec).get("_early")))  # held, not written
+        assert rec.bag.message_counts.get("/altitude_setpoint", 0) == 0
+        if clock_comes:
+            now = Clock()
+            now.clock.sec = 65
+
+            def clock_reached() -> bool:
+                clock_pub.publish(now)
+                return rec.get_clock().now().nanoseconds == 65 * 10**9
+
+            assert spin_until(ex, clock_reached)
+            sp.publish(Float64(data=1.0))
+            assert spin_until(ex, lambda: rec.bag.message_counts.get("/altitude_setpoint") == 2)
+    finally:
+        rec.close()
+        ex.shutdown()
+        rec.destroy_node()
+        talker.destroy_node()
+    got = [(m.message.data, m.log_time_ns) for m in bag.read_messages(path)
+           if m.topic == "/altitude_setpoint"]  # fmt: skip
+    want = [(0.5, 65 * 10**9), (1.0, 65 * 10**9)] if clock_comes else [(0.5, 0)]
+    assert got == want
+
+
 def test_bad_parameters_are_refused_naming_the_parameter(context, tmp_path):
     with pytest.raises(ConfigError, match="flush_period_s"):
         Recorder(context=context, parameter_overrides=[

@@ -217,7 +217,22 @@ class Recorder(Node):
     def _on_message(self, topic: str, type_name: str, data: bytes) -> None:
         if self.failure is not None or self.bag.closed:
             return
-        now = self.get_clock().now().nanoseconds
+        clock = self.get_clock()
+        now = clock.now().nanoseconds
+        if now == 0 and getattr(clock, "ros_time_is_active", False):
+            # On simulated time before the first /clock: stamped 0, a latched setpoint was
+            # the flight's start and every other topic came a minute later (a recorder
+            # started after the sim). Held, and written at the first clock time instead.
+            vars(self).setdefault("_early", []).append((topic, type_name, data))
+            return
+        early = vars(self).pop("_early", None)
+        for item in early or ():
+            self._write(*item, now)
+        self._write(topic, type_name, data, now)
+
+    def _write(self, topic: str, type_name: str, data: bytes, now: int) -> None:
+        if self.failure is not None or self.bag.closed:
+            return
         try:
             if not self.bag.has_topic(topic):
                 infos = [
@@ -281,6 +296,8 @@ class Recorder(Node):
         if self.bag.closed:
             return
         log = rclpy.logging.get_logger(f"{self.get_logger().name}.close")
+        for item in vars(self).pop("_early", None) or ():  # (no /clock ever came: kept, at 0)
+            self._write(*item, 0)
         try:
             self.bag.close()
         except OSError as exc:
