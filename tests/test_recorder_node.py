@@ -326,3 +326,29 @@ def test_discard_deletes_only_its_own_empty_file(tmp_path):
     (tmp_path / "moved.mcap").write_bytes(b"someone else's")
     moved.discard()
     assert (tmp_path / "moved.mcap").read_bytes() == b"someone else's"
+
+
+@pytest.mark.parametrize("topics, warned", [("[motor_command]", True),
+                                             ("[altitude_setpoint, range, foo]", False)])
+def test_a_topics_list_that_leaves_out_what_analyze_needs_is_a_warning(tmp_path, topics,
+                                                                       warned):
+    """``topics`` replaces the contract's list (docs/ros.md said "plus"): a list without
+    altitude_setpoint recorded a file analyze refuses, without a word at the start."""
+    proc = subprocess.Popen(
+        [str(RECORDER), "--ros-args", "-p", f"path:={tmp_path / 'x.mcap'}",
+         "-p", f"topics:={topics}"],
+        stderr=subprocess.PIPE, text=True, env=_env(),
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 30
+        while not (tmp_path / "x.mcap").exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.3)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err
+    assert ("topics leaves out /altitude_setpoint, /range" in err) == warned, err

@@ -73,6 +73,11 @@ def adapt_to_offers(offers: list[QoSProfile]) -> QoSProfile:
     )  # fmt: skip
 
 
+ANALYSED = (contract.SETPOINT, contract.RANGE)
+"""Topics a recording needs for ``blimp-snn analyze`` (with ``sim/altitude`` or ``range``:
+``range`` is what a real flight has); leaving one out of ``topics`` is a warning."""
+
+
 class Recorder(Node):
     """Subscribes to the run's topics and appends every message to one MCAP file."""
 
@@ -126,6 +131,12 @@ class Recorder(Node):
         if argv is not None:  # (common.run checks again; here it comes before the file opens:
             check_param_args(self, argv)  # a refused start must not truncate a recording)
         topics = self._resolve(topics)
+        needed = [self.resolve_topic_name(t) for t in ANALYSED]
+        left_out = [t for t in needed if t not in topics]
+        if left_out and not self.discover:  # (a given list replaces the contract's)
+            self.get_logger().warning(
+                f"topics leaves out {', '.join(left_out)}: blimp-snn analyze needs "
+                f"{' and '.join(needed)} (give them too, or -p discover:=true)")  # fmt: skip
         self.path = Path(time.strftime(path)).expanduser()
         self.bag = bag.BagWriter(
             self.path, chunk_size=chunk_size, flush_period_s=flush_period_s,
