@@ -279,6 +279,26 @@ def test_unwritable_path_exits_2_naming_the_path():
     assert re.search(r"error: /proc/x/y\.mcap: cannot create", proc.stderr), proc.stderr
 
 
+@pytest.mark.parametrize("where, words", [("full", "cannot write (No space left on device)"),
+                                          ("under a file", "cannot create its folder")])
+def test_a_full_disk_or_a_file_in_the_folder_path_exits_2_in_one_line(tmp_path, where, words):
+    """A disk full at start (``/dev/full``) gave two chained tracebacks and exit 1 (the
+    error handler's close() flushed again); a file where a folder should be was reported as
+    "exists; allow overwrite", and overwrite:=true gave the same."""
+    if where == "full" and not Path("/dev/full").exists():
+        pytest.skip("no /dev/full")
+    (tmp_path / "afile").write_text("")
+    path = "/dev/full" if where == "full" else str(tmp_path / "afile" / "x.mcap")
+    proc = subprocess.run(
+        [str(RECORDER), "--ros-args", "-p", f"path:={path}", "-p", "overwrite:=true"],
+        capture_output=True, text=True, env=_env(), timeout=60,
+    )  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    ours = [ln for ln in proc.stderr.splitlines() if ln.startswith("error:")]
+    assert ours == [ln for ln in ours if words in ln] and len(ours) == 1, proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
 @pytest.mark.parametrize("existing", [False, True])
 def test_a_start_refused_for_a_wrongly_typed_parameter_touches_no_file(tmp_path, existing):
     """The recorder checks its arguments before it opens the file: a shadowed wrongly typed

@@ -24,6 +24,7 @@ message count, and tells a cut file from one that only lacks its summary.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -263,6 +264,12 @@ class BagWriter:
         self.path = Path(path)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:  # (FileExistsError too: a part of the folder path is a file)
+            raise BagError(
+                f"{self.path}: cannot create its folder {self.path.parent} "
+                f"({exc.strerror or exc}); choose another path"
+            ) from None
+        try:
             self._file: IO[bytes] = open(self.path, "wb" if overwrite else "xb")
         except FileExistsError:
             raise BagError(
@@ -281,7 +288,13 @@ class BagWriter:
             self._writer.start(profile=PROFILE, library=LIBRARY)
             self._file.flush()
         except OSError as exc:
-            self._file.close()
+            # (close() flushes the same buffer again and raised a second, chained OSError:
+            # a full disk was two tracebacks and exit 1, and left an empty file behind)
+            with contextlib.suppress(OSError):
+                self._file.close()
+            with contextlib.suppress(OSError):
+                if self.path.is_file():
+                    self.path.unlink()
             raise BagError(f"{self.path}: cannot write ({exc.strerror or exc})") from None
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
