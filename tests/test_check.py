@@ -154,9 +154,11 @@ def test_a_tighter_scenario_file_is_what_decides(tmp_path, capsys):
         # (a misspelt key fell back to its default: band_mm: 0.10 checked a 0.05 m band)
         (lambda d: d["check"]["ros__parameters"].update(band_mm=0.1),
          "check.band_mm: unknown key; known: thresholds, band_m"),
+        (lambda d: d["setpoint"]["ros__parameters"].update(levels=[0.5, 1.0, 1.0]),
+         "setpoint.levels[2]: 1 repeats the level before it"),
     ],
     ids=["unknown-threshold", "not-a-number", "no-check", "no-levels", "bad-mode",
-         "unknown-check-key"],
+         "unknown-check-key", "repeated-level"],
 )  # fmt: skip
 def test_a_malformed_scenario_is_exit_2_naming_file_and_field(tmp_path, capsys, edit, field):
     path = _scenario_copy(tmp_path, edit)

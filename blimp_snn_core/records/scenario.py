@@ -120,6 +120,12 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
     if not isinstance(levels, list) or not levels:
         raise ScenarioError(src, "setpoint.levels", f"expected a list of heights, got {levels!r}")
     levels = [_number(src, f"setpoint.levels[{i}]", v) for i, v in enumerate(levels)]
+    for i in range(1, len(levels)):  # (accepted, it could never pass: the setpoint publishes
+        if levels[i] == levels[i - 1]:  # changes only, so the run showed one level fewer)
+            raise ScenarioError(src, f"setpoint.levels[{i}]",
+                                f"{levels[i]:g} repeats the level before it; the recording "
+                                "shows one step fewer, so the check cannot match: give each "
+                                "level once (a longer hold is a larger hold_s)")  # fmt: skip
     hold = _number(src, "setpoint.hold_s", sp.get("hold_s"), low=0.1)
     speed = _number(src, "sim.real_time_factor", sections["sim"].get("real_time_factor"))
     mode = sections["controller"].get("mode")
