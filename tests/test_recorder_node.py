@@ -237,6 +237,17 @@ def _env() -> dict[str, str]:
     return env
 
 
+def _stopped(proc: subprocess.Popen, sig: int, timeout: float = 30.0) -> str:
+    """Send ``sig``, wait for the exit (killed if it does not come); its stderr."""
+    try:
+        proc.send_signal(sig)
+        return proc.communicate(timeout=timeout)[1]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+
+
 def test_sigterm_exits_0_and_leaves_a_finalised_file(tmp_path):
     path = tmp_path / "x.mcap"
     proc = subprocess.Popen(
@@ -254,12 +265,8 @@ def test_sigterm_exits_0_and_leaves_a_finalised_file(tmp_path):
         # Its own /diagnostics (1 Hz) is a contract topic: wait until one is on disk.
         while time.monotonic() < deadline and not list(bag.read_messages(path)):
             time.sleep(0.05)
-        proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=20)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        err = _stopped(proc, signal.SIGTERM)
     assert proc.returncode == 0, err
     assert "wrote" in err
     with open(path, "rb") as f:
@@ -364,11 +371,7 @@ def test_a_topics_list_that_leaves_out_what_analyze_needs_is_a_warning(tmp_path,
         while not (tmp_path / "x.mcap").exists() and time.monotonic() < deadline:
             time.sleep(0.05)
         time.sleep(0.3)
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=30)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
+        err = _stopped(proc, signal.SIGINT)
     assert proc.returncode == 0, err
     assert ("topics leaves out /altitude_setpoint, /range" in err) == warned, err
