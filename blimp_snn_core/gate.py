@@ -60,8 +60,6 @@ class InputGate:
     range_rx_s: float = -math.inf
     setpoint_m: float | None = None
     fault: str = "no range yet"
-    fault_since: float | None = None
-    """Time of the first refused tick of the current fault (None while flying)."""
     last_flown_s: float | None = None
     """Time of the last flown tick (None: none yet; the node starts it at its start time)."""
 
@@ -100,13 +98,11 @@ class InputGate:
         """The verdict at ``now``; it updates the fault state (call once per tick)."""
         fault = self.input_fault(now)
         if fault:
-            if self.fault_since is None:
-                self.fault_since = now
             self.fault = fault
             return Tick(fault)
         last = self.last_flown_s
         reset = last is not None and (now - last >= self.reset_after_s or now < last)
-        self.fault_since, self.fault, self.last_flown_s = None, "", now
+        self.fault, self.last_flown_s = "", now
         return Tick("", self.setpoint_m - self.range_m, reset)
 
 

@@ -37,9 +37,9 @@ for its old next call to come round: when the clock was set back 20 s (NTP, a Pi
 real-time clock), the controller's 10 Hz tick and the motor's output tick, whose watchdog
 zeroes thrust, both stopped for 20 s and the last command stayed on the motor (measured
 with a clock-shifting shim, 2026-12-17). On the steady clock they keep their period
-whatever the system clock does; the ages they compare (range, command) are on the node
-clock, so a step makes one reading look stale or from the future, and such a tick gives
-0 V (tests/test_timers.py).
+whatever the system clock does, and the ages they compare (range, command) are on the
+steady clock too (``common.elapsed_s``), so a step neither stops a tick nor makes a reading
+look stale (tests/test_timers.py, test_controller_node.py).
 """
 
 from __future__ import annotations

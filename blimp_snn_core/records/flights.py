@@ -328,8 +328,9 @@ def read_topics(
             f"{path}: a message cannot be decoded ({type(exc).__name__}: {exc}); the file "
             "is damaged or its schemas do not match its messages"
         ) from None
-    if notes is not None and first.note():
-        notes.append(first.note())
+    note = first.note()
+    if notes is not None and note:
+        notes.append(note)
     return out, report.recovered, report.describe()
 
 

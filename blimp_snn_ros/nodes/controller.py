@@ -124,8 +124,8 @@ class ControllerNode(Node):
         except ParameterException as exc:
             raise ConfigError("controller parameters", None, str(exc)) from exc
         self.controller = make_controller(self.mode, self.pd_file, self.i_file, self.gains_file)
-        self._built = self._pending_built = _fingerprint(self.mode, self.pd_file, self.i_file,
-                                                         self.gains_file)  # fmt: skip
+        self._built = _fingerprint(self.mode, self.pd_file, self.i_file, self.gains_file)
+        """What the running controller was built from (:func:`_fingerprint`)."""
         self._pending: Controller | None = None
         self.gate = InputGate(**{n: getattr(self, n) for n in GATE_PARAMS},
                               last_flown_s=elapsed_s(self))  # fmt: skip
@@ -251,7 +251,8 @@ class ControllerNode(Node):
         if not any(n in new for n in BUILD_PARAMS):
             return accept()
         values = [str(new.get(n, getattr(self, n))) for n in BUILD_PARAMS]
-        if _fingerprint(*values) == self._built:
+        built = _fingerprint(*values)
+        if built == self._built:
             return accept()  # the running controller, state and all (see _fingerprint)
         try:
             candidate = make_controller(*values)
@@ -265,7 +266,7 @@ class ControllerNode(Node):
                 " restart the node to change the rate"
             )
         self._pending = candidate
-        self._pending_built = _fingerprint(*values)
+        self._pending_built = built
         return accept()
 
     def apply(self, params: list[Parameter]) -> None:

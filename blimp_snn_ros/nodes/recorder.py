@@ -146,6 +146,8 @@ class Recorder(Node):
         self._pending: set[str] = set()
         self.skipped: dict[str, str] = {}
         self.failure: str | None = None
+        self._early: list[tuple[str, str, bytes]] = []
+        """Messages taken on simulated time before the first /clock (:meth:`_on_message`)."""
         try:
             for topic in topics:
                 self._want(topic)
@@ -234,11 +236,12 @@ class Recorder(Node):
             # On simulated time before the first /clock: stamped 0, a latched setpoint was
             # the flight's start and every other topic came a minute later (a recorder
             # started after the sim). Held, and written at the first clock time instead.
-            vars(self).setdefault("_early", []).append((topic, type_name, data))
+            self._early.append((topic, type_name, data))
             return
-        early = vars(self).pop("_early", None)
-        for item in early or ():
-            self._write(*item, now)
+        if self._early:
+            early, self._early = self._early, []
+            for item in early:
+                self._write(*item, now)
         self._write(topic, type_name, data, now)
 
     def _write(self, topic: str, type_name: str, data: bytes, now: int) -> None:
@@ -307,7 +310,8 @@ class Recorder(Node):
         if self.bag.closed:
             return
         log = rclpy.logging.get_logger(f"{self.get_logger().name}.close")
-        for item in vars(self).pop("_early", None) or ():  # (no /clock ever came: kept, at 0)
+        early, self._early = self._early, []
+        for item in early:  # (no /clock ever came: kept, at 0)
             self._write(*item, 0)
         try:
             self.bag.close()
