@@ -13,8 +13,10 @@ needs, so ``blimp-snn --help`` stays fast. Errors the project raises on purpose
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 from blimp_snn_core import commands as core
 from blimp_snn_core import evaluation
@@ -27,6 +29,8 @@ from blimp_snn_ros.graph import check, loop, replay
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 """A command stopped by Ctrl-C (128 + SIGINT), as its own handling returns."""
+EXIT_BROKEN_PIPE = 141
+"""128 + SIGPIPE, what a tool killed by a closed pipe returns (the shell's convention)."""
 
 Subcommand = tuple[
     str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]
@@ -89,11 +93,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     startup.disarm()  # imported: the commands handle their signals from here on
     parser = build_parser()
     try:
-        args = parser.parse_args(argv)
+        args, extra = parser.parse_known_args(argv)
+        trailing = getattr(args, "trailing", None)
+        if extra and trailing and not any(e.startswith("-") for e in extra):
+            # `dataset from-mcap --out D a.mcap`: argparse gives a "*" positional after
+            # another positional nothing once an option came between; the files are runs
+            getattr(args, trailing).extend(Path(e) for e in extra)
+        elif extra:
+            parser.parse_args(argv)  # (its error, exactly as without this)
     except SystemExit as exc:  # argparse printed its message; keep main() returning codes
         return int(exc.code) if isinstance(exc.code, int) else EXIT_USAGE
     try:
         return int(args.run(args))
+    except BrokenPipeError:  # `blimp-snn analyze run.mcap | head`: the reader left early
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # (so the exit's flush does not fail again)
+        return EXIT_BROKEN_PIPE
     except BlimpSnnError as exc:
         print(f"blimp-snn {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE

@@ -161,3 +161,47 @@ def write_flight(
             if flush_every and k % flush_every == flush_every - 1:
                 bag.flush()
     return path
+
+
+@dataclass
+class Rec:
+    """One message of a file being rewritten (:func:`rewrite`): ``channel`` is the key that
+    gives it its channel (two keys on one topic: two channels), ``schema`` (name, encoding,
+    text)."""
+
+    topic: str
+    schema: tuple[str, str, bytes]
+    log_ns: int
+    data: bytes
+    channel: str
+
+
+def rewrite(src: Path, dst: Path, change, *, compression: str = "zstd", index: bool = True,
+            chunk_size: int = 1024 * 1024) -> Path:  # fmt: skip
+    """Copy ``src`` as another writer would: ``change(list[Rec]) -> list[Rec]`` edits the
+    messages (in file order) before they are written, with mcap's own writer (chunks
+    ``compression``; ``index`` False: no message indexes and no summary)."""
+    from mcap.reader import make_reader
+    from mcap.writer import CompressionType, IndexType, Writer
+
+    with open(src, "rb") as f:
+        recs = [Rec(c.topic, (s.name, s.encoding, s.data), m.log_time, m.data, c.topic)
+                for s, c, m in make_reader(f).iter_messages(log_time_order=False)]  # fmt: skip
+    recs = change(recs)
+    kw = {} if index else dict(index_types=IndexType.NONE, repeat_channels=False,
+                               repeat_schemas=False, use_statistics=False,
+                               use_summary_offsets=False)  # fmt: skip
+    with open(dst, "wb") as f:
+        w = Writer(f, compression=CompressionType[compression.upper()], chunk_size=chunk_size,
+                   **kw)  # fmt: skip
+        w.start(profile="ros2", library="libmcap 1.4.0")
+        schemas: dict[tuple[str, str, bytes], int] = {}
+        chans: dict[str, int] = {}
+        for r in recs:
+            if r.schema not in schemas:
+                schemas[r.schema] = w.register_schema(*r.schema)
+            if r.channel not in chans:
+                chans[r.channel] = w.register_channel(r.topic, "cdr", schemas[r.schema])
+            w.add_message(chans[r.channel], r.log_ns, r.data, r.log_ns)
+        w.finish()
+    return dst

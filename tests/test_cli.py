@@ -71,3 +71,30 @@ def test_core_refuses_a_start_outside_the_room(capsys):
     err = capsys.readouterr().err
     assert "--steps (its first level is the start without --h0): 4 m is outside the room" in err
     assert main(["sim", "--core", "--steps", "1,4", "--hold", "5"]) == 0  # (a level, not the start)
+
+
+def test_run_files_after_the_options_are_read_too(tmp_path, capsys):
+    """`dataset from-mcap --out D run.mcap` failed: argparse leaves a "*" positional after
+    another one empty once an option came between, and called the file unrecognised."""
+    from flight_files import pid_flight, write_flight
+
+    run = write_flight(tmp_path / "run.mcap", pid_flight(1, 60.0))
+    assert main(["dataset", "from-mcap", "--out", str(tmp_path / "ds"), str(run)]) == 0
+    assert (tmp_path / "ds").is_dir()
+    assert main(["dataset", "from-mcap", "--out", str(tmp_path / "ds2"), str(run), "--bogus"]) == 2
+    assert "unrecognized arguments" in capsys.readouterr().err
+
+
+def test_a_closed_pipe_ends_quietly(tmp_path):
+    """`blimp-snn analyze run.mcap | head -1` ended in a BrokenPipeError traceback."""
+    import subprocess
+    import sys
+
+    from flight_files import pid_flight, write_flight
+
+    run = write_flight(tmp_path / "run.mcap", pid_flight(2, 30.0))
+    code = ("import os, sys\nr, w = os.pipe()\nos.close(r)\nos.dup2(w, 1)\n"
+            "from blimp_snn_ros.cli import main\nsys.exit(main(['analyze', sys.argv[1]]))")
+    p = subprocess.run([sys.executable, "-c", code, str(run)], capture_output=True, text=True,
+                       timeout=120)  # fmt: skip
+    assert p.returncode == 141 and "Traceback" not in p.stderr, p.stderr

@@ -86,6 +86,15 @@ class BagError(RecordError):
     """An MCAP file cannot be written or read; the message names the file or type and a fix."""
 
 
+class UnknownCompression(McapError):
+    """A chunk compressed with a method mcap cannot undo. Why a class: mcap's
+    ``breakup_chunk`` reads such a chunk as uncompressed, and the CRC then fails, so the
+    loss would be reported as corruption."""
+
+
+READABLE_COMPRESSIONS = frozenset({"", "none", "zstd", "lz4"})
+
+
 class BagMessage(NamedTuple):
     """One recorded message: the channel's topic, the decoded message, the receive time."""
 
@@ -524,7 +533,16 @@ class ReadReport:
 
 
 def _chunk_error(exc: BaseException) -> str:
+    if isinstance(exc, UnknownCompression):
+        return str(exc)
     return "CRC mismatch" if isinstance(exc, CRCValidationError) else type(exc).__name__
+
+
+def _chunk_records(chunk: Chunk) -> list[Any]:
+    """The chunk's records, its CRC checked; a compression mcap cannot read is named."""
+    if chunk.compression not in READABLE_COMPRESSIONS:
+        raise UnknownCompression(f"unknown compression {chunk.compression!r}")
+    return breakup_chunk(chunk, validate_crc=True)
 
 
 def _read_summary(f: IO[bytes], size: int) -> Summary | None:
@@ -635,7 +653,7 @@ def _read_indexed(
             )  # fmt: skip
             if not isinstance(chunk, Chunk):
                 raise McapError(f"{type(chunk).__name__} where the index has a chunk")
-            records = breakup_chunk(chunk, validate_crc=True)
+            records = _chunk_records(chunk)
         except Exception as exc:  # any failure to read a chunk loses that chunk, not the file
             rep.lost.append(LostChunk(ci.chunk_start_offset, ci.message_start_time,
                                       ci.message_end_time, _indexed_count(f, ci),
@@ -666,7 +684,7 @@ def _read_linear(
             if rep.first_ns is None:
                 rep.first_ns = rec.message_start_time
             try:
-                records = breakup_chunk(rec, validate_crc=True)
+                records = _chunk_records(rec)
             except Exception as exc:  # lost chunk; see read_records
                 last_lost = LostChunk(offset, rec.message_start_time, rec.message_end_time, 0,
                                       _chunk_error(exc))  # fmt: skip
@@ -688,8 +706,44 @@ def _read_linear(
                 yield from _take(rep, [rec], schemas, channels, wanted)
     if not rep.data_complete and rep.lost and rep.lost[-1] is last_lost and last_was_lost:
         rep.lost.pop()  # the torn last chunk of a cut file: truncation, not corruption
-    elif rep.lost and rep.lost[-1].messages == 0:
-        rep.lost[-1].messages = None
+    for chunk in rep.lost:  # no message index followed it: its count is unknown, not 0
+        if chunk.messages == 0:
+            chunk.messages = None
+
+
+def read_decoded(
+    path: str | os.PathLike[str],
+    topics: Iterable[str] | None = None,
+    *,
+    report: ReadReport | None = None,
+) -> Iterator[tuple[Channel, Message, Any]]:
+    """Yield mcap's ``(channel, message, decoded message)`` in file order: for a reader
+    that needs the channel (its id, to tell two recordings merged into one file) beside
+    the decoded message. The rules are :func:`read_messages`'s."""
+    rep = report if report is not None else ReadReport(Path(path))
+    factory = DecoderFactory()
+    decoders: dict[int, Callable[[bytes], Any]] = {}
+    for schema, channel, message in read_records(path, topics, report=rep):
+        decode = decoders.get(channel.id)
+        if decode is None:
+            decode = factory.decoder_for(channel.message_encoding, schema)
+            if decode is None:
+                raise BagError(f"{path}: {channel.topic} {_undecodable(channel, schema)}")
+            decoders[channel.id] = decode
+        yield channel, message, decode(message.data)
+
+
+def _undecodable(channel: Channel, schema: Schema | None) -> str:
+    """Why mcap-ros2-support cannot decode a channel, in words (its decoder only says None)."""
+    if channel.message_encoding != MESSAGE_ENCODING:
+        return f"is {channel.message_encoding or 'of no'} encoding, not ROS 2 CDR"
+    if schema is None:
+        return "has no schema (schema id 0), so its CDR cannot be decoded"
+    if schema.encoding != SCHEMA_ENCODING:
+        return (f"is CDR with a {schema.encoding or 'blank'} schema; only {SCHEMA_ENCODING} "
+                "schemas (.msg text, as our recorder and ros2 bag record by default write) "
+                "can be decoded here")  # fmt: skip
+    return "is not ROS 2 CDR with a ros2msg schema"
 
 
 def read_messages(
@@ -709,16 +763,8 @@ def read_messages(
     mcap-ros2-support's error: that is a bad file, not a short one.
     """
     rep = report if report is not None else ReadReport(Path(path))
-    factory = DecoderFactory()
-    decoders: dict[int, Callable[[bytes], Any]] = {}
-    for schema, channel, message in read_records(path, topics, report=rep):
-        decode = decoders.get(channel.id)
-        if decode is None:
-            decode = factory.decoder_for(channel.message_encoding, schema)
-            if decode is None:
-                raise BagError(f"{path}: {channel.topic} is not ROS 2 CDR with a ros2msg schema")
-            decoders[channel.id] = decode
-        yield BagMessage(channel.topic, decode(message.data), message.log_time)
+    for channel, message, decoded in read_decoded(path, topics, report=rep):
+        yield BagMessage(channel.topic, decoded, message.log_time)
     if not allow_truncated and not rep.intact:
         what = "ends before its footer" if not rep.data_complete else "is damaged"
         raise BagError(f"{path}: {what}: {rep.describe()}")

@@ -40,6 +40,7 @@ from __future__ import annotations
 import math
 import os
 import re
+import struct
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -199,9 +200,17 @@ def check_header(path: Path) -> None:
     except FileNotFoundError:
         raise FlightError(f"{path}: no such file") from None
     except IsADirectoryError:
+        files = bag_files(path)
+        if files and len(files) > 1:
+            raise FlightError(
+                f"{path}: is a rosbag2 bag split into {len(files)} files "
+                f"({', '.join(files)}); blimp-snn reads one file at a time, and each holds "
+                "only its part of the flight: record without splitting (no "
+                "--max-bag-size/--max-bag-duration), or pass one file for its part"
+            ) from None
         raise FlightError(
-            f"{path}: is a folder; pass the .mcap file inside it (rosbag2 writes "
-            "<bag>/<bag>_0.mcap)"
+            f"{path}: is a folder; pass the .mcap file inside it ("
+            + (f"{path / files[0]}" if files else "rosbag2 writes <bag>/<bag>_0.mcap") + ")"
         ) from None
     except OSError as exc:
         raise FlightError(f"{path}: cannot read ({exc.strerror or exc})") from None
@@ -226,6 +235,35 @@ def check_header(path: Path) -> None:
         )
 
 
+def bag_files(folder: Path) -> list[str] | None:
+    """The files a rosbag2 bag folder's ``metadata.yaml`` lists, in order; None when the
+    folder has no readable one."""
+    from blimp_snn_core.inputs import read_yaml
+
+    meta = folder / "metadata.yaml"
+    if not meta.is_file():
+        return None
+    try:
+        info = read_yaml(meta)
+    except Exception:  # (a broken or foreign file: there is no list to give)
+        return None
+    info = info.get("rosbag2_bagfile_information") if isinstance(info, dict) else None
+    files = info.get("relative_file_paths") if isinstance(info, dict) else None
+    if not isinstance(files, list) or not all(isinstance(f, str) for f in files):
+        return None
+    return files
+
+
+def split_note(path: Path) -> str | None:
+    """A note when ``path`` is one part of a split rosbag2 bag (the rest are not read)."""
+    files = bag_files(path.parent)
+    if not files or len(files) < 2 or path.name not in files:
+        return None
+    return (f"this file is part {files.index(path.name) + 1} of {len(files)} of the rosbag2 "
+            f"bag {path.parent} (its metadata.yaml): the flight goes on in the other parts, "
+            "which are not read, so the step cut by this file's end is short")  # fmt: skip
+
+
 def _channel_topics(path: Path) -> list[str]:
     """Every channel's topic in the file (for naming what is there when something is missing)."""
     from mcap.records import Channel
@@ -242,6 +280,18 @@ def _channel_topics(path: Path) -> list[str]:
     return out
 
 
+def _namespace_hint(found: list[str], namespace: str) -> str:
+    """``; try --namespace X`` when the setpoint was recorded under another namespace."""
+    tail = "/" + SETPOINT
+    spaces = sorted({t.lstrip("/")[: -len(tail)] for t in found
+                     if t.lstrip("/").endswith(tail)})  # fmt: skip
+    spaces = [ns for ns in spaces if ns.strip("/") != namespace.strip("/")]
+    if not spaces:
+        return ""
+    return "; recorded under a namespace? try " + " or ".join(
+        f"--namespace {ns}" for ns in spaces)
+
+
 def _spellings(name: str, namespace: str) -> list[str]:
     ns = namespace.strip("/")
     base = f"{ns}/{name}" if ns and name != CLOCK and name != DIAGNOSTICS else name
@@ -249,7 +299,7 @@ def _spellings(name: str, namespace: str) -> list[str]:
 
 
 class FirstFlight:
-    """Keeps a recording's first flight: the messages before log time first goes back.
+    """Keeps a recording's first flight: the messages before time first goes back.
 
     Why: a recorder left running while the simulation restarts (or while a second
     recording is replayed) writes a second flight whose clock starts again at 0. Sorted by
@@ -257,38 +307,60 @@ class FirstFlight:
     figures from neither (a 15.6 s settle read 50.6 s, 4.6 cm of hold error 20.8 cm), and
     a training set built from it mixed both. The first flight is read and the rest named
     in a note (:meth:`note`); messages are offered in file (= receive) order.
+
+    A restart is one topic's log time going back by more than :data:`RESTART_BACK_S`
+    (topics may interleave out of order in a valid MCAP: a writer that buffers a topic
+    writes it late, and that is no restart), or ``/clock`` going back by as much (a
+    recording on wall time across a simulation restart: its log times keep rising).
     """
 
     def __init__(self) -> None:
         self.first: int | None = None
-        self.top: int | None = None
-        self.cut: tuple[int, int] | None = None
-        """(latest log ns before the cut, the first log ns after it)."""
+        self.tops: dict[str, int] = {}
+        """Latest log ns kept, per topic."""
+        self.clock_top: float | None = None
+        self.cut: tuple[str, float, int] | None = None
+        """(what went back, by how many s, the latest log ns kept before it)."""
         self.left_out = 0
 
-    def keep(self, log_ns: int) -> bool:
-        """Whether a message at ``log_ns`` (the next in file order) belongs to the first flight."""
+    def keep(self, log_ns: int, topic: str = "", clock_s: float | None = None) -> bool:
+        """Whether a message at ``log_ns`` (the next in file order) on ``topic`` belongs to
+        the first flight; ``clock_s``: the time a ``/clock`` message holds."""
         if self.cut is not None:
             self.left_out += 1
             return False
-        if self.top is not None and log_ns < self.top - RESTART_BACK_S * 1e9:
-            self.cut, self.left_out = (self.top, log_ns), 1
-            return False
+        top = self.tops.get(topic)
+        if top is not None and log_ns < top - RESTART_BACK_S * 1e9:
+            latest = max(self.tops.values())
+            return self._cut("log time", (latest - log_ns) * 1e-9)
+        if clock_s is not None:
+            if self.clock_top is not None and clock_s < self.clock_top - RESTART_BACK_S:
+                return self._cut("/clock", self.clock_top - clock_s)
+            self.clock_top = clock_s if self.clock_top is None else max(self.clock_top, clock_s)
         if self.first is None:
             self.first = log_ns
-        self.top = log_ns if self.top is None else max(self.top, log_ns)
+        self.tops[topic] = log_ns if top is None else max(top, log_ns)
         return True
+
+    def _cut(self, what: str, back_s: float) -> bool:
+        self.cut, self.left_out = (what, back_s, max(self.tops.values(), default=0)), 1
+        return False
 
     def note(self) -> str | None:
         """What was left out, for the reader's notes (None: one flight)."""
         if self.cut is None or self.first is None:
             return None
-        top, back = self.cut
-        gone, at = (top - back) * 1e-9, (top - self.first) * 1e-9
-        return (f"log time goes back by {gone:.1f} s at {at:.1f} s into the recording (a "
+        what, gone, top = self.cut
+        at = (top - self.first) * 1e-9
+        return (f"{what} goes back by {gone:.1f} s at {at:.1f} s into the recording (a "
                 "simulation restarted, or a second run replayed, "
                 "while it recorded): the file holds more than one flight; only the first is "
                 f"read, the {self.left_out} messages after the jump are left out")  # fmt: skip
+
+
+def clock_seconds(msg: Any) -> float:
+    """The time a decoded ``rosgraph_msgs/Clock`` holds, s."""
+    return float(msg.clock.sec) + float(msg.clock.nanosec) * 1e-9
 
 
 def read_topics(
@@ -304,6 +376,11 @@ def read_topics(
     :class:`FlightError`). Only the first flight of a file that holds several is returned
     (:class:`FirstFlight`; its note goes to ``notes``). ``report``: the read's report,
     filled in (its lost chunks, say), for a caller that needs more than the note.
+
+    Messages of another type than the contract's on a topic (two publishers of different
+    types) are left out and counted in a note; with none of the contract's type the file
+    is refused (:func:`_check_type`). A topic on more than one channel (recordings merged
+    into one file, so each message may be there twice) is named in a note.
     """
     from mcap.exceptions import McapError
 
@@ -313,40 +390,114 @@ def read_topics(
     out: dict[str, list[tuple[int, Any]]] = {}
     report = report if report is not None else bag.ReadReport(path)
     first = FirstFlight()
+    type_ok: dict[tuple[str, str | None], bool] = {}
+    foreign: dict[tuple[str, str], int] = {}
+    by_channel: dict[tuple[str, str, int], list[tuple[int, int, Any, int]]] = {}
+    order: list[None] = []  # (its length: the file-order index of the next kept message)
     try:
-        for topic, msg, log_ns in bag.read_messages(path, list(lookup), report=report):
-            if not first.keep(log_ns):
+        for channel, message, msg in bag.read_decoded(path, list(lookup), report=report):
+            topic, name = channel.topic, lookup[channel.topic]
+            got = getattr(msg, "_type", None)  # (mcap-ros2's decoded classes: "pkg/Type")
+            ok = type_ok.get((name, got))
+            if ok is None:
+                ok = type_ok[(name, got)] = _type_matches(name, got)
+            if not ok:
+                foreign[(topic, str(got))] = foreign.get((topic, str(got)), 0) + 1
                 continue
-            name = lookup[topic]
-            if name not in out:
-                _check_type(path, topic, name, msg)
-            out.setdefault(name, []).append((log_ns, msg))
+            log_ns = message.log_time
+            if not first.keep(log_ns, topic, clock_seconds(msg) if name == CLOCK else None):
+                continue
+            rows = by_channel.setdefault((name, topic, channel.id), [])
+            rows.append((len(order), log_ns, msg, hash(bytes(message.data))))
+            order.append(None)
     except McapError as exc:
         raise FlightError(f"{path}: unreadable MCAP ({type(exc).__name__}: {exc})") from None
-    except (ValueError, IndexError, TypeError) as exc:
+    except (ValueError, IndexError, TypeError, struct.error) as exc:
         raise FlightError(
             f"{path}: a message cannot be decoded ({type(exc).__name__}: {exc}); the file "
             "is damaged or its schemas do not match its messages"
         ) from None
-    note = first.note()
-    if notes is not None and note:
-        notes.append(note)
+    out = _merge_channels(by_channel, notes)
+    for (topic, got), count in foreign.items():
+        name = lookup[topic]
+        if name not in out:
+            _check_type(path, topic, name, got)
+        elif notes is not None:
+            notes.append(f"{topic}: {count} {got} messages left out (the topic contract's "
+                         f"type is {_TYPES[name]}: two publishers of different types)")  # fmt: skip
+    for note in (first.note(), split_note(path)):
+        if notes is not None and note:
+            notes.append(note)
     return out, report.recovered, report.describe()
+
+
+DUPLICATE_WITHIN_NS = 50_000_000
+"""A message on a second channel of a topic, with the same bytes as one on another channel
+within this much log time, is the same message recorded twice (:func:`_merge_channels`)."""
+
+
+def _merge_channels(
+    by_channel: dict[tuple[str, str, int], list[tuple[int, int, Any, int]]],
+    notes: list[str] | None,
+) -> dict[str, list[tuple[int, Any]]]:
+    """Each contract name's messages in file order, from all its channels, each message
+    once. Why: two recordings of one flight merged into one file (two recorders, or
+    ``mcap merge``) hold every message twice, on two channels of one topic, and doubled a
+    training set built from it; every message twice also made the tick spacing half the
+    controller's period. Two publishers whose messages differ all stay."""
+    import bisect
+
+    out: dict[str, list[tuple[int, Any]]] = {}
+    names = dict.fromkeys(name for name, _, _ in by_channel)
+    for name in names:
+        chans = sorted(((k, v) for k, v in by_channel.items() if k[0] == name),
+                       key=lambda kv: -len(kv[1]))  # fmt: skip
+        if len(chans) == 1:
+            out[name] = [(log_ns, msg) for _, log_ns, msg, _ in chans[0][1]]
+            continue
+        seen: dict[int, list[int]] = {}  # bytes' hash -> sorted log ns of kept messages
+        kept: list[tuple[int, int, Any]] = []
+        dropped = 0
+        for i, (_, rows) in enumerate(chans):
+            mine: dict[int, list[int]] = {}
+            for idx, log_ns, msg, h in rows:
+                times = seen.get(h, ())
+                k = bisect.bisect_left(times, log_ns - DUPLICATE_WITHIN_NS)
+                if i and k < len(times) and times[k] <= log_ns + DUPLICATE_WITHIN_NS:
+                    dropped += 1
+                    continue
+                kept.append((idx, log_ns, msg))
+                mine.setdefault(h, []).append(log_ns)
+            for h, times in mine.items():
+                seen[h] = sorted([*seen.get(h, ()), *times])
+        kept.sort(key=lambda r: r[0])
+        out[name] = [(log_ns, msg) for _, log_ns, msg in kept]
+        if notes is not None:
+            topics = sorted({topic for (_, topic, _), _ in chans})
+            notes.append(
+                f"{', '.join(topics)}: on {len(chans)} channels in this file (recordings "
+                "merged into one, or two writers)"
+                + (f"; {dropped} messages recorded twice (the same bytes on another "
+                   "channel) read once" if dropped else "; every message read")
+            )  # fmt: skip
+    return out
 
 
 _TYPES = {t.key: t.type for t in contract.TOPICS}
 
 
-def _check_type(path: Path, topic: str, name: str, msg: Any) -> None:
-    """A contract topic recorded with another message type (another robot's ``range`` as a
-    Float64, say) cannot be read as ours: say so rather than fail on a missing field."""
+def _type_matches(name: str, got: str | None) -> bool:
     want = _TYPES.get(name)
-    got = getattr(msg, "_type", None)  # (mcap-ros2's decoded classes: "pkg/Type")
     if want is None or not isinstance(got, str):
-        return
-    if got.replace("/msg/", "/") != want.replace("/msg/", "/"):
-        raise FlightError(f"{path}: {topic} holds {got} messages, not {want} (the topic "
-                          "contract, docs/ros.md); record our nodes' topics, or remap")  # fmt: skip
+        return True
+    return got.replace("/msg/", "/") == want.replace("/msg/", "/")
+
+
+def _check_type(path: Path, topic: str, name: str, got: str) -> None:
+    """A contract topic recorded with another message type only (another robot's ``range``
+    as a Float64, say) cannot be read as ours: say so rather than fail on a missing field."""
+    raise FlightError(f"{path}: {topic} holds {got} messages, not {_TYPES[name]} (the topic "
+                      "contract, docs/ros.md); record our nodes' topics, or remap")  # fmt: skip
 
 
 # ---------------------------------------------------------------------------------------------
@@ -371,7 +522,45 @@ def _time_map(raw: dict[str, list[tuple[int, Any]]], notes: list[str]):
             notes.append("log times are not sim time: mapped through the recorded /clock")
             return (lambda ns: np.interp(np.asarray(ns, np.float64) * 1e-9, log, sim)), (
                 "sim time from the recorded /clock")
+        return (lambda ns: np.asarray(ns, np.float64) * 1e-9), "log time (receive time)"
+    for name in (RANGE, ALTITUDE):
+        pairs = _stamp_pairs(raw.get(name, []))
+        if pairs is None:
+            continue
+        log, stamp, rate = pairs
+        if abs(rate - 1.0) > STAMP_RATE_TOLERANCE:
+            notes.append(
+                f"log times advance at {1 / rate:.3g}x the {name} header stamps and the file "
+                "has no /clock (recorded on wall time from a system on simulated time?): "
+                f"mapped through the {name} stamps; record /clock too")  # fmt: skip
+            return (lambda ns, xp=log, fp=stamp: np.interp(np.asarray(ns, np.float64) * 1e-9,
+                                                           xp, fp)), (
+                f"sim time from the {name} header stamps")
+        break
     return (lambda ns: np.asarray(ns, np.float64) * 1e-9), "log time (receive time)"
+
+
+STAMP_RATE_TOLERANCE = 0.05
+"""Header stamps that advance more than this fraction faster or slower than log times, in a
+file without /clock, are another clock (a simulation's, recorded on wall time)."""
+
+
+def _stamp_pairs(items: list[tuple[int, Any]]):
+    """(log s, stamp s, stamp seconds per log second) of a stamped topic, sorted by log
+    time; None when the stamps cannot serve as a clock (too few, zero as many publishers
+    leave them, going back, or a span too short to measure a rate on)."""
+    if len(items) < 10:
+        return None
+    log = np.array([n for n, _ in items], np.float64) * 1e-9
+    stamp = np.array([_stamp(m) for _, m in items])
+    order = np.argsort(log, kind="stable")
+    log, stamp = log[order], stamp[order]
+    if (stamp <= 0).any() or (np.diff(stamp) < -RESTART_BACK_S).any():
+        return None
+    span_log, span_stamp = log[-1] - log[0], stamp[-1] - stamp[0]
+    if span_log < 1.0 or span_stamp < 1.0:
+        return None
+    return log, stamp, span_stamp / span_log
 
 
 def _signal(items: list[tuple[int, Any]], to_s, value) -> Signal:
@@ -475,6 +664,8 @@ def load_flight(path: str | os.PathLike[str], *, namespace: str = "") -> Flight:
             + (f" (namespace {namespace!r})" if namespace else "")
             + f"; the file has: {', '.join(found) or 'no topics'}"
             + (f" [{damage}]" if damage else "")
+            + "".join(f"; {n}" for n in notes if "only the first is read" in n)
+            + _namespace_hint(found, namespace)
         )
     to_s, time_base = _time_map(raw, notes)
     signals: dict[str, Signal] = {}
@@ -512,9 +703,14 @@ def load_flight(path: str | os.PathLike[str], *, namespace: str = "") -> Flight:
             f"({', '.join(f'{p:g}' for p in own)} s: a restart with another dt_s, or two "
             f"controllers); the grid follows the command spacing, {dt:g} s"
         )
-    if abs(mean - dt) > 0.05 * dt:
+    if mean > 1.05 * dt:
         notes.append(f"controller ticks every {mean:.3f} s on average ({dt:g} s nominal): "
                      "ticks came late or were skipped")  # fmt: skip
+    elif mean < 0.95 * dt:
+        notes.append(f"controller ticks every {mean:.3f} s on average ({dt:g} s nominal): "
+                     "more often than its period, so this file's time is not the "
+                     "controller's clock (a simulation recorded on wall time without "
+                     "/clock?), or a message was recorded twice")  # fmt: skip
     t0 = float(signals[SETPOINT].t[0])
     t_end = max(float(s.t[-1]) for s in signals.values() if s.t.size)
     n = math.floor((t_end - t0) / dt + 1e-6) + 1

@@ -33,6 +33,7 @@ node and the command that conducts it) wraps these.
 from __future__ import annotations
 
 import os
+import struct
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -122,6 +123,15 @@ def _normalise(topics: Iterable[str]) -> set[str]:
     return {"/" + t.lstrip("/") for t in topics}
 
 
+def _clock_s(data: bytes) -> float | None:
+    """The time in a CDR ``rosgraph_msgs/Clock`` (4-byte encapsulation, then sec and
+    nanosec), s; None if it is not one."""
+    if len(data) < 12 or data[0] != 0 or data[1] not in (0, 1):
+        return None
+    sec, nsec = struct.unpack_from("<iI" if data[1] else ">iI", data, 4)
+    return sec + nsec * 1e-9
+
+
 def load_recording(path: str | os.PathLike[str], topics: Iterable[str] | None = None) -> Recording:
     """Every wanted message as raw bytes in log-time order; damage is reported, not fatal.
 
@@ -137,19 +147,38 @@ def load_recording(path: str | os.PathLike[str], topics: Iterable[str] | None = 
     qos: dict[str, dict[str, Any]] = {}
     report = ReadReport(path)
     first = FirstFlight()
+    skipped: dict[str, str] = {}
+    other: dict[tuple[str, str], int] = {}
     for schema, channel, message in read_records(path, report=report):
         topic = "/" + channel.topic.lstrip("/")
         if wanted is not None and topic not in wanted:
             continue
-        if not first.keep(int(message.log_time)):  # (sorted below: one flight's messages)
+        clock_s = _clock_s(message.data) if topic == "/clock" else None
+        if not first.keep(int(message.log_time), topic, clock_s):  # (sorted below)
             continue
         if channel.message_encoding != "cdr" or schema is None:
-            raise ReplayError(f"{path}: {topic} is not ROS 2 CDR; cannot republish it")
+            if wanted is not None:
+                raise ReplayError(f"{path}: {topic} is not ROS 2 CDR; cannot republish it")
+            skipped.setdefault(topic, "not ROS 2 CDR")
+            continue
         if topic not in types:
+            row = contract.lookup(topic)
+            want = None if row is None else row.type.replace("/msg/", "/")
+            if want is not None and schema.name.replace("/msg/", "/") != want:
+                other[(topic, schema.name)] = other.get((topic, schema.name), 0) + 1
+                continue
             types[topic] = schema.name
             qos[topic] = topic_qos(topic, dict(channel.metadata))
+        elif schema.name != types[topic]:  # (a publisher of one type can carry only it)
+            other[(topic, schema.name)] = other.get((topic, schema.name), 0) + 1
+            continue
         items.append(Item(int(message.log_time), topic, schema.name, bytes(message.data)))
     damage = report.describe()
+    notes = [n for n in [first.note()] if n]
+    notes += [f"{t}: not republished ({why})" for t, why in skipped.items()]
+    notes += [f"{t}: {n} {ty} messages not republished (the topic is replayed as "
+              f"{types.get(t, 'the contract type')}; one publisher carries one type)"
+              for (t, ty), n in other.items()]  # fmt: skip
     if wanted is not None:
         missing = sorted(wanted - set(types))
         if missing:
@@ -160,7 +189,7 @@ def load_recording(path: str | os.PathLike[str], topics: Iterable[str] | None = 
     if not items:
         raise ReplayError(f"{path}: no messages to replay")
     items.sort(key=lambda m: m.log_ns)
-    return Recording(path, items, types, qos, damage, [n for n in [first.note()] if n])
+    return Recording(path, items, types, qos, damage, notes)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -39,6 +39,7 @@ def add_dataset(p: argparse.ArgumentParser) -> None:
         "runs", nargs="*", type=Path, metavar="RUN.mcap",
         help="from-mcap: recorded flights; with several, the last is the test set",
     )  # fmt: skip
+    p.set_defaults(trailing="runs")  # (files after the options are runs too: cli.main)
     p.add_argument("--count", type=int, default=100, help="training sequences (default 100)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, required=True, help="dataset folder to write")
