@@ -63,13 +63,36 @@ class InputGate:
     last_flown_s: float | None = None
     """Time of the last flown tick (None: none yet; the node starts it at its start time)."""
 
+    range_limits: tuple[float, float] | None = None
+    """The last reading's own ``[min_range, max_range]`` (sensor_msgs/Range), when usable."""
+
     def valid_height(self, x: float) -> bool:
         return math.isfinite(x) and self.min_range_m <= x <= self.max_range_m
 
-    def on_range(self, range_m: float, now: float) -> bool:
-        """Take a reading received at ``now``; whether it is valid."""
+    def window(self) -> tuple[float, float]:
+        """Where a reading is valid: this gate's window within the reading's own limits.
+        Why both: sensor_msgs/Range says a value outside its ``[min_range, max_range]``
+        is to be discarded, and a sensor that marks 10 m beyond its 8 m reach gave full
+        down thrust (and 0.2 m under its 0.3 m, +3 V)."""
+        lo, hi = self.min_range_m, self.max_range_m
+        if self.range_limits is not None:
+            lo, hi = max(lo, self.range_limits[0]), min(hi, self.range_limits[1])
+        return lo, hi
+
+    def valid_range(self) -> bool:
+        lo, hi = self.window()
+        return self.range_m is not None and math.isfinite(self.range_m) and lo <= self.range_m <= hi
+
+    def on_range(self, range_m: float, now: float,
+                 limits: tuple[float, float] | None = None) -> bool:  # fmt: skip
+        """Take a reading received at ``now``, with its message's own ``limits`` (ignored
+        unless finite, >= 0 and increasing: a publisher that leaves them 0 sets none);
+        whether it is valid."""
         self.range_m, self.range_rx_s = float(range_m), now
-        return self.valid_height(self.range_m)
+        ok = limits is not None and all(math.isfinite(x) for x in limits)
+        self.range_limits = (float(limits[0]), float(limits[1])) if (
+            ok and 0.0 <= limits[0] < limits[1]) else None  # type: ignore[index]
+        return self.valid_range()
 
     def on_setpoint(self, setpoint_m: float) -> bool:
         """Take a setpoint if it is valid (else keep the last one); whether it was taken."""
@@ -85,11 +108,11 @@ class InputGate:
         age = now - self.range_rx_s
         if not 0.0 <= age <= self.stale_timeout_s:
             return f"range stale ({age:.2f} s old, limit {self.stale_timeout_s} s)"
-        if not self.valid_height(self.range_m):
-            return (
-                f"invalid range {self.range_m} m (valid: [{self.min_range_m}, "
-                f"{self.max_range_m}] m)"
-            )
+        if not self.valid_range():
+            lo, hi = self.window()
+            own = (" within the reading's own min_range/max_range"
+                   if (lo, hi) != (self.min_range_m, self.max_range_m) else "")  # fmt: skip
+            return f"invalid range {self.range_m} m (valid: [{lo}, {hi}] m{own})"
         if self.setpoint_m is None:
             return "no setpoint yet"
         return ""

@@ -9,7 +9,10 @@ nesting; each loader used to meet these on its own (tests/test_bad_input_core.py
 
 from __future__ import annotations
 
+import errno
 import math
+import os
+import stat
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +29,61 @@ def is_finite_number(x: Any) -> bool:
         return math.isfinite(x)
     except OverflowError:
         return False
+
+
+MAX_INPUT_BYTES = 256 * 1024 * 1024
+"""The largest file a loader reads (a schedule of millions of steps is a few hundred MB)."""
+_KINDS = ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a device"),
+          (stat.S_ISBLK, "a device"), (stat.S_ISSOCK, "a socket"))  # fmt: skip
+
+
+def read_file_bytes(path: str | os.PathLike[str], *, regular_only: bool = False) -> bytes:
+    """The bytes of a file, at most :data:`MAX_INPUT_BYTES` (``/dev/zero`` would fill the
+    memory); a folder, or with ``regular_only`` anything but a regular file, is an OSError
+    whose ``strerror`` says what it is. Why ``regular_only``: a FIFO set as a controller
+    file at run time blocked the node's executor in the read for good, so it ignored SIGINT
+    and stopped commanding; its open does not block here either. A command line may name
+    a pipe (``--params <(...)``): without the flag, a pipe or device is read to its end."""
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode) and (regular_only or stat.S_ISDIR(st.st_mode)):
+            kind = next((k for test, k in _KINDS if test(st.st_mode)), "not a file")
+            raise OSError(errno.EINVAL, f"not a regular file ({kind})")
+        if st.st_size > MAX_INPUT_BYTES:
+            raise OSError(errno.EFBIG, _too_large(st.st_size))
+        os.set_blocking(fd, True)  # (a pipe's writer may be slower than this read)
+        with os.fdopen(fd, "rb") as f:
+            fd = -1
+            data = f.read(MAX_INPUT_BYTES + 1)
+    finally:
+        if fd >= 0:
+            os.close(fd)
+    if len(data) > MAX_INPUT_BYTES:
+        raise OSError(errno.EFBIG, _too_large(len(data)))
+    return data
+
+
+def _too_large(size: int) -> str:
+    return f"too large ({size} bytes or more; at most {MAX_INPUT_BYTES})"
+
+
+def read_file_text(path: str | os.PathLike[str], *, regular_only: bool = False) -> str:
+    """:func:`read_file_bytes` as UTF-8 text (UnicodeDecodeError if it is not)."""
+    return read_file_bytes(path, regular_only=regular_only).decode("utf-8")
+
+
+def check_regular_file(path: str | os.PathLike[str]) -> str | None:
+    """Why ``path`` cannot be a file a running node loads (None: it can, or it does not
+    exist, which the loader reports). ``os.stat`` does not block on a FIFO."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    if stat.S_ISREG(st.st_mode):
+        return None
+    kind = next((k for test, k in _KINDS if test(st.st_mode)), "not a file")
+    return f"not a regular file ({kind})"
 
 
 _FLOAT_WITH_EXPONENT = r"""^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"""
@@ -64,7 +122,7 @@ def read_yaml(path: Path, error: type[ConfigError] = ConfigError, what: str = "f
 
     src = str(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = read_file_text(path)
     except UnicodeDecodeError as exc:
         raise error(src, None, f"not UTF-8 text (bad byte at offset {exc.start})") from None
     except OSError as exc:

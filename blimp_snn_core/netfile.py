@@ -40,7 +40,7 @@ import numpy as np
 
 from blimp_snn_core import __version__
 from blimp_snn_core.errors import ConfigError, ControllerFileError
-from blimp_snn_core.inputs import is_finite_number
+from blimp_snn_core.inputs import is_finite_number, read_file_text
 from blimp_snn_core.snn import SNN
 from blimp_snn_core.spec import NET_KINDS, PARAM_TABLE, NetSpec
 
@@ -107,14 +107,14 @@ class ControllerFile:
         """Read and validate a controller file."""
         src = str(path)
         try:
-            text = Path(path).read_text(encoding="utf-8")
+            text = read_file_text(path)
         except FileNotFoundError:
             raise ControllerFileError(src, None, "file not found") from None
         except UnicodeDecodeError as exc:
             problem = f"not UTF-8 text (bad byte at offset {exc.start})"
             raise ControllerFileError(src, None, problem) from None
         except OSError as exc:
-            raise ControllerFileError(src, None, f"cannot read: {exc}") from None
+            raise ControllerFileError(src, None, f"cannot read: {exc.strerror or exc}") from None
         try:
             doc = json.loads(text, parse_constant=_reject_constant)
         except ValueError as exc:

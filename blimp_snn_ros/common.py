@@ -33,6 +33,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from blimp_snn_core.errors import BlimpSnnError, ConfigError
+from blimp_snn_core.inputs import check_regular_file
 from blimp_snn_core.records import bag, contract
 from blimp_snn_ros import startup, timers
 from blimp_snn_ros.domain import domain_id_problem
@@ -168,7 +169,14 @@ def named_file(param: str, path: str) -> Iterator[None]:
     says "this file is bad" (the loaders in the core cannot foresee every content), so
     only this scope converts them, naming the parameter and the file. An empty ``path``
     (the shipped file) is not the user's input: its errors pass unchanged.
+
+    A path that is there but is not a regular file (a FIFO, a device, a folder) is refused
+    before any loader opens it: read on a node's executor, a FIFO blocked it for good
+    (parameter services unanswered, ticks stopped, SIGINT ignored).
     """
+    why = check_regular_file(path) if path else None
+    if why is not None:
+        raise ConfigError(str(path), param, why)
     try:
         yield
     except BlimpSnnError:

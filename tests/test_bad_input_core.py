@@ -402,3 +402,34 @@ def test_a_number_with_an_exponent_is_a_number_in_every_yaml_file(tmp_path, text
                      "  - {altitude_m: 1, hold_s: 2E1}\n")
     schedule = load_schedule_file(str(sched))
     assert list(schedule.levels) == [0.5, 1.0] and schedule.duration_s == pytest.approx(50.0)
+
+
+def test_file_reads_are_bounded_and_name_what_is_not_a_file(tmp_path, monkeypatch):
+    """``/dev/zero`` named as a file would fill the memory; a folder gave "Is a directory";
+    a pipe (``--params <(...)``) stays readable on a command line, and is refused where a
+    running node reads (``regular_only``)."""
+    import os
+
+    from blimp_snn_core import inputs
+
+    monkeypatch.setattr(inputs, "MAX_INPUT_BYTES", 1000)
+    with pytest.raises(OSError, match=r"too large \(1001 bytes or more; at most 1000\)"):
+        inputs.read_file_bytes("/dev/zero")
+    with pytest.raises(OSError, match=r"not a regular file \(a device\)"):
+        inputs.read_file_bytes("/dev/zero", regular_only=True)
+    with pytest.raises(OSError, match=r"not a regular file \(a folder\)"):
+        inputs.read_file_bytes(tmp_path)
+    big = tmp_path / "big.yaml"
+    big.write_text("x: 1\n" * 300)
+    with pytest.raises(ConfigError, match="too large"):
+        inputs.read_yaml(big)
+    r, w = os.pipe()
+    os.write(w, b"mass_kg: 0.5\n")
+    os.close(w)
+    try:
+        assert inputs.read_yaml(Path(f"/dev/fd/{r}")) == {"mass_kg": 0.5}
+    finally:
+        os.close(r)
+    assert inputs.check_regular_file(tmp_path) == "not a regular file (a folder)"
+    assert inputs.check_regular_file(big) is None
+    assert inputs.check_regular_file(tmp_path / "absent") is None  # (the loader says so)

@@ -116,6 +116,23 @@ def test_invalid_range_gives_zero_command_and_a_warning(rig, bad):
     assert rig.tick(0.5) > 0  # a valid reading flies again
 
 
+@pytest.mark.parametrize("r, lo, hi", [(10.0, 0.3, 8.0), (0.2, 0.3, 8.0), (11.5, 0.1, 4.0)])
+def test_a_reading_outside_its_own_min_and_max_range_gives_zero_command(rig, r, lo, hi):
+    """sensor_msgs/Range: a value outside the message's [min_range, max_range] is to be
+    discarded. 10 m from a sensor whose reach is 8 m flew full down (-3.3 V)."""
+    rig.setpoint(1.0)
+    assert rig.tick(0.5) > 0
+    rig._send(rig.range_pub, "range", Range(range=r, min_range=lo, max_range=hi))
+    assert rig.tick() == 0.0
+    assert "within the reading's own min_range/max_range" in rig.node.fault, rig.node.fault
+    rig._send(rig.range_pub, "range", Range(range=0.5, min_range=lo, max_range=hi))
+    assert rig.tick() > 0 if lo <= 0.5 <= hi else rig.tick() == 0.0
+    # limits a publisher left unset (0, 0) or set nonsensically are not taken
+    for bad in ((0.0, 0.0), (5.0, 1.0), (math.nan, 8.0)):
+        rig._send(rig.range_pub, "range", Range(range=10.0, min_range=bad[0], max_range=bad[1]))
+        assert rig.tick() != 0.0
+
+
 def test_no_setpoint_gives_zero_command(rig):
     assert rig.tick(0.5) == 0.0
     assert rig.node.fault == "no setpoint yet"
@@ -287,3 +304,51 @@ def test_a_system_clock_step_neither_refuses_a_tick_nor_resets_the_controller(tm
         assert after and 0.0 not in after, after  # (no refused tick: that is 0 V)
         i_after = i_term[n_i:]
         assert i_after and min(i_after) > i_term[n_i - 1], (i_term[n_i - 3:n_i], i_after[:3])
+
+
+@pytest.mark.parametrize("param", ["pd_file", "i_file", "gains_file"])
+def test_a_fifo_or_a_folder_as_a_file_is_refused_without_blocking(rig, tmp_path, param):
+    """A FIFO set as a file at run time blocked the node in the read for good: the
+    parameter service never answered, the ticks stopped, SIGINT was ignored."""
+    import os
+    import threading
+
+    rig.setpoint(1.0)
+    rig.tick(0.5)
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    out: list = []
+    t = threading.Thread(target=lambda: out.append(
+        rig.node.set_parameters([Parameter(param, value=str(fifo))])[0]), daemon=True)
+    t.start()
+    t.join(10.0)
+    if t.is_alive():
+        for _ in range(5):  # (each loader opens it again: let the thread end)
+            fd = os.open(fifo, os.O_WRONLY | os.O_NONBLOCK) if t.is_alive() else -1
+            if fd >= 0:
+                os.close(fd)
+            t.join(1.0)
+        pytest.fail(f"setting {param} to a FIFO blocked")
+    assert not out[0].successful and "not a regular file (a FIFO)" in out[0].reason, out[0]
+    res = rig.node.set_parameters([Parameter(param, value=str(tmp_path))])[0]
+    assert not res.successful and "not a regular file (a folder)" in res.reason, res.reason
+    assert rig.tick(0.5) != 0.0  # (still flying the old controller)
+
+
+def test_a_reset_time_shorter_than_a_tick_gap_is_refused(rig):
+    """reset_after_s 0 or 0.1 (the descriptor allowed 0-600) reset the controller at every
+    0.1 s tick: the integral never built up and the derivative was always 0."""
+    for value in (0.0, 0.1, 0.14):
+        res = rig.node.set_parameters([Parameter("reset_after_s", value=value)])[0]
+        assert not res.successful and "would reset the controller at every tick" in res.reason
+    assert rig.node.set_parameters([Parameter("reset_after_s", value=0.15)])[0].successful
+    rig.setpoint(1.0)
+    for _ in range(10):
+        rig.tick(0.5)
+    assert rig.node.counts["resets"] == 0 and rig.got["controller/i"][-1] > 0.0
+    h = Harness()
+    try:
+        with pytest.raises(ConfigError, match=r"reset_after_s 0 s is below 1.5 controller"):
+            h.add(ControllerNode, reset_after_s=0.0)
+    finally:
+        h.close()

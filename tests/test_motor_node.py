@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 from pathlib import Path
 
 import pytest
@@ -45,6 +46,14 @@ class Rig:
         for _ in range(round(seconds / 0.1)):
             self.command(u)
             self.h.advance(0.1, step=0.02)
+
+    def hold_wall(self, u: float, seconds: float) -> None:
+        """Send ``u`` every 0.05 s of wall time for ``seconds``, simulated time held: the
+        pwm backend runs on the steady clock (a real motor runs in real time)."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.command(u)
+            self.h.spin(0.05)
 
     @property
     def motor_v(self) -> float:
@@ -172,12 +181,27 @@ def test_pwm_backend_writes_duty_servo_pulse_and_direction(tmp_path):
         r.hold(1.65, 0.2)
         assert read(root, 0, 0, "duty_cycle") == read(root, 0, 1, "duty_cycle") == "25000"
         assert read(root, 1, 0, "duty_cycle") == "1000000"  # 1000 us: push up
-        r.hold(-3.3, 0.8)
+        r.hold_wall(-3.3, 0.8)  # (the 0.5 s servo turn, in real time)
         assert read(root, 1, 0, "duty_cycle") == "2000000"
         assert (root / "class/gpio/gpio529/value").read_text() == "1"
         assert read(root, 0, 0, "duty_cycle") == "50000"
         r.node.close()
         assert read(root, 0, 0, "duty_cycle") == "0" and read(root, 0, 0, "enable") == "0"
+    finally:
+        r.h.close()
+
+
+def test_pwm_watchdog_runs_in_real_time_when_the_sim_clock_stops(tmp_path):
+    """On simulated time the watchdog waited for /clock: with the clock stopped (the sim
+    gone), the last 2.0 V stayed on the motors for good."""
+    root = fake_sysfs(tmp_path, channels={0: [0, 1], 1: [0]})
+    r = Rig(sysfs_root=str(root), **PWM)
+    try:
+        r.hold_wall(2.0, 0.2)
+        assert read(root, 0, 0, "duty_cycle") == "30303"
+        r.h.spin(1.0)  # no command, no /clock: 1 s of real time, watchdog 0.5 s
+        assert read(root, 0, 0, "duty_cycle") == read(root, 0, 1, "duty_cycle") == "0"
+        assert r.node.counts["watchdog_trips"] == 1
     finally:
         r.h.close()
 

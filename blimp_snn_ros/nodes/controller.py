@@ -28,7 +28,6 @@ subscribers have it, so the motor does not hold the last thrust until its watchd
 from __future__ import annotations
 
 import hashlib
-from pathlib import Path
 from typing import Any
 
 from rclpy._rclpy_pybind11 import RCLError
@@ -43,6 +42,7 @@ from blimp_snn_core.control import Controller
 from blimp_snn_core.controllers import MODES, build_controller, load_net
 from blimp_snn_core.errors import BlimpSnnError, ConfigError
 from blimp_snn_core.gate import MAX_RANGE_M, MIN_RANGE_M, RESET_AFTER_S, STALE_TIMEOUT_S, InputGate
+from blimp_snn_core.inputs import read_file_bytes
 from blimp_snn_core.pid import load_pid_gains
 from blimp_snn_ros.common import (
     COMMAND_QOS,
@@ -107,11 +107,29 @@ def _fingerprint(mode: str, pd_file: str, i_file: str, gains_file: str) -> tuple
     out: list[Any] = [mode]
     for path in (pd_file, i_file, gains_file):
         try:
-            digest = hashlib.sha256(Path(path).read_bytes()).hexdigest() if path else ""
+            data = read_file_bytes(path, regular_only=True) if path else b""
+            digest = hashlib.sha256(data).hexdigest() if path else ""
         except OSError as exc:
             digest = f"unreadable: {exc}"
         out += [path, digest]
     return tuple(out)
+
+
+MIN_RESET_PERIODS = 1.5
+"""``reset_after_s`` is at least this many controller periods (one missed tick's gap)."""
+
+
+def reset_too_short(reset_after_s: float, dt: float) -> str | None:
+    """Why ``reset_after_s`` cannot be used with a ``dt`` controller (None: it can). Flown
+    ticks are one period apart, and a gap of ``reset_after_s`` or more resets: 0 or 0.1 s
+    reset the controller at every 0.1 s tick (the integral never built up, the derivative
+    was always 0), which no one asks for; 0 does not mean "never" either."""
+    least = MIN_RESET_PERIODS * dt
+    if reset_after_s >= least - 1e-12:
+        return None
+    return (f"reset_after_s {reset_after_s:g} s is below {MIN_RESET_PERIODS:g} controller "
+            f"periods ({least:g} s): ticks are {dt:g} s apart, so it would reset the "
+            "controller at every tick")  # fmt: skip
 
 
 class ControllerNode(Node):
@@ -124,6 +142,9 @@ class ControllerNode(Node):
         except ParameterException as exc:
             raise ConfigError("controller parameters", None, str(exc)) from exc
         self.controller = make_controller(self.mode, self.pd_file, self.i_file, self.gains_file)
+        why = reset_too_short(self.reset_after_s, self.controller.dt)
+        if why:
+            raise ConfigError("reset_after_s", None, why)
         self._built = _fingerprint(self.mode, self.pd_file, self.i_file, self.gains_file)
         """What the running controller was built from (:func:`_fingerprint`)."""
         self._pending: Controller | None = None
@@ -184,7 +205,7 @@ class ControllerNode(Node):
         return self.gate.fault
 
     def on_range(self, msg: Range) -> None:
-        if not self.gate.on_range(msg.range, elapsed_s(self)):
+        if not self.gate.on_range(msg.range, elapsed_s(self), (msg.min_range, msg.max_range)):
             self.counts["invalid_ranges"] += 1
 
     def on_setpoint(self, msg: Float64) -> None:
@@ -243,6 +264,9 @@ class ControllerNode(Node):
         hi = new.get("max_range_m", self.max_range_m)
         if not lo < hi:
             return refuse(f"min_range_m ({lo}) must be below max_range_m ({hi})")
+        why = reset_too_short(new.get("reset_after_s", self.reset_after_s), self.controller.dt)
+        if why:
+            return refuse(why)
         sp = self.gate.setpoint_m
         if sp is not None and not lo <= sp <= hi:  # (kept, it drove the blimp to the window's
             # edge, where every reading is refused: full thrust, then 0 V, in turn)

@@ -13,7 +13,12 @@ node advances it on the node clock, on every command (no added latency) and on a
 * ``pwm``: Linux kernel PWM and a GPIO line through sysfs (:mod:`blimp_snn_core.drivers.pwm`).
 
 Safety: no command for ``watchdog_timeout_s`` (node clock) acts as a 0 V command until the
-next one arrives; a non-finite command is taken as 0 V, counted, and turns the next
+next one arrives. The ``pwm`` backend keeps its watchdog, sequencer and output tick on the
+steady clock whatever ``use_sim_time`` says: a real motor runs in real time, and on
+simulated time a /clock that stopped (or never came, or a run-time switch to it) froze the
+watchdog, so the last thrust stayed on the motors for good (measured: 2.0 V held 3 s after
+commands and clock stopped, 2026-12-17). The ``sim`` backend follows the node clock, as the
+simulated world it drives does; a non-finite command is taken as 0 V, counted, and turns the next
 diagnostic WARN naming the commands since the last report; a failed output write
 zeroes the motors (and reports ERROR); close() (shutdown, SIGINT/SIGTERM, or an exception
 escaping the executor: common.run calls it in its ``finally``, before the context goes
@@ -24,8 +29,10 @@ disables them.
 from __future__ import annotations
 
 import math
+import time
 
 from rclpy._rclpy_pybind11 import RCLError
+from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
@@ -107,9 +114,11 @@ class MotorNode(Node):
             raise ConfigError("backend", None, f"{self.backend_name!r} is not one of sim, pwm")
         self.seq = ServoSequencer(self.deadzone_v, self.u_max_v, self.servo_reversal_time_s)
         self.backend = SimBackend(self) if self.backend_name == "sim" else self._pwm()
+        self.real_time = self.backend_name == "pwm"
+        """Hardware: ages and ticks on the steady clock, never simulated time (module doc)."""
         self.command_v = 0.0
         self.last_command_s: float | None = None
-        self.last_step_s = elapsed_s(self)
+        self.last_step_s = self._now()
         self.watchdog_tripped = False
         self.output_error = ""
         self.counts = dict(commands=0, bad_commands=0, watchdog_trips=0, output_errors=0)
@@ -117,7 +126,11 @@ class MotorNode(Node):
         """The first non-finite commands since the last diagnostic (the report names them)."""
         self._window_bad_count = 0
         self.create_subscription(Float64, COMMAND_TOPIC, self.on_command, COMMAND_QOS)
-        self.timer = Ticker(self, 1.0 / self.output_rate_hz, self.on_timer)
+        if self.real_time:
+            steady = Clock(clock_type=ClockType.STEADY_TIME)
+            self.timer = self.create_timer(1.0 / self.output_rate_hz, self.on_timer, clock=steady)
+        else:
+            self.timer = Ticker(self, 1.0 / self.output_rate_hz, self.on_timer)
         self.diagnostics = Diagnostics(self, self.status, hardware_id=f"motor {self.backend_name}",
                                        timer=False)  # published by on_timer  # fmt: skip
         add_parameter_callbacks(self, lambda params: accept(), self.apply)
@@ -207,8 +220,11 @@ class MotorNode(Node):
             u_max_v=self.u_max_v,
         )
 
+    def _now(self) -> float:
+        return time.monotonic() if self.real_time else elapsed_s(self)
+
     def on_command(self, msg: Float64) -> None:
-        now = elapsed_s(self)
+        now = self._now()
         self._advance(now)
         u = float(msg.data)
         self.counts["commands"] += 1
@@ -228,7 +244,7 @@ class MotorNode(Node):
         self._output()
 
     def on_timer(self) -> None:
-        self._advance(elapsed_s(self))
+        self._advance(self._now())
         self._output()
         self.diagnostics.maybe_publish()
 
