@@ -230,6 +230,47 @@ def add_parameter_callbacks(
     node.add_post_set_parameters_callback(post_set)
 
 
+class QosWatch:
+    """Publishers a subscription cannot match, for the node's diagnostics.
+
+    Why: DDS delivers nothing from a publisher whose QoS the subscription refuses (a
+    volatile or best-effort ``altitude_setpoint`` publisher, rclpy's default, against the
+    controller's reliable, transient-local subscription): the controller stayed at "no
+    setpoint yet" and only one rclpy log line said why. Each such publisher is now named
+    in the node's WARN diagnostic until a message on that topic arrives.
+    """
+
+    def __init__(self, node: Node) -> None:
+        self.node = node
+        self.mismatch: dict[str, str] = {}
+
+    def callbacks(self, topic: str, profile: QoSProfile) -> Any:
+        """The ``event_callbacks`` for a subscription to ``topic`` with ``profile``."""
+        from rclpy.event_handler import SubscriptionEventCallbacks
+
+        wanted = (f"{profile.reliability.name.lower()}, "
+                  f"{profile.durability.name.lower().replace('_', ' ')}")  # fmt: skip
+
+        def incompatible(info: Any) -> None:
+            policy = getattr(info.last_policy_kind, "name", str(info.last_policy_kind))
+            policy = policy.removeprefix("RMW_QOS_POLICY_").lower()
+            text = (f"{topic}: a publisher offers QoS this node cannot take ({policy}), so "
+                    f"none of its messages arrive; publish {wanted} (docs/ros.md)")  # fmt: skip
+            if topic not in self.mismatch:
+                self.node.get_logger().warning(text)
+            self.mismatch[topic] = text
+
+        return SubscriptionEventCallbacks(incompatible_qos=incompatible)
+
+    def seen(self, topic: str) -> None:
+        """A message on ``topic`` arrived: a matching publisher is there."""
+        if self.mismatch:
+            self.mismatch.pop(topic, None)
+
+    def warnings(self) -> list[str]:
+        return list(self.mismatch.values())
+
+
 class Diagnostics:
     """Publishes one DiagnosticStatus on /diagnostics at ``rate_hz`` from a status callback.
 
@@ -593,9 +634,19 @@ def _flatten(params: Any, prefix: str = "") -> dict[str, Any]:
 
 
 def _matches(key: str, fqn: str) -> bool:
-    """rcl's node-name match: ``/**`` and ``*`` wildcards, leading slash optional."""
-    pattern = re.escape(key.strip("/")).replace(r"\*\*", ".*").replace(r"\*", "[^/]*")
-    return re.fullmatch(pattern, fqn.strip("/")) is not None
+    """rcl's node-name match, leading slash optional: ``**`` is any number of names, none
+    included (``/**/controller`` is ``/controller`` too: it had been read as needing one
+    namespace, so a wrongly typed value there went unchecked and a false warning said the
+    section did not apply), ``*`` one name or part of one."""
+    tokens = key.strip("/").split("/")
+    parts = []
+    for k, tok in enumerate(tokens):
+        last = k == len(tokens) - 1
+        if tok == "**":
+            parts.append(".*" if last else "(?:[^/]+/)*")
+        else:
+            parts.append(re.escape(tok).replace(r"\*", "[^/]*") + ("" if last else "/"))
+    return re.fullmatch("".join(parts), fqn.strip("/")) is not None
 
 
 _T = ParameterType

@@ -352,3 +352,22 @@ def test_a_reset_time_shorter_than_a_tick_gap_is_refused(rig):
             h.add(ControllerNode, reset_after_s=0.0)
     finally:
         h.close()
+
+
+def test_a_setpoint_publisher_with_incompatible_qos_is_named_in_the_diagnostic(rig):
+    """rclpy's default publisher (reliable, volatile) never reaches the controller's
+    transient-local subscription: it stayed at "no setpoint yet" and only an rclpy log line
+    of the publisher said why. The controller's WARN now names the topic and the policy,
+    until a setpoint arrives."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    for qos in (10, QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)):
+        rig.h.probe.create_publisher(Float64, "altitude_setpoint", qos)
+    rig.h.spin_until(lambda: rig.node.qos_watch.mismatch, "the incompatible-QoS event")
+    level, message, _ = rig.node.status()
+    assert level == WARN, message
+    assert "altitude_setpoint: a publisher offers QoS this node cannot take" in message
+    assert "publish reliable, transient local" in message, message
+    rig.setpoint(1.0)  # (a matching publisher: the warning goes)
+    level, message, _ = rig.node.status()
+    assert "cannot take" not in message, message

@@ -82,6 +82,7 @@ def test_a_wrongly_typed_value_in_a_later_file_names_file_node_and_parameter(tmp
     "doc, source, words",
     [
         (section("/**", reset_after_s=True), "file", "True is a bool"),
+        (section("/**/controller", stale_timeout_s="fast"), "file", "'fast' is a string"),
         (section("/controller", max_range_m=12), "file", "(write 12.0)"),
         (section("controller", mode=["pid"]), "file", "is a string list"),
         (None, "-p min_range_m:=low", "'low' is a string"),
@@ -429,3 +430,14 @@ def test_a_section_for_this_node_that_rcl_will_not_apply_is_named(tmp_path):
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+def test_a_double_star_section_matches_a_node_without_a_namespace(tmp_path, controller):
+    """``/**/controller`` is ``/controller`` too (``**``: any number of names, none
+    included), as rcl applies it: it was taken as needing a namespace, so a wrongly typed
+    value there went unchecked, and a warning told the user to name the section what it was
+    already named."""
+    good = write(tmp_path / "good.yaml", section("/**/controller", mode="pd"))
+    argv = ["controller", "--ros-args", "--params-file", good]
+    assert missed_sections(controller, argv) == []
+    check_param_args(controller, argv)

@@ -56,6 +56,7 @@ from blimp_snn_ros.common import (
     TERM_TOPIC,
     WARN,
     Diagnostics,
+    QosWatch,
     accept,
     add_parameter_callbacks,
     declare,
@@ -161,7 +162,11 @@ class ControllerNode(Node):
         for name in self.controller.terms:  # up front, so recorders see them from the start
             self._term_pub(name)
         self.create_subscription(Range, RANGE_TOPIC, self.on_range, SENSOR_QOS)
-        self.create_subscription(Float64, SETPOINT_TOPIC, self.on_setpoint, SETPOINT_QOS)
+        self.qos_watch = QosWatch(self)
+        self._setpoint_topic = self.resolve_topic_name(SETPOINT_TOPIC)
+        watch = self.qos_watch.callbacks(self._setpoint_topic, SETPOINT_QOS)
+        self.create_subscription(Float64, SETPOINT_TOPIC, self.on_setpoint, SETPOINT_QOS,
+                                 event_callbacks=watch)  # fmt: skip
         self.timer = Ticker(self, self.controller.dt, self.tick)
         add_parameter_callbacks(self, self.validate, self.apply)
         self.diagnostics = Diagnostics(self, self.status, timer=False)  # published by tick
@@ -209,6 +214,7 @@ class ControllerNode(Node):
             self.counts["invalid_ranges"] += 1
 
     def on_setpoint(self, msg: Float64) -> None:
+        self.qos_watch.seen(self._setpoint_topic)
         if self.gate.on_setpoint(msg.data):
             return
         self.counts["bad_setpoints"] += 1
@@ -323,11 +329,13 @@ class ControllerNode(Node):
             self.get_logger().error(f"0 V motor_command not sent: {exc}")
 
     def status(self):
-        level = WARN if self._window_faults else OK
+        level = WARN if self._window_faults or self.qos_watch.mismatch else OK
         if self._window_faults:
             message = "0 V commanded: " + "; ".join(self._window_faults.values())
         else:
             message = f"{self.mode}: flying"
+        if self.qos_watch.mismatch:
+            message += "; " + "; ".join(self.qos_watch.warnings())
         self._window_faults = {}
         """Faults since the last diagnostic: short kind -> latest full message."""
         values = dict(

@@ -52,6 +52,7 @@ from blimp_snn_ros.common import (
     SERVO_JOINT,
     WARN,
     Diagnostics,
+    QosWatch,
     accept,
     add_parameter_callbacks,
     declare,
@@ -125,7 +126,11 @@ class MotorNode(Node):
         self._window_bad: list[float] = []
         """The first non-finite commands since the last diagnostic (the report names them)."""
         self._window_bad_count = 0
-        self.create_subscription(Float64, COMMAND_TOPIC, self.on_command, COMMAND_QOS)
+        self.qos_watch = QosWatch(self)
+        self._command_topic = self.resolve_topic_name(COMMAND_TOPIC)
+        watch = self.qos_watch.callbacks(self._command_topic, COMMAND_QOS)
+        self.create_subscription(Float64, COMMAND_TOPIC, self.on_command, COMMAND_QOS,
+                                 event_callbacks=watch)  # fmt: skip
         if self.real_time:
             steady = Clock(clock_type=ClockType.STEADY_TIME)
             self.timer = self.create_timer(1.0 / self.output_rate_hz, self.on_timer, clock=steady)
@@ -225,6 +230,7 @@ class MotorNode(Node):
 
     def on_command(self, msg: Float64) -> None:
         now = self._now()
+        self.qos_watch.seen(self._command_topic)
         self._advance(now)
         u = float(msg.data)
         self.counts["commands"] += 1
@@ -314,6 +320,7 @@ class MotorNode(Node):
             shown = ", ".join(str(u) for u in bad) + (", ..." if n_bad > len(bad) else "")
             warnings.append(f"{n_bad} non-finite command{'s' if n_bad > 1 else ''} since the "
                             f"last report ({shown}), taken as 0 V")  # fmt: skip
+        warnings += self.qos_watch.warnings()
         if self.watchdog_tripped:
             warnings.append(f"watchdog: no command for > {self.watchdog_timeout_s} s")
         elif self.last_command_s is None:

@@ -38,6 +38,7 @@ from blimp_snn_ros.common import (
     OK,
     WARN,
     Diagnostics,
+    QosWatch,
     check_param_args,
     declare,
     message_class,
@@ -143,6 +144,7 @@ class Recorder(Node):
             compression=compression, fsync=fsync, overwrite=overwrite,
         )
         self._subs: dict[str, object] = {}
+        self.qos_watch = QosWatch(self)
         self._pending: set[str] = set()
         self.skipped: dict[str, str] = {}
         self.failure: str | None = None
@@ -189,7 +191,9 @@ class Recorder(Node):
 
     def _subscribe(self, topic: str, cls: type, qos: QoSProfile) -> None:
         callback = functools.partial(self._on_message, topic, bag.type_name(cls))
-        self._subs[topic] = self.create_subscription(cls, topic, callback, qos, raw=True)
+        self._subs[topic] = self.create_subscription(
+            cls, topic, callback, qos, raw=True,
+            event_callbacks=self.qos_watch.callbacks(topic, qos))  # fmt: skip
 
     def _discover_topics(self) -> None:
         """Subscribe to waited-for (or, with ``discover``, any) topics that have appeared."""
@@ -230,6 +234,7 @@ class Recorder(Node):
     def _on_message(self, topic: str, type_name: str, data: bytes) -> None:
         if self.failure is not None or self.bag.closed:
             return
+        self.qos_watch.seen(topic)
         clock = self.get_clock()
         now = clock.now().nanoseconds
         if now == 0 and getattr(clock, "ros_time_is_active", False):
@@ -300,6 +305,8 @@ class Recorder(Node):
             return WARN, "closed", values
         if age > 3 * self.bag.flush_period_s + 1.0:
             return WARN, f"no flush for {age:.1f} s (executor stalled?)", values
+        if self.qos_watch.mismatch:
+            return WARN, "; ".join(self.qos_watch.warnings()), values
         return OK, f"recording {len(counts)} topics", values
 
     def close(self) -> None:
