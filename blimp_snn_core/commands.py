@@ -12,7 +12,11 @@ import argparse
 import math
 
 from blimp_snn_core.errors import ConfigError
-from blimp_snn_core.plants.params import START_FROM_STEPS, check_start_altitude
+from blimp_snn_core.plants.params import (
+    START_FROM_STEPS,
+    check_levels_in_room,
+    check_start_altitude,
+)
 
 
 def float_list(text: str) -> list[float]:
@@ -31,7 +35,9 @@ def float_list(text: str) -> list[float]:
 def add_sim(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", choices=("pid", "pd"), default="pid", help="reference controller")
     p.add_argument(
-        "--buoyancy", choices=("negative", "neutral"), default="negative", help="blimp preset"
+        "--buoyancy", default=None, metavar="PRESET",
+        help="a buoyancy preset of the blimp file (default: its buoyancy.default; the shipped "
+        "file has negative, its default, and neutral)"
     )
     p.add_argument(
         "--steps", type=float_list, default=None, help="setpoints, m (default 0.5,1.0,1.5,1.0,0.5)"
@@ -75,6 +81,7 @@ def run_sim(args: argparse.Namespace) -> int:
         check_start_altitude(args.h0, params)
     else:
         check_start_altitude(levels[0], params, START_FROM_STEPS)
+    check_levels_in_room(levels, params)
     plant = Blimp(params, dt=gains.dt, seed=args.seed)
     schedule = step_schedule(levels, args.hold, dt=gains.dt)
     result = run_closed_loop(controller, plant, schedule, h0=args.h0)

@@ -70,7 +70,8 @@ def test_core_refuses_a_start_outside_the_room(capsys):
     assert main(["sim", "--core", "--steps", "4,1", "--hold", "5"]) == 2
     err = capsys.readouterr().err
     assert "--steps (its first level is the start without --h0): 4 m is outside the room" in err
-    assert main(["sim", "--core", "--steps", "1,4", "--hold", "5"]) == 0  # (a level, not the start)
+    assert main(["sim", "--core", "--steps", "1,4", "--hold", "5"]) == 2  # (a later level)
+    assert "setpoint 4 m is not inside the room" in capsys.readouterr().err
 
 
 def test_run_files_after_the_options_are_read_too(tmp_path, capsys):

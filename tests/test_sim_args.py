@@ -13,6 +13,7 @@ import pytest
 pytest.importorskip("rclpy")
 
 from blimp_snn_core.errors import ConfigError
+from blimp_snn_core.resources import param_file
 from blimp_snn_ros.graph import loop
 
 BAD = [
@@ -29,6 +30,9 @@ BAD = [
     ({"h0": math.nan}, "--h0"),
     ({"h0": 50.0}, "--h0"),  # (above the room's ceiling: the sim node clamped it silently)
     ({"steps": [4.0, 1.0]}, "--steps"),  # (the start without --h0, above the 3 m ceiling)
+    ({"steps": [0.5, 3.5]}, "--steps"),  # (a later level above the ceiling: it flew, exit 0)
+    ({"steps": [0.5, 3.0]}, "--steps"),  # (at the ceiling: pinned, and the table read healthy)
+    ({"buoyancy": "heavy"}, str(param_file("blimp.yaml"))),  # (a preset it does not have)
     ({"hold": 1e9}, "--hold"),
     ({"speed": math.nan}, "--speed"),
     ({"signal": "measured"}, "--signal"),
@@ -117,3 +121,72 @@ def test_a_percent_sign_in_the_out_folder_reaches_the_recorder_literally(tmp_pat
     (path,) = [b.partition(":=")[2] for a, b in itertools.pairwise(cmds["recorder"])
                if a == "-p" and b.startswith("path:=")]  # fmt: skip
     assert time.strftime(rcl_yaml.load(path)) == str(mcap)
+
+
+def _motor_params(cmds) -> dict:
+    from blimp_snn_ros import rcl_yaml
+
+    return {b.partition(":=")[0]: rcl_yaml.load(b.partition(":=")[2])
+            for a, b in itertools.pairwise(cmds["motor"]) if a == "-p"}  # fmt: skip
+
+
+def test_the_motor_node_flies_the_blimp_files_servo_deadzone_and_saturation(tmp_path):
+    """The sim node read --params, the motor node only its own file: a 3 s servo in the
+    user's blimp flew the shipped 0.5 s one over ROS (28.5 cm down-step overshoot; 50 cm with
+    --core), with no word."""
+    import yaml
+
+    from blimp_snn_core.plants import load_blimp_params
+    from blimp_snn_core.resources import param_file
+
+    doc = yaml.safe_load(param_file("blimp.yaml").read_text())
+    doc["actuator"].update(servo_reversal_time_s=3.0, deadzone_v=0.4, u_max_v=3.0)
+    mine = tmp_path / "slow_servo.yaml"
+    mine.write_text(yaml.safe_dump(doc))
+    act = load_blimp_params(mine).actuator
+    cmds = loop.node_commands(mode="pid", pd_file="", i_file="", levels=[0.5], hold_s=1.0,
+                              speed=1.0, buoyancy=None, seed=0, h0=0.5, mcap=None,
+                              params_file=str(mine), actuator=act)  # fmt: skip
+    got = _motor_params(cmds)
+    assert (got["servo_reversal_time_s"], got["deadzone_v"], got["u_max_v"]) == (3.0, 0.4, 3.0)
+    assert not [a for a in cmds["sim"] if a.startswith("buoyancy:=")]  # (the file's default)
+
+
+def test_the_blimp_files_buoyancy_default_is_flown(tmp_path, capsys):
+    """--buoyancy defaulted to 'negative', so a file whose default is another preset flew
+    -5 g, and a file with only its own preset was refused for 'negative'."""
+    import yaml
+
+    from blimp_snn_core.resources import param_file
+    from blimp_snn_ros.cli import main
+
+    doc = yaml.safe_load(param_file("blimp.yaml").read_text())
+    doc["buoyancy"] = {"default": "heavy", "presets": {"heavy": {"net_buoyancy_g": -15.0}}}
+    mine = tmp_path / "heavy.yaml"
+    mine.write_text(yaml.safe_dump(doc))
+    assert main(["sim", "--core", "--params", str(mine), "--hold", "5", "--steps", "0.5"]) == 0
+    assert "PID on the heavy blimp" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("steps", ["0.5,3.5", "0.5,3.0", "0.5,-0.5", "0.5,15"])
+def test_core_refuses_a_setpoint_outside_the_room(steps, capsys):
+    from blimp_snn_ros.cli import main
+
+    assert main(["sim", "--core", "--steps", steps, "--hold", "5"]) == 2
+    assert "is not inside the room" in capsys.readouterr().err
+
+
+def test_a_deadzone_at_or_above_the_saturation_is_refused(tmp_path):
+    """deadzone_v >= u_max_v was taken: the blimp never flew, and the table read 0 %
+    overshoot with a 50 cm steady-state error."""
+    import yaml
+
+    from blimp_snn_core.plants import load_blimp_params
+    from blimp_snn_core.resources import param_file
+
+    doc = yaml.safe_load(param_file("blimp.yaml").read_text())
+    doc["actuator"].update(deadzone_v=3.3, u_max_v=3.3)
+    mine = tmp_path / "dead.yaml"
+    mine.write_text(yaml.safe_dump(doc))
+    with pytest.raises(ConfigError, match=r"actuator.deadzone_v: 3.3 must be below u_max_v"):
+        load_blimp_params(mine)

@@ -64,6 +64,10 @@ class ActuatorParams:
 
     def __post_init__(self) -> None:
         _check(self)
+        if not self.deadzone_v < self.u_max_v:  # (else no command ever gives thrust)
+            raise ConfigError(type(self).__name__, "deadzone_v",
+                              f"{self.deadzone_v} must be below u_max_v ({self.u_max_v}): no "
+                              "command would give thrust")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -225,6 +229,20 @@ def _build(cls: Any, sec: dict[str, Any], src: str, sec_name: str) -> Any:
 
 START_FROM_STEPS = "--steps (its first level is the start without --h0)"
 """How a refused start names its source when it came from the first setpoint."""
+
+
+def check_levels_in_room(levels: list[float], params: BlimpParams, source: str = "--steps",
+                         ) -> None:  # fmt: skip
+    """Refuse a setpoint at or beyond the room's floor or ceiling. Why: the blimp was
+    pinned there and the table read healthy (``--steps 0.5,3.0`` in the 3 m room: steady
+    state 0.0 cm, no overshoot, on the ceiling for the whole hold), and ``--core`` took
+    3.5 m or -0.5 m without a word."""
+    floor, ceiling = params.dynamics.floor_m, params.dynamics.ceiling_m
+    for x in levels:
+        if not (math.isfinite(x) and floor < x and (ceiling is None or x < ceiling)):
+            top = "no ceiling" if ceiling is None else f"the ceiling {ceiling:g} m"
+            raise ConfigError(source, None, f"setpoint {x:g} m is not inside the room: floor "
+                              f"{floor:g} m to {top}")  # fmt: skip
 
 
 def check_start_altitude(h0: float, params: BlimpParams, source: str = "--h0") -> None:

@@ -35,6 +35,7 @@ import os
 import signal
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from blimp_snn_core.controllers import MODES, build_controller
 from blimp_snn_core.errors import ConfigError, NoShippedNetError
@@ -42,6 +43,9 @@ from blimp_snn_core.records.contract import RECORDED
 from blimp_snn_core.resources import param_file
 from blimp_snn_ros.domain import domain_id_problem
 from blimp_snn_ros.graph.conductor import Conductor, Interrupted, child_env
+
+if TYPE_CHECKING:
+    from blimp_snn_core.plants.params import ActuatorParams
 
 DT_S = 0.1
 NODES = ("sim", "setpoint", "controller", "motor", "recorder")
@@ -92,10 +96,18 @@ def exe(name: str) -> str:
 
 def node_commands(
     *, mode: str, pd_file: str, i_file: str, levels: list[float], hold_s: float, speed: float,
-    buoyancy: str, seed: int, h0: float, mcap: Path | None, lockstep: bool = False,
-    params_file: str = "",
+    buoyancy: str | None, seed: int, h0: float, mcap: Path | None, lockstep: bool = False,
+    params_file: str = "", actuator: ActuatorParams | None = None,
 ) -> dict[str, list[str]]:  # fmt: skip
-    """The command line of each node: its params file, then this run's overrides."""
+    """The command line of each node: its params file, then this run's overrides.
+
+    ``actuator``: the blimp file's servo turn, deadzone and saturation, for the motor node,
+    which sequences the commands before the sim's rotors see them. Why: the sim node read
+    ``--params``, the motor node only its own file, so a 3 s servo in the user's blimp
+    flew a 0.5 s one (28.5 cm down-step overshoot over ROS, 50 cm with ``--core``)."""
+    act = [] if actuator is None else [
+        f"servo_reversal_time_s:={float(actuator.servo_reversal_time_s)!r}",
+        f"deadzone_v:={float(actuator.deadzone_v)!r}", f"u_max_v:={float(actuator.u_max_v)!r}"]
 
     def cmd(name: str, *params: str, sim_time: bool = True) -> list[str]:
         out = [exe(name), "--ros-args"]
@@ -109,7 +121,8 @@ def node_commands(
 
     cmds = {
         "sim": cmd(
-            "sim", f"real_time_factor:={speed}", "paused:=true", f"buoyancy:={buoyancy}",
+            "sim", f"real_time_factor:={speed}", "paused:=true",
+            *([f"buoyancy:={buoyancy}"] if buoyancy else []),
             f"seed:={seed}", f"initial_altitude_m:={h0}",
             *(["lockstep:=true"] if lockstep else []),
             *([f"params_file:={_quoted(params_file)}"] if params_file else []), sim_time=False,
@@ -123,7 +136,7 @@ def node_commands(
             *([f"pd_file:={_quoted(pd_file)}"] if pd_file else []),
             *([f"i_file:={_quoted(i_file)}"] if i_file else []),
         ),
-        "motor": cmd("motor", "backend:=sim"),
+        "motor": cmd("motor", "backend:=sim", *act),
     }  # fmt: skip
     if mcap is not None:
         # (the recorder fills strftime fields in its path: a literal % is written %%; a
@@ -177,7 +190,7 @@ def run_loop(
     levels: list[float] | None = None,
     hold_s: float = 70.0,
     speed: float = 5.0,
-    buoyancy: str = "negative",
+    buoyancy: str | None = None,
     seed: int = 0,
     out_dir: str | Path = "runs",
     domain_id: int | None = None,
@@ -203,6 +216,7 @@ def run_loop(
     # node will read it (a bad file is refused here too)
     from blimp_snn_core.plants.params import (
         START_FROM_STEPS,
+        check_levels_in_room,
         check_start_altitude,
         load_blimp_params,
     )
@@ -210,6 +224,7 @@ def run_loop(
     room = load_blimp_params(params_file or None, buoyancy=buoyancy)
     check_start_altitude(levels[0] if h0 is None else h0, room,
                          START_FROM_STEPS if h0 is None else "--h0")  # fmt: skip
+    check_levels_in_room(levels, room)
     h0 = levels[0] if h0 is None else h0
     asked = mode
     mode, notice = resolve_mode(mode, pd_file, i_file)
@@ -237,10 +252,11 @@ def run_loop(
         mode=mode, pd_file=pd_file, i_file=i_file, levels=levels, hold_s=hold_s, speed=speed,
         buoyancy=buoyancy, seed=seed, h0=h0, mcap=mcap, lockstep=lockstep,
         params_file=str(Path(params_file).resolve()) if params_file else "",
+        actuator=room.actuator,
     )  # fmt: skip
     pace = "as fast as possible" if speed == 0 else f"{speed:g}x real time"
     print(
-        f"{mode} on the {buoyancy} blimp over ROS 2 (domain {domain}), setpoints "
+        f"{mode} on the {room.buoyancy} blimp over ROS 2 (domain {domain}), setpoints "
         f"{', '.join(f'{x:g}' for x in levels)} m held {hold_s:g} s, {pace}"
         + (", lockstep" if lockstep else "")
         + (f" (asked for {asked})" if asked != mode else ""),

@@ -113,6 +113,9 @@ class MotorNode(Node):
             raise ConfigError("motor parameters", None, str(exc)) from exc
         if self.backend_name not in BACKENDS:
             raise ConfigError("backend", None, f"{self.backend_name!r} is not one of sim, pwm")
+        if not self.deadzone_v < self.u_max_v:
+            raise ConfigError("deadzone_v", None, f"{self.deadzone_v} must be below u_max_v "
+                              f"({self.u_max_v}): no command would give thrust")  # fmt: skip
         self.seq = ServoSequencer(self.deadzone_v, self.u_max_v, self.servo_reversal_time_s)
         self.backend = SimBackend(self) if self.backend_name == "sim" else self._pwm()
         self.real_time = self.backend_name == "pwm"

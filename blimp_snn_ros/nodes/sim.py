@@ -142,7 +142,8 @@ class SimNode(Node):
         except ParameterException as exc:
             raise ConfigError("sim parameters", None, str(exc)) from exc
         with named_file("params_file", self.params_file):
-            self.params = load_blimp_params(self.params_file or None, buoyancy=self.buoyancy)
+            self.params = load_blimp_params(self.params_file or None,
+                                            buoyancy=self.buoyancy or None)  # fmt: skip
         self._preset_n = self.params.dynamics.net_buoyancy_n
         self._pending_preset_n: float | None = None
         check_start_altitude(self.initial_altitude_m, self.params, "initial_altitude_m")
@@ -188,8 +189,9 @@ class SimNode(Node):
         self.params_file: str = declare(
             self, "params_file", "", "Blimp constants YAML; empty = shipped.", read_only=True
         )
-        self.buoyancy: str = declare(self, "buoyancy", "negative", "Buoyancy preset.",
-                                     choices=("negative", "neutral"))  # fmt: skip
+        self.buoyancy: str = declare(
+            self, "buoyancy", "", "Buoyancy preset of the blimp file; empty = its "
+            "buoyancy.default (the shipped file: negative; also neutral).")  # fmt: skip
         self.buoyancy_trim_n: float = declare(
             self, "buoyancy_trim_n", 0.0, "Force added to the preset's buoyancy, N (up +).",
             low=-1.0, high=1.0,
@@ -452,7 +454,8 @@ class SimNode(Node):
             if p.name == "buoyancy":
                 try:
                     with named_file("params_file", self.params_file):
-                        preset = load_blimp_params(self.params_file or None, buoyancy=p.value)
+                        preset = load_blimp_params(self.params_file or None,
+                                                   buoyancy=p.value or None)  # fmt: skip
                 except ConfigError as exc:
                     return refuse(str(exc))
                 self._pending_preset_n = preset.dynamics.net_buoyancy_n
