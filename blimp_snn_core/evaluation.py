@@ -361,7 +361,8 @@ def fly_case(
 def run_row(result: ClosedLoopResult, params: BlimpParams) -> dict[str, Any]:
     """The validation's figures of one run (true altitude), contact and its per-step metrics."""
     steps = result_metrics(result)
-    c = contact(result.altitude, params.dynamics.floor_m, params.dynamics.ceiling_m)
+    c = contact(result.altitude, params.dynamics.floor_m, params.dynamics.ceiling_m,
+                limit=result.plant_state.get("limit"))  # fmt: skip
     return {
         **schedule_figures(steps),
         "contact_ticks": c.ticks,
@@ -798,14 +799,20 @@ def run_validate(args: argparse.Namespace) -> int:
     unknown = [c for c in cases if c not in CASES]
     if unknown:
         raise ConfigError("validate", "cases", f"unknown case {unknown[0]!r}; have {list(CASES)}")
+    for what, names in (("cases", cases), ("modes", modes)):
+        twice = sorted({x for x in names if names.count(x) > 1})
+        if twice:  # (`--cases default,default` flew it twice and counted "2/2" passed)
+            raise ConfigError("validate", what, f"{twice[0]!r} is named twice")
     n_seeds = args.seeds if args.seeds is not None else (QUICK_SEEDS if args.quick else 5)
     if n_seeds < 1:
         raise ConfigError("validate", "seeds", "need at least 1")
+    if args.jobs < 1:  # (0 and -1 ran serially without a word)
+        raise ConfigError("validate", "jobs", f"need at least 1 worker, got {args.jobs}")
     check_plot_path("--plot", args.plot, make_folder=True)  # not after minutes of flights
     factories = {m: functools.partial(build_controller, m, pd_file=args.pd_file,
                                       i_file=args.i_file) for m in modes}  # fmt: skip
     v = run_validation(factories, cases=cases, seeds=tuple(range(n_seeds)),
-                       processes=max(1, args.jobs))  # fmt: skip
+                       processes=args.jobs)  # fmt: skip
     text = v.table()
     print(text)
     data = json.dumps(v.to_dict(), indent=1)

@@ -105,7 +105,22 @@ def _loader() -> Any:
         import yaml
 
         class Loader(yaml.SafeLoader):
-            pass
+            def construct_mapping(self, node: Any, deep: bool = False) -> Any:
+                """Refuse a key given twice in one mapping. Why: PyYAML keeps the last
+                one without a word, so ``mass_kg: 0.25`` above ``mass_kg: 0.5`` flew 0.5."""
+                seen: set[Any] = set()
+                for key_node, _ in node.value:
+                    key = self.construct_object(key_node, deep=deep)
+                    try:
+                        dup = key in seen
+                        seen.add(key)
+                    except TypeError:  # (an unhashable key: the base class names it)
+                        continue
+                    if dup:
+                        raise yaml.constructor.ConstructorError(
+                            "while constructing a mapping", node.start_mark,
+                            f"found duplicate key {key!r}", key_node.start_mark)  # fmt: skip
+                return super().construct_mapping(node, deep=deep)
 
         first = list("-+0123456789.")
         Loader.add_implicit_resolver("tag:yaml.org,2002:float", re.compile(_FLOAT_WITH_EXPONENT),

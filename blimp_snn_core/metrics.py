@@ -251,8 +251,11 @@ def contact(
     altitude: np.ndarray, floor_m: float, ceiling_m: float | None, *,
     tol_m: float = CONTACT_TOL_M,
     clearance_m: float = TAKEOFF_CLEARANCE_M,
+    limit: np.ndarray | None = None,
 ) -> Contact:  # fmt: skip
-    """Count ticks with the true altitude within ``tol_m`` of the floor or the ceiling.
+    """Count ticks with the true altitude within ``tol_m`` of the floor or the ceiling, or
+    (``limit``, the plant's per-tick ``state["limit"]``: -1 floor, +1 ceiling) whose
+    period touched one between ticks.
 
     The blimp model holds h exactly at a limit, so a small tolerance finds every tick
     there; ticks before take-off (a run that starts on the floor; take-off is the first
@@ -267,6 +270,10 @@ def contact(
     if airborne.size == 0:
         return Contact(int(h.size), 0, -1, 0 if h.size else -1)
     k0 = int(airborne[0])
+    if limit is not None:  # (not at k0: the period that ends there began before take-off)
+        lim = np.asarray(limit, dtype=np.float64)
+        at_floor[k0 + 1:] |= lim[k0 + 1:] < 0
+        at_ceiling[k0 + 1:] |= lim[k0 + 1:] > 0
     fl, ce = at_floor[k0:], at_ceiling[k0:]
     hits = np.flatnonzero(fl | ce)
     return Contact(

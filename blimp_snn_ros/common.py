@@ -27,6 +27,7 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     ParameterType,
 )
+from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -271,6 +272,10 @@ class QosWatch:
         return list(self.mismatch.values())
 
 
+NO_CLOCK_WARN_S = 2.0
+"""Wall seconds without a /clock after which a node on simulated time warns it stands."""
+
+
 class Diagnostics:
     """Publishes one DiagnosticStatus on /diagnostics at ``rate_hz`` from a status callback.
 
@@ -284,6 +289,11 @@ class Diagnostics:
     control tick (0-7 times in 350 s, always at t = x.2 s). The cause was its repeated
     dispatch of ROS-time timers, which :class:`blimp_snn_ros.timers.Ticker` (this class's
     own timer too) now avoids.
+
+    On simulated time a node whose ticks wait for /clock published nothing at all while
+    no /clock came (the controller started without the sim, or the sim gone): a steady
+    1 Hz check then publishes the status as WARN, saying since when the clock stands
+    (:data:`NO_CLOCK_WARN_S`).
     """
 
     def __init__(
@@ -299,7 +309,19 @@ class Diagnostics:
         self.pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.period_ns = round(1e9 / rate_hz)
         self._last_ns: int | None = None
+        self._last_wall = time.monotonic()
         self.timer = Ticker(node, 1.0 / rate_hz, self.publish) if timer else None
+        self._stand_check = None if timer else node.create_timer(
+            1.0, self._check_clock, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _check_clock(self) -> None:
+        """Publish from the steady clock when simulated time stands (see the class doc)."""
+        age = time.monotonic() - self._last_wall
+        clock = self.node.get_clock()
+        if age >= NO_CLOCK_WARN_S and getattr(clock, "ros_time_is_active", False):
+            stands = clock.now().nanoseconds * 1e-9
+            self.publish(stalled=f"no /clock for {age:.0f} s (simulated time stands at "
+                                 f"{stands:.1f} s)")  # fmt: skip
 
     def maybe_publish(self) -> None:
         """Publish if a period of the node's clock has passed since the last one (or the
@@ -310,11 +332,15 @@ class Diagnostics:
             self._last_ns = now
             self.publish()
 
-    def publish(self) -> None:
+    def publish(self, stalled: str = "") -> None:
         level, message, values = self.status()
+        self._last_wall = time.monotonic()
+        if stalled:
+            level, message = max(level, WARN), f"{stalled}; {message}"
         st = DiagnosticStatus(
             level=level,
-            name=f"{self.node.get_name()}",
+            name=self.node.get_fully_qualified_name().lstrip("/"),  # (blimp1/controller:
+            # /diagnostics is absolute, so two blimps' statuses meet there)
             message=message,
             hardware_id=self.hardware_id,
             values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()],

@@ -74,7 +74,8 @@ def _fly(job: tuple[str, str, str, str, int]) -> tuple[str, str, dict]:
     params = e.case.params()
     res = ev.fly_case(c, e.case, seed, levels=e.levels, hold_s=e.hold_s)
     row = ev.run_row(res, params)
-    ct = contact(res.altitude, params.dynamics.floor_m, params.dynamics.ceiling_m)
+    ct = contact(res.altitude, params.dynamics.floor_m, params.dynamics.ceiling_m,
+                 limit=res.plant_state.get("limit"))  # fmt: skip
     row["floor_ticks"] = ct.floor_ticks
     if e.tail_s:
         tail = res.altitude[-round(e.tail_s / res.dt):]

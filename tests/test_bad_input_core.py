@@ -433,3 +433,31 @@ def test_file_reads_are_bounded_and_name_what_is_not_a_file(tmp_path, monkeypatc
     assert inputs.check_regular_file(tmp_path) == "not a regular file (a folder)"
     assert inputs.check_regular_file(big) is None
     assert inputs.check_regular_file(tmp_path / "absent") is None  # (the loader says so)
+
+
+def test_a_key_given_twice_in_a_yaml_file_is_refused_naming_it(tmp_path):
+    """PyYAML keeps the last of two equal keys without a word: a blimp file with
+    ``mass_kg`` twice flew the second."""
+    from blimp_snn_core.plants import load_blimp_params
+    from blimp_snn_core.resources import param_file
+
+    text = param_file("blimp.yaml").read_text()
+    bad = tmp_path / "dup.yaml"
+    bad.write_text(text.replace("  mass_kg: 0.25", "  mass_kg: 0.25\n  mass_kg: 0.5", 1))
+    assert bad.read_text() != text
+    with pytest.raises(ConfigError, match=r"dup.yaml: not valid YAML \(.*duplicate key 'mass_kg'"):
+        load_blimp_params(bad)
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--cases", "default,default"], "'default' is named twice"),
+    (["--default-only", "--modes", "pid,pid"], "'pid' is named twice"),
+    (["--default-only", "--jobs", "0"], "need at least 1 worker"),
+])  # fmt: skip
+def test_validate_refuses_a_case_or_mode_named_twice_and_no_workers(argv, words, capsys):
+    """``--cases default,default`` flew the case twice and counted 2/2; ``--jobs 0`` ran
+    serially without a word."""
+    from blimp_snn_ros.cli import main
+
+    assert main(["validate", "--seeds", "1", *argv]) == 2
+    assert words in capsys.readouterr().err

@@ -240,7 +240,7 @@ def test_sim_refuses_a_buoyancy_change_its_loader_chokes_on(monkeypatch):
         monkeypatch.setattr(sim_mod, "load_blimp_params", undecodable)
         res = rig.node.set_parameters([Parameter("buoyancy", value="neutral")])[0]
         assert not res.successful and "buoyancy='neutral'" in res.reason
-        assert rig.node.buoyancy == "negative" and rig.node.blimp.net_buoyancy_n == trim
+        assert rig.node.buoyancy == "" and rig.node.blimp.net_buoyancy_n == trim  # (the default)
         res = rig.node.set_parameters([Parameter("disturbance_n", value=0.01)])[0]
         assert res.successful  # apply reads no file: the preset from the start stands
         assert rig.node.blimp.net_buoyancy_n == trim and rig.node.blimp.disturbance_n == 0.01
@@ -338,7 +338,7 @@ def test_sim_ignores_and_reports_an_actuator_effort_outside_the_contract(
     diags: list = []
     rig.probe.create_subscription(
         DiagnosticArray, "/diagnostics",
-        lambda m: diags.extend(s for s in m.status if s.name == "sim"), 10,
+        lambda m: diags.extend(s for s in m.status if s.name.rpartition("/")[2] == "sim"), 10,
     )  # fmt: skip
     rig.act.publish(JointState(name=["servo", "motor"], position=[0.0, 0.0], effort=[0.0, 1.0]))
     rig.act.publish(JointState(name=["servo", "motor"], position=[servo, 0.0],
@@ -362,7 +362,7 @@ def test_sim_saturates_and_reports_an_effort_above_u_max(rig, effort):
     diags: list = []
     rig.probe.create_subscription(
         DiagnosticArray, "/diagnostics",
-        lambda m: diags.extend(s for s in m.status if s.name == "sim"), 10,
+        lambda m: diags.extend(s for s in m.status if s.name.rpartition("/")[2] == "sim"), 10,
     )  # fmt: skip
     rig.act.publish(JointState(name=["servo", "motor"], position=[0.0, 0.0],
                                effort=[0.0, effort]))  # fmt: skip
@@ -457,7 +457,7 @@ def test_motor_warns_naming_non_finite_commands_since_the_last_report():
     diags: list = []
     rig.h.probe.create_subscription(
         DiagnosticArray, "/diagnostics",
-        lambda m: diags.extend(s for s in m.status if s.name == "motor"), 10,
+        lambda m: diags.extend(s for s in m.status if s.name.rpartition("/")[2] == "motor"), 10,
     )  # fmt: skip
     try:
         rig.hold(1.0, 1.2)

@@ -42,7 +42,7 @@ class Rig:
         self.h.start()
 
     def _diag(self, msg: DiagnosticArray) -> None:
-        self.diags += [s for s in msg.status if s.name == "controller"]
+        self.diags += [s for s in msg.status if s.name.rpartition("/")[2] == "controller"]
 
     def _send(self, pub, topic: str, msg) -> None:
         """Publish and spin until the node has handled it (no fixed window)."""

@@ -247,3 +247,34 @@ def test_lost_chunks_of_a_file_without_indexes_have_an_unknown_count(tmp_path: P
     list(bag.read_messages(plain, report=rep))
     assert len(rep.lost) == 2 and all(c.messages is None for c in rep.lost), rep.lost
     assert "0 messages" not in rep.describe()
+
+
+def test_statuses_of_another_namespaces_controller_are_not_this_flights(tmp_path: Path) -> None:
+    """/diagnostics is absolute: two blimps' controllers (pid in /blimp1, pd in /blimp2)
+    meet there, and /blimp1's recording read ``pid -> pd -> pid ...``. Statuses now carry
+    the node's full name; the flight takes its namespace's."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from rclpy.serialization import serialize_message
+
+    src = write_flight(tmp_path / "a.mcap", replace(pid_flight(14, 20.0), mode=None))
+
+    def status(name: str, mode: str) -> bytes:
+        st = DiagnosticStatus(name=name, values=[KeyValue(key="mode", value=mode),
+                                                 KeyValue(key="period_s", value="0.1")])
+        return serialize_message(DiagnosticArray(status=[st]))
+
+    schema = ("diagnostic_msgs/msg/DiagnosticArray", "ros2msg",
+              bag.message_definition("diagnostic_msgs/msg/DiagnosticArray").encode())
+
+    def two_blimps(recs: list[Rec]) -> list[Rec]:
+        out = [r if r.topic in ("/clock",) else replace(r, topic="/blimp1" + r.topic,
+               channel="/blimp1" + r.channel) for r in recs]  # fmt: skip
+        for k in range(20):
+            t = k * 1_000_000_000
+            out += [Rec("/diagnostics", schema, t, status("blimp1/controller", "pid"), "d"),
+                    Rec("/diagnostics", schema, t + 1, status("blimp2/controller", "pd"), "d")]
+        return _by_log(out)
+
+    f = load_flight(rewrite(src, tmp_path / "two.mcap", two_blimps), namespace="blimp1")
+    assert (f.controller, f.controller_source) == ("pid", "/diagnostics mode"), f.notes
+    assert not [n for n in f.notes if "mode changed" in n or "more than one period" in n]

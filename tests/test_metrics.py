@@ -122,6 +122,35 @@ def test_contact_counts_ticks_at_a_limit_after_take_off_only():
     assert grounded.takeoff_index == -1 and grounded.floor_ticks == 5
 
 
+def test_a_touch_between_ticks_is_contact():
+    """The plant stops at a limit and may leave it again within the 0.1 s period: ticks
+    alone missed such touches (the PID at +1 g touched in 5 of 5 seeds, counted in 1)."""
+    h = np.array([0.0, 0.05, 0.2, 0.004, 0.3, 2.95, 1.0])
+    limit = np.array([0, -1, 0, -1, 0, 1, 0])  # (the period that ended at each tick)
+    assert not contact(h, 0.0, 3.0).touched
+    c = contact(h, 0.0, 3.0, limit=limit)
+    assert (c.takeoff_index, c.floor_ticks, c.ceiling_ticks, c.first_contact_index) == (1, 1, 1, 3)
+
+
+def test_the_plant_flags_a_period_that_touched_a_limit_between_ticks():
+    from blimp_snn_core.plants import Blimp
+
+    b = Blimp(dt=0.1, seed=0)
+    b.reset(0.5)
+    assert b.limit == 0 and b.state["limit"] == 0.0
+    b.h, b.v = 0.004, -0.2  # falling onto the floor, full thrust up: touch, then lift off
+    for _ in range(3):
+        b.step(3.3)
+    b.h, b.v = 0.004, -0.2
+    b.step(3.3)
+    assert b.limit == -1 and b.true_altitude > 0.0  # touched, and off it again by the tick
+    b.step(3.3)
+    assert b.limit == 0
+    b.h, b.v = b.params.dynamics.ceiling_m - 0.002, 0.3
+    b.step(-3.3)
+    assert b.limit == 1
+
+
 def test_a_millimetre_lift_is_not_take_off_but_a_bounce_from_above_it_is_contact():
     creep = np.array([0.0, 0.0, 0.002, 0.0, 0.01, 0.05, 0.3, 0.5])  # thrust building
     c = contact(creep, 0.0, 3.0)

@@ -57,6 +57,22 @@ def test_diagnostics_publish_status_and_values(context):
     assert [(kv.key, kv.value) for kv in st.values] == [("frames_per_s", "100")]
 
 
+def test_a_namespaced_nodes_status_names_its_namespace(context):
+    """/diagnostics is absolute: two blimps' controllers were both "controller" with no
+    hardware id, and a recording of one read the other's mode changes as its own."""
+    node = rclpy.create_node("controller", namespace="/blimp1", context=context)
+    got = []
+    node.create_subscription(DiagnosticArray, "/diagnostics", got.append, 10)
+    Diagnostics(node, lambda: (OK, "fine", {}), timer=False).publish()
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(node)
+    deadline = time.monotonic() + 5.0
+    while not got and time.monotonic() < deadline:
+        ex.spin_once(timeout_sec=0.05)
+    node.destroy_node()
+    assert got and got[0].status[0].name == "blimp1/controller"
+
+
 def test_diagnostics_without_a_timer_publish_once_per_period_of_the_node_clock(context):
     """timer=False (controller, motor, setpoint): the node's periodic callback calls
     maybe_publish, so the node has one sim-time tick and no second timer of its own. (Two
@@ -71,7 +87,12 @@ def test_diagnostics_without_a_timer_publish_once_per_period_of_the_node_clock(c
     sent = []
     diag = Diagnostics(node, lambda: (OK, "fine", {}), rate_hz=1.0, timer=False)
     diag.publish = lambda: sent.append(node.get_clock().now().nanoseconds)
-    assert diag.timer is None and not list(node.timers)
+    from rclpy.clock import ClockType
+
+    # no timer on the node clock (its only timer: the steady check for a standing /clock)
+    assert diag.timer is None
+    assert all(t.clock.clock_type == ClockType.STEADY_TIME for t in node.timers)
+    diag._stand_check.cancel()  # (this test counts the sim-time publishes alone)
     clock = node.get_clock()
 
     def at(t_s: float) -> None:
@@ -137,3 +158,27 @@ def test_run_shuts_the_executor_down_before_it_destroys_the_node(kind, monkeypat
     monkeypatch.setattr(common, "make_executor", lambda c, k=None: Recording(real_make(c, k)))
     assert common.run(make_node, args=[]) == 0
     assert events == ["close", "remove", "shutdown", "destroy"]
+
+
+def test_a_node_waiting_for_clock_says_so_on_the_steady_clock(context):
+    """On simulated time with no /clock (the controller started without the sim), a node
+    whose status rides on its sim-time tick published no /diagnostics at all."""
+    from rclpy.parameter import Parameter
+
+    from blimp_snn_ros.common import WARN
+
+    node = rclpy.create_node("waiting", context=context,
+                             parameter_overrides=[Parameter("use_sim_time", value=True)])
+    got = []
+    node.create_subscription(DiagnosticArray, "/diagnostics", got.append, 10)
+    Diagnostics(node, lambda: (OK, "fine", {}), timer=False)  # (nothing calls maybe_publish)
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(node)
+    deadline = time.monotonic() + 8.0
+    while not got and time.monotonic() < deadline:
+        ex.spin_once(timeout_sec=0.1)
+    node.destroy_node()
+    assert got, "no status while /clock stood"
+    st = got[0].status[0]
+    assert st.level == WARN and st.message.startswith("no /clock for 2 s (simulated time stands")
+    assert st.message.endswith("; fine")

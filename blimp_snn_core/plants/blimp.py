@@ -90,6 +90,11 @@ class Blimp:
         self.measured = self.lidar.measure(self.h)
         self._floor = d.floor_m
         self._ceiling = d.ceiling_m if d.ceiling_m is not None else float("inf")
+        self.limit = 0
+        """Whether the last period touched a limit at any substep: -1 the floor, +1 the
+        ceiling, 0 neither. Why: the model stops at a limit, zeroes the velocity and can
+        leave again within the 0.1 s period, so a count of ticks at a limit missed
+        touches between ticks (the PID at +1 g touched in 5 of 5 seeds, counted in 1)."""
         return self.measured
 
     def _draw(self) -> float:
@@ -129,6 +134,7 @@ class Blimp:
         f_const = self.net_buoyancy_n + self.disturbance_n + self.air_force_n
         hs, floor, ceiling = self._h_sub, self._floor, self._ceiling
         h, v = self.h, self.v
+        limit = 0
         for _ in range(self._n_sub):
             force = thrust(hs) + f_const - c1 * v - c2 * v * abs(v)
             v += force * inv_m * hs
@@ -136,10 +142,12 @@ class Blimp:
             if h <= floor:
                 h = floor
                 v = max(v, 0.0)
+                limit = -1
             elif h >= ceiling:
                 h = ceiling
                 v = min(v, 0.0)
-        self.h, self.v = h, v
+                limit = 1
+        self.h, self.v, self.limit = h, v, limit
         self.air_force_n = self._air_a * self.air_force_n + self._air_gain * self._draw()
 
     @property
@@ -150,4 +158,5 @@ class Blimp:
     @property
     def state(self) -> dict[str, float]:
         """Loggable state: velocity, air-current force, and the actuator's servo/motor/thrust."""
-        return {"velocity_mps": self.v, "air_force_n": self.air_force_n, **self.actuator.state}
+        return {"velocity_mps": self.v, "air_force_n": self.air_force_n,
+                "limit": float(self.limit), **self.actuator.state}  # fmt: skip

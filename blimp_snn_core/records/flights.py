@@ -584,37 +584,49 @@ def _range_signal(items: list[tuple[int, Any]], to_s, notes: list[str]) -> Signa
     return _signal(good, to_s, lambda m: m.range)
 
 
-def _mode_from_diagnostics(items: list[tuple[int, Any]]) -> list[str]:
+def _own_statuses(items: list[tuple[int, Any]], namespace: str = "") -> list[Any]:
+    """The /diagnostics statuses of this flight's nodes, in order. Our nodes name their
+    status with the node's full name (``blimp1/controller``; ``controller`` at the root):
+    /diagnostics is one absolute topic, so two blimps in two namespaces share it, and the
+    recording of one read ``pid -> pd -> pid ...`` as one controller changing mode. Files
+    whose statuses carry no namespace (recorded before the names did) are read whole."""
+    ns = namespace.strip("/")
+    every = [st for _, arr in items for st in arr.status]
+    if ns and not any("/" in st.name for st in every):
+        return every  # (an old file: statuses named without their namespace)
+    return [st for st in every if st.name.rpartition("/")[0] == ns]
+
+
+def _mode_from_diagnostics(items: list[tuple[int, Any]], namespace: str = "") -> list[str]:
     modes: list[str] = []
-    for _, arr in items:
-        for st in arr.status:
-            for kv in st.values:
-                if kv.key == "mode" and kv.value in MODES and (not modes or modes[-1] != kv.value):
-                    modes.append(kv.value)
+    for st in _own_statuses(items, namespace):
+        for kv in st.values:
+            if kv.key == "mode" and kv.value in MODES and (not modes or modes[-1] != kv.value):
+                modes.append(kv.value)
     return modes
 
 
-def _periods_from_diagnostics(items: list[tuple[int, Any]]) -> list[float]:
+def _periods_from_diagnostics(items: list[tuple[int, Any]], namespace: str = "") -> list[float]:
     """The controller's own tick periods (``period_s`` beside ``mode`` in its status), s,
     each once, in the order first seen: more than one means a restart with another
-    ``dt_s``, or two controllers (namespaced: a status names the node, not its namespace)."""
+    ``dt_s``, or two controllers."""
     periods: list[float] = []
-    for _, arr in items:
-        for st in arr.status:
-            kv = {k.key: k.value for k in st.values}
-            if "mode" not in kv or "period_s" not in kv:
-                continue
-            try:
-                p = float(kv["period_s"])
-            except ValueError:
-                continue
-            if 0.0 < p <= MAX_PERIOD_S and p not in periods:
-                periods.append(p)
+    for st in _own_statuses(items, namespace):
+        kv = {k.key: k.value for k in st.values}
+        if "mode" not in kv or "period_s" not in kv:
+            continue
+        try:
+            p = float(kv["period_s"])
+        except ValueError:
+            continue
+        if 0.0 < p <= MAX_PERIOD_S and p not in periods:
+            periods.append(p)
     return periods
 
 
-def _controller(path: Path, raw, terms: Iterable[str], notes: list[str]) -> tuple[str, str]:
-    modes = _mode_from_diagnostics(raw.get(DIAGNOSTICS, []))
+def _controller(path: Path, raw, terms: Iterable[str], notes: list[str],
+                namespace: str = "") -> tuple[str, str]:  # fmt: skip
+    modes = _mode_from_diagnostics(raw.get(DIAGNOSTICS, []), namespace)
     if modes:
         if len(set(modes)) > 1:
             notes.append(f"controller mode changed during the run: {' -> '.join(modes)}")
@@ -694,7 +706,7 @@ def load_flight(path: str | os.PathLike[str], *, namespace: str = "") -> Flight:
     ticked = [signals[n] for n in (ERROR, COMMAND) if n in signals and signals[n].t.size > 2]
     tick_src = ticked[0] if ticked else None
     dt, mean = tick_period(tick_src.t) if tick_src is not None else (DEFAULT_DT_S, math.nan)
-    own = _periods_from_diagnostics(raw.get(DIAGNOSTICS, []))
+    own = _periods_from_diagnostics(raw.get(DIAGNOSTICS, []), namespace)
     if len(own) == 1:  # the controller said its period: a sparse recording missed ticks
         dt = own[0]
     elif own:  # which one is this flight's is not in the file: the spacing decides
@@ -740,7 +752,7 @@ def load_flight(path: str | os.PathLike[str], *, namespace: str = "") -> Flight:
     terms = {t: signals[f"controller/{t}"].hold(abs_grid, before=0.0)
              for t in TERMS if f"controller/{t}" in signals}  # fmt: skip
     bounds = np.concatenate([[0], np.flatnonzero(np.abs(np.diff(ref)) > 1e-9) + 1])
-    mode, mode_src = _controller(path, raw, terms, notes)
+    mode, mode_src = _controller(path, raw, terms, notes, namespace)
     for s in signals.values():  # one time axis for all: 0 at the first setpoint
         s.t = s.t - t0
     return Flight(
