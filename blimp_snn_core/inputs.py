@@ -110,6 +110,8 @@ def _loader() -> Any:
                 one without a word, so ``mass_kg: 0.25`` above ``mass_kg: 0.5`` flew 0.5."""
                 seen: set[Any] = set()
                 for key_node, _ in node.value:
+                    if key_node.tag == "tag:yaml.org,2002:merge":
+                        continue  # (`<<: *anchor`: its keys may be overridden, by design)
                     key = self.construct_object(key_node, deep=deep)
                     try:
                         dup = key in seen

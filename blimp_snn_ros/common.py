@@ -272,8 +272,9 @@ class QosWatch:
         return list(self.mismatch.values())
 
 
-NO_CLOCK_WARN_S = 2.0
-"""Wall seconds without a /clock after which a node on simulated time warns it stands."""
+NO_CLOCK_WARN_S = 5.0
+"""Wall seconds of simulated time standing still after which a node on it warns (longer
+than the paused start of ``blimp-snn sim``, about 5 s on a loaded 2-core machine)."""
 
 
 class Diagnostics:
@@ -292,8 +293,9 @@ class Diagnostics:
 
     On simulated time a node whose ticks wait for /clock published nothing at all while
     no /clock came (the controller started without the sim, or the sim gone): a steady
-    1 Hz check then publishes the status as WARN, saying since when the clock stands
-    (:data:`NO_CLOCK_WARN_S`).
+    1 Hz check publishes the status as WARN once simulated time has not moved for
+    :data:`NO_CLOCK_WARN_S` of wall time (no /clock, or a paused simulation: a slow one
+    still moves, so it is no warning).
     """
 
     def __init__(
@@ -309,19 +311,23 @@ class Diagnostics:
         self.pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.period_ns = round(1e9 / rate_hz)
         self._last_ns: int | None = None
-        self._last_wall = time.monotonic()
+        self._seen_ns: int | None = None
+        self._seen_wall = time.monotonic()
         self.timer = Ticker(node, 1.0 / rate_hz, self.publish) if timer else None
         self._stand_check = None if timer else node.create_timer(
             1.0, self._check_clock, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _check_clock(self) -> None:
         """Publish from the steady clock when simulated time stands (see the class doc)."""
-        age = time.monotonic() - self._last_wall
         clock = self.node.get_clock()
-        if age >= NO_CLOCK_WARN_S and getattr(clock, "ros_time_is_active", False):
-            stands = clock.now().nanoseconds * 1e-9
-            self.publish(stalled=f"no /clock for {age:.0f} s (simulated time stands at "
-                                 f"{stands:.1f} s)")  # fmt: skip
+        now_ns, wall = clock.now().nanoseconds, time.monotonic()
+        if now_ns != self._seen_ns or not getattr(clock, "ros_time_is_active", False):
+            self._seen_ns, self._seen_wall = now_ns, wall
+            return
+        age = wall - self._seen_wall
+        if age >= NO_CLOCK_WARN_S:
+            self.publish(stalled=f"simulated time has stood at {now_ns * 1e-9:.1f} s for "
+                         f"{age:.0f} s (no /clock, or the simulation is paused)")  # fmt: skip
 
     def maybe_publish(self) -> None:
         """Publish if a period of the node's clock has passed since the last one (or the
@@ -334,7 +340,6 @@ class Diagnostics:
 
     def publish(self, stalled: str = "") -> None:
         level, message, values = self.status()
-        self._last_wall = time.monotonic()
         if stalled:
             level, message = max(level, WARN), f"{stalled}; {message}"
         st = DiagnosticStatus(

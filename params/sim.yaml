@@ -3,7 +3,7 @@
 sim:
   ros__parameters:
     params_file: ""          # blimp constants; "" = shipped params/blimp.yaml
-    buoyancy: negative       # preset: negative | neutral (run time)
+    buoyancy: ""             # preset of the blimp file; "" = its buoyancy.default (run time)
     buoyancy_trim_n: 0.0     # added buoyancy force, N, up + (run time)
     disturbance_n: 0.0       # extra vertical force, N, up + (run time)
     real_time_factor: 1.0    # simulated s per wall s (run time)

@@ -461,3 +461,16 @@ def test_validate_refuses_a_case_or_mode_named_twice_and_no_workers(argv, words,
 
     assert main(["validate", "--seeds", "1", *argv]) == 2
     assert words in capsys.readouterr().err
+
+
+def test_yaml_merge_keys_still_read_and_may_be_overridden(tmp_path):
+    """The duplicate-key check first refused every ``<<: *anchor`` (no constructor for the
+    merge tag); a merged key overridden beside it is no duplicate."""
+    from blimp_snn_core.inputs import read_yaml
+
+    f = tmp_path / "merge.yaml"
+    f.write_text("base: &b {x: 1, y: 2}\nother:\n  <<: *b\n  y: 3\n")
+    assert read_yaml(f) == {"base": {"x": 1, "y": 2}, "other": {"x": 1, "y": 3}}
+    f.write_text("base: &b {x: 1}\nother:\n  <<: *b\n  y: 3\n  y: 4\n")
+    with pytest.raises(ConfigError, match="duplicate key 'y'"):
+        read_yaml(f)

@@ -338,17 +338,17 @@ def test_a_fifo_or_a_folder_as_a_file_is_refused_without_blocking(rig, tmp_path,
 def test_a_reset_time_shorter_than_a_tick_gap_is_refused(rig):
     """reset_after_s 0 or 0.1 (the descriptor allowed 0-600) reset the controller at every
     0.1 s tick: the integral never built up and the derivative was always 0."""
-    for value in (0.0, 0.1, 0.14):
+    for value in (0.0, 0.1, 0.12):
         res = rig.node.set_parameters([Parameter("reset_after_s", value=value)])[0]
         assert not res.successful and "would reset the controller at every tick" in res.reason
-    assert rig.node.set_parameters([Parameter("reset_after_s", value=0.15)])[0].successful
+    assert rig.node.set_parameters([Parameter("reset_after_s", value=0.13)])[0].successful
     rig.setpoint(1.0)
     for _ in range(10):
         rig.tick(0.5)
     assert rig.node.counts["resets"] == 0 and rig.got["controller/i"][-1] > 0.0
     h = Harness()
     try:
-        with pytest.raises(ConfigError, match=r"reset_after_s 0 s is below 1.5 controller"):
+        with pytest.raises(ConfigError, match=r"reset_after_s 0 s is below 1.25 controller"):
             h.add(ControllerNode, reset_after_s=0.0)
     finally:
         h.close()

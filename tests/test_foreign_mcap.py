@@ -56,6 +56,9 @@ def test_every_message_twice_on_two_channels_is_read_once(tmp_path: Path) -> Non
     for x, y in zip(a.error_signal()[:2], b.error_signal()[:2], strict=True):
         np.testing.assert_array_equal(x, y)
     assert [n for n in b.notes if "recorded twice" in n and "/range" in n], b.notes
+    rec = load_recording(dup)  # replay: each message once too
+    assert len(rec.items) == len(load_recording(src).items)
+    assert [n for n in rec.notes if "republished once" in n], rec.notes
     assert not [n for n in b.notes if "more often than its period" in n], b.notes
 
 
@@ -69,7 +72,8 @@ def test_two_publishers_on_two_channels_keep_every_message(tmp_path: Path) -> No
 
     b = load_flight(rewrite(src, tmp_path / "two.mcap", alternate))
     _same(load_flight(src), b)
-    assert [n for n in b.notes if "/range: on 2 channels" in n and "every message read" in n]
+    assert [n for n in b.notes if n.startswith("/range: on more than one channel")
+            and "every message read" in n], b.notes
 
 
 def test_messages_of_another_type_on_a_contract_topic_are_left_out(tmp_path: Path) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import time
 
 import pytest
@@ -174,11 +175,44 @@ def test_a_node_waiting_for_clock_says_so_on_the_steady_clock(context):
     Diagnostics(node, lambda: (OK, "fine", {}), timer=False)  # (nothing calls maybe_publish)
     ex = SingleThreadedExecutor(context=context)
     ex.add_node(node)
-    deadline = time.monotonic() + 8.0
+    deadline = time.monotonic() + 12.0
     while not got and time.monotonic() < deadline:
         ex.spin_once(timeout_sec=0.1)
     node.destroy_node()
     assert got, "no status while /clock stood"
     st = got[0].status[0]
-    assert st.level == WARN and st.message.startswith("no /clock for 2 s (simulated time stands")
+    assert st.level == WARN, st.message
+    assert re.match(r"simulated time has stood at 0\.0 s for [56] s \(no /clock", st.message)
     assert st.message.endswith("; fine")
+
+
+def test_slowly_moving_simulated_time_is_no_standing_clock(context):
+    """The first check measured the wall time between publishes: at --speed 0.4 (one
+    status a simulated second, 2.5 s of wall time) every status read "no /clock". Time
+    that moves, however slowly, is no warning; time that stands is."""
+    from builtin_interfaces.msg import Time as TimeMsg
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock as ClockMsg
+
+    node = rclpy.create_node("slow", context=context,
+                             parameter_overrides=[Parameter("use_sim_time", value=True)])
+    clock_pub = node.create_publisher(ClockMsg, "/clock", 10)
+    got = []
+    node.create_subscription(DiagnosticArray, "/diagnostics", got.append, 10)
+    Diagnostics(node, lambda: (OK, "fine", {}), timer=False)
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(node)
+    t, end = 1.0, time.monotonic() + 7.0
+    while time.monotonic() < end:  # 0.05 simulated s every 0.5 wall s: 0.1x
+        clock_pub.publish(ClockMsg(clock=TimeMsg(sec=int(t), nanosec=int(t % 1 * 1e9))))
+        t += 0.05
+        t_next = time.monotonic() + 0.5
+        while time.monotonic() < t_next:
+            ex.spin_once(timeout_sec=0.05)
+    moving = [s.message for a in got for s in a.status]
+    end = time.monotonic() + 8.0  # now the clock stands (no more /clock)
+    while not got[len(moving):] and time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.1)
+    node.destroy_node()
+    assert not [m for m in moving if "stood" in m], moving
+    assert any("has stood at" in s.message for a in got for s in a.status), got

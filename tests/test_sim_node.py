@@ -168,3 +168,24 @@ def test_a_real_time_factor_too_small_to_pace_is_refused_and_the_clock_runs_on(r
     assert rig.node.set_parameters([Parameter("real_time_factor", value=2.0)])[0].successful
     rig.spin(0.5)
     assert len(rig.clock) > n + 5 and rig.node.real_time_factor == 2.0
+
+
+def test_the_blimp_files_default_preset_is_flown_with_the_shipped_sim_yaml(tmp_path):
+    """params/sim.yaml said ``buoyancy: negative``, and the ROS loop passes it to every sim:
+    a blimp file whose default is another preset flew -5 g (its own default unread), and a
+    file without a 'negative' preset stopped the sim at start."""
+    import yaml
+
+    from blimp_snn_core.plants.params import GRAM_FORCE_N
+    from blimp_snn_core.resources import param_file
+
+    shipped = yaml.safe_load(param_file("sim.yaml").read_text())["sim"]["ros__parameters"]
+    doc = yaml.safe_load(param_file("blimp.yaml").read_text())
+    doc["buoyancy"] = {"default": "heavy", "presets": {"heavy": {"net_buoyancy_g": -15.0}}}
+    mine = tmp_path / "heavy.yaml"
+    mine.write_text(yaml.safe_dump(doc))
+    rig = Rig(buoyancy=shipped["buoyancy"], params_file=str(mine))
+    try:
+        assert rig.node.blimp.net_buoyancy_n == pytest.approx(-15.0 * GRAM_FORCE_N)
+    finally:
+        rig.close()

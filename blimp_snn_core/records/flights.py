@@ -392,7 +392,7 @@ def read_topics(
     first = FirstFlight()
     type_ok: dict[tuple[str, str | None], bool] = {}
     foreign: dict[tuple[str, str], int] = {}
-    by_channel: dict[tuple[str, str, int], list[tuple[int, int, Any, int]]] = {}
+    by_channel: dict[tuple[str, str, int], list[tuple[int, int, Any, bytes]]] = {}
     order: list[None] = []  # (its length: the file-order index of the next kept message)
     try:
         for channel, message, msg in bag.read_decoded(path, list(lookup), report=report):
@@ -408,7 +408,7 @@ def read_topics(
             if not first.keep(log_ns, topic, clock_seconds(msg) if name == CLOCK else None):
                 continue
             rows = by_channel.setdefault((name, topic, channel.id), [])
-            rows.append((len(order), log_ns, msg, hash(bytes(message.data))))
+            rows.append((len(order), log_ns, msg, message.data))
             order.append(None)
     except McapError as exc:
         raise FlightError(f"{path}: unreadable MCAP ({type(exc).__name__}: {exc})") from None
@@ -436,50 +436,69 @@ DUPLICATE_WITHIN_NS = 50_000_000
 within this much log time, is the same message recorded twice (:func:`_merge_channels`)."""
 
 
+def drop_copies(channels: list[list[tuple[int, bytes]]]) -> list[list[bool]]:
+    """Which messages of each channel of one topic to keep (``channels``: each channel's
+    ``(log ns, bytes)`` in order): a message with the same bytes as one kept on another
+    channel within :data:`DUPLICATE_WITHIN_NS` is a copy. The analysis and ``replay``
+    both use it. Why: two recordings of one flight merged into one file (two recorders,
+    or ``mcap merge``) hold every message twice, on two channels of one topic: a training
+    set built from it doubled, the tick spacing read half the controller's period, and a
+    replay fed the graph twice. Two publishers whose messages differ all stay."""
+    import bisect
+
+    order = sorted(range(len(channels)), key=lambda c: -len(channels[c]))
+    keep = [[True] * len(ch) for ch in channels]
+    seen: dict[int, list[int]] = {}  # bytes' hash -> sorted log ns of kept messages
+    for rank, c in enumerate(order):
+        mine: dict[int, list[int]] = {}
+        for k, (log_ns, data) in enumerate(channels[c]):
+            h = hash(data)
+            if rank:
+                times = seen.get(h, ())
+                j = bisect.bisect_left(times, log_ns - DUPLICATE_WITHIN_NS)
+                if j < len(times) and times[j] <= log_ns + DUPLICATE_WITHIN_NS:
+                    keep[c][k] = False
+                    continue
+            mine.setdefault(h, []).append(log_ns)
+        for h, times in mine.items():
+            seen[h] = sorted([*seen.get(h, ()), *times])
+    return keep
+
+
 def _merge_channels(
-    by_channel: dict[tuple[str, str, int], list[tuple[int, int, Any, int]]],
+    by_channel: dict[tuple[str, str, int], list[tuple[int, int, Any, bytes]]],
     notes: list[str] | None,
 ) -> dict[str, list[tuple[int, Any]]]:
     """Each contract name's messages in file order, from all its channels, each message
-    once. Why: two recordings of one flight merged into one file (two recorders, or
-    ``mcap merge``) hold every message twice, on two channels of one topic, and doubled a
-    training set built from it; every message twice also made the tick spacing half the
-    controller's period. Two publishers whose messages differ all stay."""
-    import bisect
-
+    once (:func:`drop_copies`; bytes are hashed only where a name has several channels)."""
     out: dict[str, list[tuple[int, Any]]] = {}
     names = dict.fromkeys(name for name, _, _ in by_channel)
+    copies: dict[str, int] = {}
+    several: list[str] = []
     for name in names:
-        chans = sorted(((k, v) for k, v in by_channel.items() if k[0] == name),
-                       key=lambda kv: -len(kv[1]))  # fmt: skip
+        chans = [(k, v) for k, v in by_channel.items() if k[0] == name]
         if len(chans) == 1:
             out[name] = [(log_ns, msg) for _, log_ns, msg, _ in chans[0][1]]
             continue
-        seen: dict[int, list[int]] = {}  # bytes' hash -> sorted log ns of kept messages
-        kept: list[tuple[int, int, Any]] = []
-        dropped = 0
-        for i, (_, rows) in enumerate(chans):
-            mine: dict[int, list[int]] = {}
-            for idx, log_ns, msg, h in rows:
-                times = seen.get(h, ())
-                k = bisect.bisect_left(times, log_ns - DUPLICATE_WITHIN_NS)
-                if i and k < len(times) and times[k] <= log_ns + DUPLICATE_WITHIN_NS:
-                    dropped += 1
-                    continue
-                kept.append((idx, log_ns, msg))
-                mine.setdefault(h, []).append(log_ns)
-            for h, times in mine.items():
-                seen[h] = sorted([*seen.get(h, ()), *times])
-        kept.sort(key=lambda r: r[0])
-        out[name] = [(log_ns, msg) for _, log_ns, msg in kept]
-        if notes is not None:
-            topics = sorted({topic for (_, topic, _), _ in chans})
-            notes.append(
-                f"{', '.join(topics)}: on {len(chans)} channels in this file (recordings "
-                "merged into one, or two writers)"
-                + (f"; {dropped} messages recorded twice (the same bytes on another "
-                   "channel) read once" if dropped else "; every message read")
-            )  # fmt: skip
+        keep = drop_copies([[(log_ns, data) for _, log_ns, _, data in rows]
+                            for _, rows in chans])  # fmt: skip
+        kept = sorted((row for (_, rows), flags in zip(chans, keep, strict=True)
+                       for row, ok in zip(rows, flags, strict=True) if ok),
+                      key=lambda r: r[0])  # fmt: skip
+        dropped = sum(not ok for flags in keep for ok in flags)
+        out[name] = [(log_ns, msg) for _, log_ns, msg, _ in kept]
+        topics = ", ".join(sorted({topic for (_, topic, _), _ in chans}))
+        if dropped:
+            copies[topics] = dropped
+        else:
+            several.append(topics)
+    if notes is not None and copies:
+        notes.append(f"{sum(copies.values())} messages recorded twice (the same bytes on "
+                     "another channel: recordings merged into one file) read once, on "
+                     f"{', '.join(copies)}")  # fmt: skip
+    if notes is not None and several:
+        notes.append(f"{', '.join(several)}: on more than one channel in this file (two "
+                     "writers); every message read")  # fmt: skip
     return out
 
 

@@ -43,7 +43,7 @@ from typing import Any
 from blimp_snn_core.errors import RecordError
 from blimp_snn_core.records import contract
 from blimp_snn_core.records.bag import ReadReport, read_records
-from blimp_snn_core.records.flights import FirstFlight, check_header
+from blimp_snn_core.records.flights import FirstFlight, check_header, drop_copies
 
 CLOCK = contract.CLOCK
 DEFAULT_QOS = contract.RELIABLE.as_dict()
@@ -132,6 +132,30 @@ def _clock_s(data: bytes) -> float | None:
     return sec + nsec * 1e-9
 
 
+def _without_copies(items: list[Item], channel_of: list[int]) -> tuple[list[Item], dict]:
+    """``items`` without the copies of a recording merged twice into one file (the
+    analysis's rule, :func:`~blimp_snn_core.records.flights.drop_copies`), and the count
+    left out per topic: replayed, every message went out twice."""
+    by_topic: dict[str, dict[int, list[int]]] = {}
+    for k, (it, ch) in enumerate(zip(items, channel_of, strict=True)):
+        by_topic.setdefault(it.topic, {}).setdefault(ch, []).append(k)
+    gone: set[int] = set()
+    copies: dict[str, int] = {}
+    for topic, chans in by_topic.items():
+        if len(chans) < 2:
+            continue
+        idx = list(chans.values())
+        keep = drop_copies([[(items[k].log_ns, items[k].data) for k in ks] for ks in idx])
+        out = {k for ks, flags in zip(idx, keep, strict=True)
+               for k, ok in zip(ks, flags, strict=True) if not ok}  # fmt: skip
+        if out:
+            gone |= out
+            copies[topic] = len(out)
+    if not gone:
+        return items, copies
+    return [it for k, it in enumerate(items) if k not in gone], copies
+
+
 def load_recording(path: str | os.PathLike[str], topics: Iterable[str] | None = None) -> Recording:
     """Every wanted message as raw bytes in log-time order; damage is reported, not fatal.
 
@@ -149,6 +173,7 @@ def load_recording(path: str | os.PathLike[str], topics: Iterable[str] | None = 
     first = FirstFlight()
     skipped: dict[str, str] = {}
     other: dict[tuple[str, str], int] = {}
+    channel_of: list[int] = []
     for schema, channel, message in read_records(path, report=report):
         topic = "/" + channel.topic.lstrip("/")
         if wanted is not None and topic not in wanted:
@@ -173,8 +198,14 @@ def load_recording(path: str | os.PathLike[str], topics: Iterable[str] | None = 
             other[(topic, schema.name)] = other.get((topic, schema.name), 0) + 1
             continue
         items.append(Item(int(message.log_time), topic, schema.name, bytes(message.data)))
+        channel_of.append(channel.id)
+    items, copies = _without_copies(items, channel_of)
     damage = report.describe()
     notes = [n for n in [first.note()] if n]
+    if copies:
+        notes.append(f"{sum(copies.values())} messages recorded twice (the same bytes on "
+                     f"another channel: recordings merged into one file) republished once, "
+                     f"on {', '.join(copies)}")  # fmt: skip
     notes += [f"{t}: not republished ({why})" for t, why in skipped.items()]
     notes += [f"{t}: {n} {ty} messages not republished (the topic is replayed as "
               f"{types.get(t, 'the contract type')}; one publisher carries one type)"

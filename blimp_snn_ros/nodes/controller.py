@@ -116,8 +116,9 @@ def _fingerprint(mode: str, pd_file: str, i_file: str, gains_file: str) -> tuple
     return tuple(out)
 
 
-MIN_RESET_PERIODS = 1.5
-"""``reset_after_s`` is at least this many controller periods (one missed tick's gap)."""
+MIN_RESET_PERIODS = 1.25
+"""``reset_after_s`` is at least this many controller periods: flown ticks are one period
+apart, and a quarter of one is room for their jitter."""
 
 
 def reset_too_short(reset_after_s: float, dt: float) -> str | None:
@@ -130,7 +131,7 @@ def reset_too_short(reset_after_s: float, dt: float) -> str | None:
         return None
     return (f"reset_after_s {reset_after_s:g} s is below {MIN_RESET_PERIODS:g} controller "
             f"periods ({least:g} s): ticks are {dt:g} s apart, so it would reset the "
-            "controller at every tick")  # fmt: skip
+            "controller at every tick, or at every late one")  # fmt: skip
 
 
 class ControllerNode(Node):
