@@ -53,6 +53,8 @@ HIDDEN_TYPES: tuple[str, ...] = ("lif", "iwta", "rlif", "riwta")
 CONNECTIVITIES: tuple[str, ...] = ("pair", "full")
 NET_KINDS: tuple[str, ...] = ("pd", "i")
 
+HIDDEN_NAMES = {"lif": "LIF", "iwta": "IWTA-LIF", "rlif": "R-LIF", "riwta": "R-IWTA-LIF"}
+"""The paper's names of the hidden types (tables and messages)."""
 RECURRENT = frozenset({"rlif", "riwta"})
 """Hidden types with recurrent weights W^r."""
 ADAPTIVE = frozenset({"iwta", "riwta"})

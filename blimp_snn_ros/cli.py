@@ -29,6 +29,12 @@ from blimp_snn_ros.graph import check, loop, replay
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 """A command stopped by Ctrl-C (128 + SIGINT), as its own handling returns."""
+OPTIONAL = {"torch": "torch (training)", "numba": "numba (compiled kernels)",
+            "evotorch": "evotorch (CMA-ES)", "ray": "ray (sweeps)",
+            "matplotlib": "matplotlib (plots)", "snntorch": "snntorch (the benchmark baseline)",
+            "mcap": "mcap (recordings)", "mcap_ros2": "mcap-ros2-support (recordings)"}
+"""Packages a command may need that an install can lack: a missing one is one line, exit 2
+(a raw traceback ended `train`, `evolve`, `analyze --plot` in the onboard set)."""
 EXIT_BROKEN_PIPE = 141
 """128 + SIGPIPE, what a tool killed by a closed pipe returns (the shell's convention)."""
 
@@ -105,6 +111,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(exc.code) if isinstance(exc.code, int) else EXIT_USAGE
     try:
         return int(args.run(args))
+    except ModuleNotFoundError as exc:
+        root = (exc.name or "").split(".")[0]
+        if root not in OPTIONAL:  # (a bug, not a missing install: keep its traceback)
+            raise
+        print(f"blimp-snn {args.command}: error: needs the Python package {OPTIONAL[root]}, "
+              "which is not installed here (the onboard set leaves out the training and "
+              "plotting packages); pip install -c requirements/constraints.txt -r "
+              "requirements/workstation.txt", file=sys.stderr)  # fmt: skip
+        return EXIT_USAGE
     except BrokenPipeError:  # `blimp-snn analyze run.mcap | head`: the reader left early
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())  # (so the exit's flush does not fail again)

@@ -35,7 +35,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from blimp_snn_core.errors import BlimpSnnError, ConfigError
 from blimp_snn_core.inputs import check_regular_file
-from blimp_snn_core.records import bag, contract
+from blimp_snn_core.records import contract
 from blimp_snn_ros import startup, timers
 from blimp_snn_ros.domain import domain_id_problem
 from blimp_snn_ros.timers import Ticker
@@ -76,7 +76,11 @@ SETPOINT_QOS = qos(contract.LATCHED)
 
 
 def message_class(type_name: str) -> type:
-    """The installed Python class of ``pkg/msg/Type`` (any spelling), or a BagError."""
+    """The installed Python class of ``pkg/msg/Type`` (any spelling), or a BagError.
+    (``records.bag`` is imported here, not at the top: it loads mcap, lz4 and zstandard,
+    which the controller, lidar and motor never use: 4.6 MB of memory each on the Pi.)"""
+    from blimp_snn_core.records import bag
+
     pkg, ns, name = bag.type_name(type_name).split("/")
     try:
         return getattr(importlib.import_module(f"{pkg}.{ns}"), name)
@@ -488,7 +492,13 @@ def run(
         rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # RCLError, RCLInvalidROSArgsError, ... (rclpy has no base)
         stop.restore()
-        print(f"error: ROS arguments ({ros_args_text(args)}): {rcl_message(exc)}", file=sys.stderr)
+        text = rcl_message(exc)
+        if "logging" in text:  # (HOME, ROS_HOME or ROS_LOG_DIR, not the arguments: a
+            # container run with a --user the image does not know has HOME=/)
+            print(f"error: cannot start ROS: {text}; set ROS_LOG_DIR (or HOME) to a "
+                  "writable folder", file=sys.stderr)  # fmt: skip
+        else:
+            print(f"error: ROS arguments ({ros_args_text(args)}): {text}", file=sys.stderr)
         return 2
     node = None
     executor = None

@@ -29,11 +29,11 @@ from blimp_snn_core.dataset import build
 from blimp_snn_core.evaluation import run_validation
 from blimp_snn_core.loss import loss
 from blimp_snn_core.netfile import ControllerFile
+from blimp_snn_core.spec import HIDDEN_NAMES
 from blimp_snn_core.training.design import E_SAT_M, WIDE_D_LEVELS_M, designed_i, designed_pd
 from blimp_snn_core.training.evolve import TEST_SEED
 from blimp_snn_core.training.fitness import sample_flights
 from blimp_snn_core.training.probes import VERSION as PROBES_VERSION
-from blimp_snn_core.training.sweep import HIDDEN_NAMES
 
 ROOT = Path(__file__).resolve().parent.parent
 RUNS = ROOT / "runs"

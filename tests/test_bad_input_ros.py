@@ -689,3 +689,17 @@ def test_run_takes_over_from_the_start_up_handler_and_restores_the_original(monk
     finally:
         for s, h in before.items():
             signal.signal(s, h)
+
+
+def test_an_unwritable_ros_log_folder_is_named_not_blamed_on_the_arguments():
+    """HOME=/ (a container run with a --user the image does not know): rcl cannot create
+    its log folder, and the node said "error: ROS arguments (--ros-args ...)": the
+    arguments were fine."""
+    exe = Path(sys.executable).parent / "controller"
+    env = {k: v for k, v in os.environ.items() if k not in ("ROS_LOG_DIR", "ROS_HOME")}
+    env.update(HOME="/proc", ROS_DOMAIN_ID=str(DOMAIN_ID))
+    p = subprocess.run([str(exe), "--ros-args", "-p", "mode:=pid"], env=env,
+                       capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert p.returncode == 2, p.stderr
+    assert "cannot start ROS" in p.stderr and "ROS_LOG_DIR" in p.stderr, p.stderr
+    assert "ROS arguments" not in p.stderr

@@ -99,3 +99,42 @@ def test_a_closed_pipe_ends_quietly(tmp_path):
     p = subprocess.run([sys.executable, "-c", code, str(run)], capture_output=True, text=True,
                        timeout=120)  # fmt: skip
     assert p.returncode == 141 and "Traceback" not in p.stderr, p.stderr
+
+
+BLOCKER = """
+import importlib.abc, sys
+class Block(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path, target=None):
+        if name.split(".")[0] in ("torch", "numba", "evotorch", "ray", "matplotlib"):
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+sys.meta_path.insert(0, Block())
+from blimp_snn_ros.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def _without_training_packages(tmp_path, *argv):
+    """The onboard set: torch, numba, evotorch, ray and matplotlib not installed."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "blocked.py"
+    script.write_text(BLOCKER)
+    return subprocess.run([sys.executable, str(script), *argv], capture_output=True, text=True,
+                          timeout=120, cwd=tmp_path)  # fmt: skip
+
+
+def test_design_needs_no_torch(tmp_path):
+    """``blimp-snn design`` computed the net in numpy, then died importing torch for a
+    table of names, and wrote nothing."""
+    p = _without_training_packages(tmp_path, "design", "--out", str(tmp_path / "pd.json"))
+    assert p.returncode == 0, p.stderr
+    assert (tmp_path / "pd.json").is_file()
+
+
+def test_a_missing_training_package_is_one_line(tmp_path):
+    """`train` in the onboard set ended in a ModuleNotFoundError traceback."""
+    p = _without_training_packages(tmp_path, "train", "--net", "pd", "--hidden", "lif",
+                                   "--data", str(tmp_path), "--out", str(tmp_path / "t"))
+    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
+    assert "needs the Python package torch (training)" in p.stderr

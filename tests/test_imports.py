@@ -53,6 +53,18 @@ def test_onboard_controller_path_loads_neither_ros_torch_nor_numba():
         assert heavy not in loaded, f"{heavy} imported by the controller path"
 
 
+def test_the_onboard_nodes_load_no_mcap_torch_numba_or_matplotlib():
+    """The controller, lidar and motor nodes loaded mcap, lz4 and zstandard through
+    ``common`` (4.6 MB each on the Pi), and a pip install without mcap gave a controller
+    that failed on import. Only the recorder needs them."""
+    pytest.importorskip("rclpy")
+    loaded = loaded_after("import blimp_snn_ros.nodes.controller, blimp_snn_ros.nodes.lidar, "
+                          "blimp_snn_ros.nodes.motor")  # fmt: skip
+    heavy = {"mcap", "mcap_ros2", "lz4", "zstandard", "torch", "numba", "evotorch", "ray",
+             "matplotlib"} & loaded  # fmt: skip
+    assert not heavy, heavy
+
+
 # ---------------------------------------------------------------------------------------------
 # Layering, read from the source (AST): what a module names, also lazily and in strings
 # ---------------------------------------------------------------------------------------------

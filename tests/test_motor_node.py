@@ -262,3 +262,42 @@ def test_pwm_channel_that_never_appears_after_export_is_named(tmp_path, monkeypa
     with pytest.raises(ConfigError, match=r"pwm1/enable: PWM channel did not appear"):
         pwm.PwmChannel(root, 0, 1, 50000)
     assert (root / "class/pwm/pwmchip0/export").read_text() == "1"
+
+
+def test_a_channel_is_written_only_once_udev_made_it_writable(tmp_path, monkeypatch):
+    """The kernel creates an exported channel's files root-owned and udev gives them to the
+    gpio group a few ms later: written at once, the first start after each boot failed
+    "Permission denied" (a non-root user in the group). The driver now waits for write
+    access (within EXPORT_WAIT_S), then writes."""
+    import os
+    import threading
+
+    root = fake_sysfs(tmp_path, channels={0: []})
+    chip = root / "class/pwm/pwmchip0"
+    writable = threading.Event()
+    real_open = open
+
+    def export_later(*_):  # the kernel: the channel's files appear, not yet writable
+        c = chip / "pwm0"
+        c.mkdir()
+        for name in ("period", "duty_cycle", "enable"):
+            (c / name).write_text("0")
+        threading.Timer(0.05, writable.set).start()  # udev's chgrp, 50 ms later
+
+    def fake_open(path, mode="r", *a, **kw):
+        p = Path(path)
+        if p == chip / "export" and "w" in mode:
+            export_later()
+        elif p.parent == chip / "pwm0" and "w" in mode and not writable.is_set():
+            raise PermissionError(13, "Permission denied", str(p))
+        return real_open(path, mode, *a, **kw)
+
+    real_access = os.access
+    monkeypatch.setattr(os, "access", lambda p, m, **kw: (
+        writable.is_set() if Path(p).parent == chip / "pwm0" and m == os.W_OK
+        else real_access(p, m, **kw)))
+    monkeypatch.setattr("builtins.open", fake_open)
+    ch = pwm.PwmChannel(root, 0, 0, 50000)  # (raised ConfigError "Permission denied")
+    assert read(root, 0, 0, "period") == "50000" and read(root, 0, 0, "enable") == "1"
+    ch.set_fraction(0.5)
+    assert read(root, 0, 0, "duty_cycle") == "25000"

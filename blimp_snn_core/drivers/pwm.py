@@ -35,11 +35,21 @@ def _write(path: Path, value: str | int) -> None:
         f.write(str(value))
 
 
-def _wait_exported(path: Path, what: str) -> None:
+def _wait_exported(folder: Path, files: tuple[str, ...], what: str) -> None:
+    """Wait until an exported channel's ``files`` exist and can be written. Why the second
+    wait: the kernel creates them root-owned, and udev's rule gives them to the gpio group
+    a few ms later; written at once, the first start after each boot failed "Permission
+    denied" with a hint to join the group the user was in. A user without the right never
+    gets it: after :data:`EXPORT_WAIT_S` the write then says so."""
+    import os
+
     deadline = time.monotonic() + EXPORT_WAIT_S
-    while not path.exists():
+    paths = [folder / f for f in files]
+    while not paths[0].exists():
         if time.monotonic() > deadline:
-            raise ConfigError(str(path), None, f"{what} did not appear after export")
+            raise ConfigError(str(paths[0]), None, f"{what} did not appear after export")
+        time.sleep(0.01)
+    while not all(os.access(p, os.W_OK) for p in paths) and time.monotonic() < deadline:
         time.sleep(0.01)
 
 
@@ -60,7 +70,7 @@ class PwmChannel:
         try:
             if not self.dir.exists():
                 _write(self.chip_dir / "export", channel)
-                _wait_exported(self.dir / "enable", "PWM channel")
+                _wait_exported(self.dir, ("enable", "period", "duty_cycle"), "PWM channel")
             # duty <= period always: zero the duty before changing the period.
             _write(self.dir / "duty_cycle", 0)
             _write(self.dir / "period", self.period_ns)
@@ -101,7 +111,7 @@ class GpioLine:
         try:
             if not self.dir.exists():
                 _write(base / "export", line)
-                _wait_exported(self.dir / "value", "GPIO line")
+                _wait_exported(self.dir, ("value", "direction"), "GPIO line")
             _write(self.dir / "direction", "low")  # output, starting low: no glitch
         except OSError as exc:
             raise ConfigError(

@@ -385,7 +385,8 @@ def run_design(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     flag = "--pd-file" if args.net == "pd" else "--i-file"
-    from blimp_snn_core.training.sweep import HIDDEN_NAMES
+    from blimp_snn_core.spec import HIDDEN_NAMES  # (not from training.sweep: it loads torch,
+    # and a design is numpy only: it failed where torch is not installed, the onboard set)
 
     kind = "PD" if args.net == "pd" else "integral"
     name = f"{kind} {HIDDEN_NAMES[cf.spec.hidden]}/{cf.spec.connectivity}"

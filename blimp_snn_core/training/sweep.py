@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from blimp_snn_core.errors import ConfigError
+from blimp_snn_core.spec import HIDDEN_NAMES
 from blimp_snn_core.training.trainer import TrainConfig, config_diff
 
 
@@ -113,7 +114,6 @@ def summarize(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 PAPER_TABLE_II = {"lif": 0.68, "iwta": 0.74, "rlif": 0.74, "riwta": 0.73}
 """The paper's PD-net test losses (Table II)."""
-HIDDEN_NAMES = {"lif": "LIF", "iwta": "IWTA-LIF", "rlif": "R-LIF", "riwta": "R-IWTA-LIF"}
 
 
 def write_summary(results: list[dict[str, Any]], out: Path) -> tuple[Path, Path]:
