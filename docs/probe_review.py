@@ -86,6 +86,10 @@ def main() -> None:
         motor = pool.map(_slow_motor, [(t, m, s) for t in (0.6, 0.75) for m in MODES
                                        for s in seeds[:2]])  # fmt: skip
 
+    def lows(runs) -> str:
+        return (" / ".join(f"{lo:.1f}" for lo, _ in runs)
+                + f"; contact {sum(t for _, t in runs)}/{len(runs)}")  # fmt: skip
+
     def rows(results):
         out: dict[tuple, list] = {}
         for key, value in results:
@@ -102,15 +106,11 @@ def main() -> None:
           "down-step, cm, per seed; runs with contact anywhere after take-off\n")
     print("| buoyancy | " + " | ".join(MODES) + " |\n|---|" + "---|" * len(MODES))
     for (_, label), by in rows(heavy).items():
-        print(f"| {label} | " + " | ".join(
-            " / ".join(f"{lo:.1f}" for lo, _ in by[m]) + f"; contact {sum(t for _, t in by[m])}"
-            f"/{len(by[m])}" for m in MODES) + " |")
+        print(f"| {label} | " + " | ".join(lows(by[m]) for m in MODES) + " |")
     print("\n**A descent from near the ceiling**: lowest altitude, cm, per seed; contact runs\n")
     print("| flight | " + " | ".join(MODES) + " |\n|---|" + "---|" * len(MODES))
     for (_, label), by in rows(ceiling).items():
-        print(f"| {label} | " + " | ".join(
-            " / ".join(f"{lo:.1f}" for lo, _ in by[m]) + f"; contact {sum(t for _, t in by[m])}"
-            f"/{len(by[m])}" for m in MODES) + " |")
+        print(f"| {label} | " + " | ".join(lows(by[m]) for m in MODES) + " |")
     print("\n**A slow motor**, 1.0 m held 600 s: over the last 300 s, mean |e| cm / "
           "peak-to-peak cm, per seed\n")
     print("| motor | " + " | ".join(MODES) + " |\n|---|" + "---|" * len(MODES))

@@ -58,19 +58,28 @@ def test_diagnostics_publish_status_and_values(context):
     assert [(kv.key, kv.value) for kv in st.values] == [("frames_per_s", "100")]
 
 
+def _first_statuses(context, node, publish_now: bool, timeout: float) -> list:
+    """The /diagnostics arrays ``node`` publishes from a timer-less Diagnostics (published
+    once now if ``publish_now``), spinning until the first arrives or ``timeout`` passes."""
+    got: list = []
+    node.create_subscription(DiagnosticArray, "/diagnostics", got.append, 10)
+    diag = Diagnostics(node, lambda: (OK, "fine", {}), timer=False)
+    if publish_now:
+        diag.publish()
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(node)
+    deadline = time.monotonic() + timeout
+    while not got and time.monotonic() < deadline:
+        ex.spin_once(timeout_sec=0.05)
+    node.destroy_node()
+    return got
+
+
 def test_a_namespaced_nodes_status_names_its_namespace(context):
     """/diagnostics is absolute: two blimps' controllers were both "controller" with no
     hardware id, and a recording of one read the other's mode changes as its own."""
     node = rclpy.create_node("controller", namespace="/blimp1", context=context)
-    got = []
-    node.create_subscription(DiagnosticArray, "/diagnostics", got.append, 10)
-    Diagnostics(node, lambda: (OK, "fine", {}), timer=False).publish()
-    ex = SingleThreadedExecutor(context=context)
-    ex.add_node(node)
-    deadline = time.monotonic() + 5.0
-    while not got and time.monotonic() < deadline:
-        ex.spin_once(timeout_sec=0.05)
-    node.destroy_node()
+    got = _first_statuses(context, node, True, 5.0)
     assert got and got[0].status[0].name == "blimp1/controller"
 
 
@@ -170,15 +179,7 @@ def test_a_node_waiting_for_clock_says_so_on_the_steady_clock(context):
 
     node = rclpy.create_node("waiting", context=context,
                              parameter_overrides=[Parameter("use_sim_time", value=True)])
-    got = []
-    node.create_subscription(DiagnosticArray, "/diagnostics", got.append, 10)
-    Diagnostics(node, lambda: (OK, "fine", {}), timer=False)  # (nothing calls maybe_publish)
-    ex = SingleThreadedExecutor(context=context)
-    ex.add_node(node)
-    deadline = time.monotonic() + 12.0
-    while not got and time.monotonic() < deadline:
-        ex.spin_once(timeout_sec=0.1)
-    node.destroy_node()
+    got = _first_statuses(context, node, False, 12.0)  # (nothing calls maybe_publish)
     assert got, "no status while /clock stood"
     st = got[0].status[0]
     assert st.level == WARN, st.message
