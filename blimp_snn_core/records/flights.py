@@ -358,11 +358,6 @@ class FirstFlight:
                 f"read, the {self.left_out} messages after the jump are left out")  # fmt: skip
 
 
-def clock_seconds(msg: Any) -> float:
-    """The time a decoded ``rosgraph_msgs/Clock`` holds, s."""
-    return float(msg.clock.sec) + float(msg.clock.nanosec) * 1e-9
-
-
 def read_topics(
     path: str | os.PathLike[str], names: Iterable[str] = TOPICS, *, namespace: str = "",
     notes: list[str] | None = None, report: bag.ReadReport | None = None,
@@ -393,7 +388,7 @@ def read_topics(
     type_ok: dict[tuple[str, str | None], bool] = {}
     foreign: dict[tuple[str, str], int] = {}
     by_channel: dict[tuple[str, str, int], list[tuple[int, int, Any, bytes]]] = {}
-    order: list[None] = []  # (its length: the file-order index of the next kept message)
+    kept = 0  # (the file-order index of the next kept message)
     try:
         for channel, message, msg in bag.read_decoded(path, list(lookup), report=report):
             topic, name = channel.topic, lookup[channel.topic]
@@ -405,11 +400,11 @@ def read_topics(
                 foreign[(topic, str(got))] = foreign.get((topic, str(got)), 0) + 1
                 continue
             log_ns = message.log_time
-            if not first.keep(log_ns, topic, clock_seconds(msg) if name == CLOCK else None):
+            if not first.keep(log_ns, topic, _stamp(msg) if name == CLOCK else None):
                 continue
             rows = by_channel.setdefault((name, topic, channel.id), [])
-            rows.append((len(order), log_ns, msg, message.data))
-            order.append(None)
+            rows.append((kept, log_ns, msg, message.data))
+            kept += 1
     except McapError as exc:
         raise FlightError(f"{path}: unreadable MCAP ({type(exc).__name__}: {exc})") from None
     except (ValueError, IndexError, TypeError, struct.error) as exc:
